@@ -1,0 +1,38 @@
+# The two commands of the README: `make demo` and `make test`.
+# Each creates .venv when it is missing; torch is pinned to the CPU build by constraints.txt.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+# Prefer a local wheel directory where the machine has one (it holds the CPU torch wheel).
+PIP_LOCAL := $(if $(wildcard /opt/wheels),--find-links /opt/wheels,)
+PIP := $(BIN)/pip install -c constraints.txt $(PIP_LOCAL)
+
+.PHONY: demo test lint format docs docs-serve bench clean
+
+$(BIN)/.installed: pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(PIP) --upgrade pip
+	$(PIP) "torch==2.13.0"
+	$(PIP) -e ".[dev]"
+	touch $@
+
+demo: $(BIN)/.installed
+	$(BIN)/sacpid demo
+
+test: $(BIN)/.installed
+	$(BIN)/ruff check toolkit tests benchmarks
+	$(BIN)/ruff format --check toolkit tests benchmarks
+	$(BIN)/python -m pytest -q
+
+lint: $(BIN)/.installed
+	$(BIN)/ruff check toolkit tests benchmarks
+
+format: $(BIN)/.installed
+	$(BIN)/ruff format toolkit tests benchmarks
+	$(BIN)/ruff check --fix toolkit tests benchmarks
+
+bench: $(BIN)/.installed
+	$(BIN)/python benchmarks/margins.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info
