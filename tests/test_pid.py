@@ -1,0 +1,101 @@
+"""The PID law: simulation and transfer function agree; bumpless gain change; anti-windup."""
+
+import control
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from toolkit.errors import ToolkitInputError
+from toolkit.pid import (
+    DiscretePID,
+    PIDConfig,
+    PIDGains,
+    pid_frequency_response,
+    pid_polynomials,
+    pid_transfer_function,
+)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+@pytest.mark.parametrize("cutoff", [None, 150.0])
+def test_discrete_pid_matches_its_transfer_function(delay, cutoff):
+    cfg = PIDConfig(dt=0.001, derivative_cutoff_hz=cutoff, delay_samples=delay)
+    gains = PIDGains(3.0, 20.0, 0.3)
+    pid = DiscretePID(gains, n=1, torque_limit=1e9, config=cfg)
+    rng = np.random.default_rng(0)
+    y = rng.normal(size=400)
+    pid.reset(np.zeros(1))
+    u = np.array([pid.step(np.zeros(1), y[k : k + 1])[0] for k in range(y.size)])
+    # The law sees the error -y: u = C(z) (-y), with y_{-1} = 0 as after reset(0).
+    resp = control.forced_response(pid_transfer_function(gains, cfg), U=-y)
+    assert_allclose(u, np.squeeze(resp.outputs), atol=1e-9)
+
+
+def test_frequency_response_matches_polynomials():
+    cfg = PIDConfig(dt=0.001)
+    gains = np.array([[3.0, 1.0, 0.3], [2.0, 0.0, 0.1]])
+    w = np.logspace(-1, np.log10(np.pi / cfg.dt), 50)
+    c = pid_frequency_response(gains, w, cfg)
+    num, den = pid_polynomials(gains, cfg)
+    z = np.exp(1j * w * cfg.dt)
+    for i in range(2):
+        assert_allclose(c[i], np.polyval(num[i], z) / np.polyval(den[i], z), rtol=1e-10)
+
+
+def test_integrator_cancelled_when_ki_is_zero():
+    num, den = pid_polynomials(np.array([3.0, 0.0, 0.3]), PIDConfig(dt=0.001))
+    assert not np.isclose(np.polyval(den, 1.0), 0.0)
+    _num, den = pid_polynomials(np.array([3.0, 1.0, 0.3]), PIDConfig(dt=0.001))
+    assert np.isclose(np.polyval(den, 1.0), 0.0)
+
+
+def test_changing_ki_is_bumpless():
+    pid = DiscretePID(
+        PIDGains(2.0, 50.0, 0.0),
+        n=1,
+        torque_limit=100.0,
+        config=PIDConfig(dt=0.001, delay_samples=0),
+    )
+    pid.reset(np.zeros(1))
+    for _ in range(100):
+        before = pid.step(np.ones(1), np.zeros(1))[0]
+    pid.set_gains(PIDGains(2.0, 500.0, 0.0))
+    after = pid.step(np.ones(1), np.zeros(1))[0]
+    # Only this sample's new increment Ki dt e differs; the accumulated part is unchanged.
+    assert after - before == pytest.approx(500.0 * 0.001, rel=1e-9)
+
+
+def test_anti_windup_and_saturation():
+    limit = 2.7
+    pid = DiscretePID(
+        PIDGains(1.0, 100.0, 0.0),
+        n=1,
+        torque_limit=limit,
+        config=PIDConfig(dt=0.001, delay_samples=0),
+    )
+    pid.reset(np.zeros(1))
+    for _ in range(5000):
+        tau = pid.step(np.array([10.0]), np.zeros(1))
+        assert abs(tau[0]) <= limit
+    assert pid.integral[0] <= limit
+    # After the error reverses, the output leaves saturation at once (no wound-up integral).
+    tau = pid.step(np.array([-1.0]), np.zeros(1))
+    assert tau[0] < limit
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -1.0])
+def test_bad_gains_are_rejected(bad):
+    with pytest.raises(ToolkitInputError, match="kd"):
+        PIDGains(1.0, 0.0, bad)
+
+
+def test_continuous_derivative_needs_a_filter():
+    with pytest.raises(ToolkitInputError, match="filter"):
+        pid_polynomials(np.array([1.0, 0.0, 0.5]), PIDConfig(dt=0.0, derivative_cutoff_hz=None))
+
+
+def test_bad_config():
+    with pytest.raises(ToolkitInputError, match="Nyquist"):
+        PIDConfig(dt=0.001, derivative_cutoff_hz=600.0)
+    with pytest.raises(ToolkitInputError, match="delay_samples"):
+        PIDConfig(delay_samples=-1)

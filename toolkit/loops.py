@@ -1,0 +1,208 @@
+"""Open loops of candidate PID gains around a joint-plant family, in compact numeric form.
+
+:class:`PIDPlantLoops` is the fast path of the margin engine: ``N`` gain candidates by ``M``
+plants, whose frequency response factorises as ``L = C(gains) P(plant)`` on a shared grid, so
+evaluating it costs one complex multiply per point. It implements the
+:class:`toolkit.margins.LoopBatch` protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+from toolkit.pid import PIDConfig, pid_frequency_response, pid_polynomials, validate_gains
+from toolkit.plants import PlantFamily, joint_plant_arrays
+
+__all__ = ["PIDPlantLoops", "family_margins", "pid_loops"]
+
+# Loops per margin-engine call: bounds memory to about CHUNK_LOOPS x grid points x 16 bytes.
+CHUNK_LOOPS = 16384
+
+
+def pid_loops(gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None):
+    """Loops of ``N`` gain candidates around every plant of ``family``: shape ``(N, M)``.
+
+    Parameters
+    ----------
+    gains : ndarray, shape (N, 3) or (3,)
+        Rows of ``(kp, ki, kd)``.
+    family : PlantFamily
+        The plants; its ``dt`` must equal the PID's.
+    config : PIDConfig, optional
+        Defaults to the family's sample time, a 200 Hz derivative filter and one sample of
+        delay. ``dt = 0`` analyses the continuous plants with the continuous PID.
+
+    Examples
+    --------
+    >>> from toolkit.plants import JointPlant
+    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 1e-3, 0.0, 1e-3),), 1e-3)
+    >>> pid_loops(np.array([[3.0, 0.0, 0.3]]), fam).shape
+    (1, 1)
+    """
+    config = config or PIDConfig(dt=family.dt)
+    g = np.atleast_2d(np.asarray(gains, dtype=float))
+    if g.ndim != 2 or g.shape[1] != 3:
+        raise ToolkitInputError(f"gains must have shape (N, 3), got {np.shape(gains)}")
+    validate_gains(g)
+    if config.discrete and not np.isclose(config.dt, family.dt):
+        raise ToolkitInputError(
+            f"mismatched sample times: PID dt {config.dt} s, plants dt {family.dt} s"
+        )
+    return PIDPlantLoops(g, family.inertia, family.damping, family.stiffness, config, family)
+
+
+@dataclass(frozen=True)
+class PIDPlantLoops:
+    """``N`` candidate gains x ``M`` joint plants ``1 / (J s^2 + b s + k)``.
+
+    Use :func:`pid_loops` to build one. Flattened loop ``i`` is candidate ``i // M`` on
+    plant ``i % M``.
+    """
+
+    gains: np.ndarray
+    inertia: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+    config: PIDConfig
+    family: PlantFamily | None = None
+
+    @property
+    def dt(self) -> float:
+        """Sample time, 0 for continuous loops."""
+        return self.config.dt if self.config.discrete else 0.0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(N, M)``."""
+        return (self.gains.shape[0], self.inertia.shape[0])
+
+    def _plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.config.discrete:
+            if self.family is not None:
+                return joint_plant_arrays(self.family)
+            raise ToolkitInputError("discrete loops need the plant family")
+        m = self.inertia.shape[0]
+        num = np.zeros((m, 3))
+        num[:, 2] = 1.0
+        return num, np.stack([self.inertia, self.damping, self.stiffness], axis=-1)
+
+    def plant_response(self, omega: np.ndarray) -> np.ndarray:
+        """Plant frequency response (M, G)."""
+        w = np.asarray(omega, dtype=float)
+        if self.config.discrete:
+            num, den = self._plant_polynomials()
+            z = np.exp(1j * w * self.config.dt)
+            powers = z[None, :] ** np.arange(2, -1, -1)[:, None]  # (3, G)
+            return (num @ powers) / (den @ powers)
+        s = 1j * w
+        return 1.0 / (
+            self.inertia[:, None] * s**2 + self.damping[:, None] * s + self.stiffness[:, None]
+        )
+
+    def frequency_response(self, omega: np.ndarray) -> np.ndarray:
+        """Loop response on a shared grid: (N*M, G) complex."""
+        c = pid_frequency_response(self.gains, omega, self.config)  # (N, G)
+        p = self.plant_response(omega)  # (M, G)
+        return (c[:, None, :] * p[None, :, :]).reshape(-1, np.size(omega))
+
+    def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """Loop response of loops ``index`` at one frequency each: (P,) complex."""
+        index = np.asarray(index)
+        w = np.asarray(omega, dtype=float)
+        _n_cand, m = self.shape
+        cand, plant = np.divmod(index, m)
+        g = self.gains[cand]
+        cfg = self.config
+        kp, ki, kd = g[:, 0], g[:, 1], g[:, 2]
+        if cfg.discrete:
+            z = np.exp(1j * w * cfg.dt)
+            a = cfg.filter_pole
+            c = kp + ki * cfg.dt * z / (z - 1) + kd * (1 - a) * (z - 1) / (cfg.dt * (z - a))
+            c = c * z ** (-cfg.delay_samples)
+            num, den = self._plant_polynomials()
+            zz = np.stack([z**2, z, np.ones_like(z)], axis=-1)
+            p = (num[plant] * zz).sum(-1) / (den[plant] * zz).sum(-1)
+        else:
+            s = 1j * w
+            c = kp + ki / s + kd * s / (cfg.filter_time_constant * s + 1)
+            p = 1.0 / (self.inertia[plant] * s**2 + self.damping[plant] * s + self.stiffness[plant])
+        return c * p
+
+    def characteristic_polynomial(self) -> np.ndarray:
+        """Closed-loop characteristic polynomials (N*M, n+1), highest power first."""
+        cn, cd = pid_polynomials(self.gains, self.config)  # (N, nc)
+        pn, pd = self._plant_polynomials()  # (M, 3)
+        num = _polymul(cn[:, None, :], pn[None, :, :])
+        den = _polymul(cd[:, None, :], pd[None, :, :])
+        return (num + den).reshape(-1, num.shape[-1])
+
+    def frequency_band(self) -> tuple[float, float]:
+        """(w_lo, w_hi) rad/s spanning every plant and controller break frequency."""
+        j = self.inertia
+        breaks = [np.sqrt(np.abs(self.stiffness) / j), self.damping / j]
+        kp, ki, kd = self.gains[:, 0], self.gains[:, 1], self.gains[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            breaks += [ki / kp, kp / kd, np.sqrt(kp / j.min()), kd / j.min()]
+        if self.config.derivative_cutoff_hz is not None:
+            breaks.append(np.array([2 * np.pi * self.config.derivative_cutoff_hz]))
+        vals = np.concatenate([np.ravel(b) for b in breaks])
+        vals = vals[np.isfinite(vals) & (vals > 0)]
+        lo, hi = (vals.min(), vals.max()) if vals.size else (1e-2, 1e2)
+        if self.config.discrete:
+            nyquist = np.pi / self.config.dt
+            hi = min(hi, nyquist)
+            lo = min(lo, nyquist / 10)
+        return float(lo), float(hi)
+
+    def take(self, rows: slice) -> PIDPlantLoops:
+        """The loops of a slice of candidates (used to bound memory)."""
+        return PIDPlantLoops(
+            self.gains[rows], self.inertia, self.damping, self.stiffness, self.config, self.family
+        )
+
+
+def family_margins(
+    gains: np.ndarray,
+    family: PlantFamily,
+    config: PIDConfig | None = None,
+    *,
+    chunk: int | None = None,
+):
+    """Margins of ``N`` candidates over a plant family, in bounded memory: shape ``(N, M)``.
+
+    Examples
+    --------
+    >>> from toolkit.plants import JointPlant
+    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 1e-3, 3.6e-4, 1e-3),), 1e-3)
+    >>> m = family_margins(np.array([[3.0, 0.0, 0.3]]), fam)
+    >>> bool(m.stable[0, 0])
+    True
+    """
+    from toolkit.margins import Margins, margins
+
+    loops = pid_loops(gains, family, config)
+    n, m = loops.shape
+    step = max(1, (chunk or CHUNK_LOOPS) // max(m, 1))
+    parts = [margins(loops.take(slice(i, i + step))) for i in range(0, n, step)]
+    if len(parts) == 1:
+        return parts[0]
+    fields = {
+        name: np.concatenate([getattr(p, name) for p in parts], axis=0)
+        for name in Margins.__dataclass_fields__
+        if name != "dt"
+    }
+    return Margins(dt=parts[0].dt, **fields)
+
+
+def _polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Broadcast polynomial product along the last axis (descending powers)."""
+    a, b = np.broadcast_arrays(a[..., :, None], b[..., None, :])
+    na, nb = a.shape[-2], b.shape[-1]
+    out = np.zeros((*a.shape[:-2], na + nb - 1))
+    prod = a * b
+    for i in range(na):
+        out[..., i : i + nb] += prod[..., i, :]
+    return out

@@ -1,0 +1,413 @@
+"""The one discrete PID law of the toolkit, and its exact transfer function.
+
+The simulation drives the robot with :class:`DiscretePID`, and the margin analysis uses
+:func:`pid_transfer_function` / :func:`pid_polynomials` of the *same* law, so analysis and
+simulation agree by construction.
+
+The law, per joint, at sample ``k`` with period ``dt``::
+
+    e_k  = r_k - y_k
+    v_k  = a v_{k-1} + (1 - a) (y_k - y_{k-1}) / dt        # filtered derivative of the measurement
+    I_k  = I_{k-1} + Ki dt e_k                              # the state carries Ki * integral(e)
+    u_k  = Kp e_k + I_k + Kd (rdot_k - v_k) + feedforward_k
+    tau  = clip(u_{k-d}, -tau_max, tau_max)                 # d samples of computation delay
+
+with ``a = exp(-2 pi f_c dt)`` for a derivative-filter cutoff ``f_c`` (``a = 0`` without a
+filter). Because the integral state stores ``Ki * integral(e)`` rather than ``integral(e)``, a
+change of ``Ki`` changes only what is accumulated from then on: no torque jump (bumpless). The
+integrator stops accumulating while the output is saturated in the direction of the error
+(conditional integration), and its state is clamped to the torque limit (anti-windup).
+
+Seen from the plant input, with the reference at zero, the controller is ``-C(z)`` with::
+
+    C(z) = z^-d [ Kp + Ki dt z / (z - 1) + Kd (1 - a) (z - 1) / (dt (z - a)) ]
+
+In continuous time (``dt = 0``) the same gains give ``C(s) = Kp + Ki / s + Kd s / (Tf s + 1)``
+with ``Tf = 1 / (2 pi f_c)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = [
+    "DiscretePID",
+    "PIDConfig",
+    "PIDGains",
+    "pid_frequency_response",
+    "pid_polynomials",
+    "pid_transfer_function",
+    "validate_gains",
+]
+
+
+@dataclass(frozen=True)
+class PIDConfig:
+    """Timing and filtering of the PID law.
+
+    Parameters
+    ----------
+    dt : float
+        Control period in seconds; ``0.0`` selects the continuous-time law (analysis only).
+    derivative_cutoff_hz : float or None
+        Cutoff of the first-order filter on the derivative of the measurement. ``None`` means
+        an unfiltered backward difference (discrete) and is refused in continuous time, where
+        a pure derivative is improper.
+    delay_samples : int
+        Computation delay in samples: the torque computed at sample ``k`` is applied at
+        ``k + delay_samples``. The real Solo12 loop reads, computes and writes within one
+        period, so the default is 1.
+
+    Examples
+    --------
+    >>> cfg = PIDConfig(dt=0.001, derivative_cutoff_hz=200.0)
+    >>> round(cfg.filter_pole, 4)
+    0.2846
+    """
+
+    dt: float = 0.001
+    derivative_cutoff_hz: float | None = 200.0
+    delay_samples: int = 1
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.dt) or self.dt < 0:
+            raise ToolkitInputError(f"PID sample time dt must be finite and >= 0, got {self.dt}")
+        fc = self.derivative_cutoff_hz
+        if fc is not None and (not math.isfinite(fc) or fc <= 0):
+            raise ToolkitInputError(f"derivative_cutoff_hz must be finite and > 0, got {fc}")
+        if self.dt > 0 and fc is not None and fc >= 0.5 / self.dt:
+            raise ToolkitInputError(
+                f"derivative_cutoff_hz {fc} must lie below the Nyquist frequency {0.5 / self.dt} Hz"
+            )
+        if int(self.delay_samples) != self.delay_samples or self.delay_samples < 0:
+            raise ToolkitInputError(
+                f"delay_samples must be a non-negative integer, got {self.delay_samples}"
+            )
+        if self.dt == 0 and self.delay_samples:
+            # A continuous-time analysis has no sample delay; keep the field honest.
+            object.__setattr__(self, "delay_samples", 0)
+
+    @property
+    def discrete(self) -> bool:
+        """Whether the law is discrete (``dt > 0``)."""
+        return self.dt > 0
+
+    @property
+    def filter_pole(self) -> float:
+        """Pole ``a`` of the discrete derivative filter (0 when unfiltered)."""
+        if self.derivative_cutoff_hz is None or not self.discrete:
+            return 0.0
+        return math.exp(-2.0 * math.pi * self.derivative_cutoff_hz * self.dt)
+
+    @property
+    def filter_time_constant(self) -> float:
+        """Time constant ``Tf`` of the continuous derivative filter (0 when unfiltered)."""
+        if self.derivative_cutoff_hz is None:
+            return 0.0
+        return 1.0 / (2.0 * math.pi * self.derivative_cutoff_hz)
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Proportional, integral and derivative gains, scalars or one value per joint.
+
+    Gains are in joint units: ``kp`` in N m/rad, ``ki`` in N m/(rad s), ``kd`` in N m s/rad.
+
+    Examples
+    --------
+    >>> PIDGains(3.0, 0.0, 0.3).as_array()
+    array([3. , 0. , 0.3])
+    >>> PIDGains(float("nan"), 0.0, 0.3)
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: kp must be finite, got nan
+    """
+
+    kp: float | np.ndarray
+    ki: float | np.ndarray = 0.0
+    kd: float | np.ndarray = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            validate_gains(value, name)
+            if value.ndim:
+                value = value.copy()
+                value.setflags(write=False)
+                object.__setattr__(self, name, value)
+            else:
+                object.__setattr__(self, name, float(value))
+
+    def as_array(self) -> np.ndarray:
+        """The gains stacked as ``[..., 3]`` (kp, ki, kd last)."""
+        kp, ki, kd = np.broadcast_arrays(
+            np.asarray(self.kp, float), np.asarray(self.ki, float), np.asarray(self.kd, float)
+        )
+        return np.stack([kp, ki, kd], axis=-1)
+
+
+def validate_gains(gains: np.ndarray, name: str = "gains") -> np.ndarray:
+    """Check that gains are finite and non-negative; return them as a float array.
+
+    Parameters
+    ----------
+    gains : array_like
+        Gain values of any shape.
+    name : str
+        Name used in the error message.
+
+    Raises
+    ------
+    ToolkitInputError
+        Naming the first NaN, infinite or negative value.
+
+    Examples
+    --------
+    >>> validate_gains([1.0, -2.0], "kd")
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: kd must be >= 0, got -2.0
+    """
+    arr = np.asarray(gains, dtype=float)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        raise ToolkitInputError(f"{name} must be finite, got {arr[bad].flat[0]}")
+    if (arr < 0).any():
+        raise ToolkitInputError(f"{name} must be >= 0, got {arr[arr < 0].flat[0]}")
+    return arr
+
+
+def pid_polynomials(
+    gains: np.ndarray, config: PIDConfig, *, cancel_integrator: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of ``C`` for a batch of gains, delay included.
+
+    Parameters
+    ----------
+    gains : ndarray, shape (..., 3)
+        Rows of ``(kp, ki, kd)``.
+    config : PIDConfig
+        Sample time, derivative filter and delay.
+    cancel_integrator : bool
+        Where ``ki == 0`` the factor ``(z - 1)`` (or ``s``) common to numerator and
+        denominator is divided out, so the closed loop gains no spurious marginal pole.
+
+    Returns
+    -------
+    num, den : ndarray, shape (..., n)
+        Coefficients in descending powers of ``z`` (or ``s``), padded with leading zeros to a
+        common length.
+
+    Examples
+    --------
+    >>> num, den = pid_polynomials(np.array([2.0, 0.0, 0.0]), PIDConfig(dt=0.0))
+    >>> num[-1], den[-1]
+    (np.float64(2.0), np.float64(1.0))
+    """
+    g = np.asarray(gains, dtype=float)
+    if g.shape[-1:] != (3,):
+        raise ToolkitInputError(f"gains must have shape (..., 3), got {g.shape}")
+    validate_gains(g)
+    kp, ki, kd = g[..., 0], g[..., 1], g[..., 2]
+    one = np.ones_like(kp)
+    if config.discrete:
+        dt, a = config.dt, config.filter_pole
+        c = (1.0 - a) / dt
+        # (z - 1)(z - a) = z^2 - (1 + a) z + a
+        den = np.stack([one, -(1 + a) * one, a * one], axis=-1)
+        num = (
+            kp[..., None] * den
+            + (ki * dt)[..., None] * np.stack([one, -a * one, 0 * one], axis=-1)
+            + (kd * c)[..., None] * np.stack([one, -2 * one, one], axis=-1)
+        )
+        red_den = np.stack([0 * one, one, -a * one], axis=-1)
+        red_num = kp[..., None] * red_den + (kd * c)[..., None] * np.stack(
+            [0 * one, one, -one], axis=-1
+        )
+        # Computation delay: multiply the denominator by z^d.
+        pad = [(0, 0)] * (den.ndim - 1) + [(0, config.delay_samples)]
+        den, red_den = np.pad(den, pad), np.pad(red_den, pad)
+        num = np.pad(num, [(0, 0)] * (num.ndim - 1) + [(config.delay_samples, 0)])
+        red_num = np.pad(red_num, [(0, 0)] * (red_num.ndim - 1) + [(config.delay_samples, 0)])
+    else:
+        tf = config.filter_time_constant
+        if tf == 0 and np.any(kd > 0):
+            raise ToolkitInputError(
+                "a derivative term needs a filter in continuous time: set derivative_cutoff_hz"
+            )
+        # s (Tf s + 1)
+        den = np.stack([tf * one, one, 0 * one], axis=-1)
+        num = (
+            kp[..., None] * den
+            + ki[..., None] * np.stack([0 * one, tf * one, one], axis=-1)
+            + kd[..., None] * np.stack([0 * one, one, 0 * one], axis=-1)
+        )
+        red_den = np.stack([0 * one, tf * one, one], axis=-1)
+        red_num = kp[..., None] * red_den + kd[..., None] * np.stack(
+            [0 * one, one, 0 * one], axis=-1
+        )
+    if cancel_integrator:
+        no_integrator = (ki == 0)[..., None]
+        num = np.where(no_integrator, red_num, num)
+        den = np.where(no_integrator, red_den, den)
+    return num, den
+
+
+def pid_frequency_response(gains: np.ndarray, omega: np.ndarray, config: PIDConfig) -> np.ndarray:
+    """Frequency response of ``C`` (delay included) for a batch of gains.
+
+    Parameters
+    ----------
+    gains : ndarray, shape (N, 3)
+        Rows of ``(kp, ki, kd)``.
+    omega : ndarray, shape (G,)
+        Frequencies in rad/s.
+    config : PIDConfig
+        The law's timing.
+
+    Returns
+    -------
+    ndarray, shape (N, G), complex
+
+    Examples
+    --------
+    >>> c = pid_frequency_response(np.array([[1.0, 0.0, 0.0]]), np.array([1.0]), PIDConfig(0.0))
+    >>> complex(c[0, 0])
+    (1+0j)
+    """
+    g = np.atleast_2d(np.asarray(gains, dtype=float))
+    validate_gains(g)
+    w = np.asarray(omega, dtype=float)
+    kp, ki, kd = g[:, 0:1], g[:, 1:2], g[:, 2:3]
+    if config.discrete:
+        z = np.exp(1j * w * config.dt)
+        a = config.filter_pole
+        integ = config.dt * z / (z - 1.0)
+        deriv = (1.0 - a) * (z - 1.0) / (config.dt * (z - a))
+        delay = z ** (-config.delay_samples)
+        return (kp + ki * integ + kd * deriv) * delay
+    s = 1j * w
+    tf = config.filter_time_constant
+    if tf == 0 and np.any(kd > 0):
+        raise ToolkitInputError(
+            "a derivative term needs a filter in continuous time: set derivative_cutoff_hz"
+        )
+    return kp + ki / s + kd * s / (tf * s + 1.0)
+
+
+def pid_transfer_function(
+    gains: PIDGains | np.ndarray, config: PIDConfig
+) -> control.TransferFunction:
+    """The PID law as a python-control transfer function (one set of scalar gains).
+
+    Examples
+    --------
+    >>> C = pid_transfer_function(PIDGains(3.0, 0.0, 0.3), PIDConfig(dt=0.001))
+    >>> C.dt
+    0.001
+    """
+    arr = gains.as_array() if isinstance(gains, PIDGains) else np.asarray(gains, dtype=float)
+    if arr.shape != (3,):
+        raise ToolkitInputError(f"one (kp, ki, kd) triple expected, got shape {arr.shape}")
+    num, den = pid_polynomials(arr, config)
+    dt = config.dt if config.discrete else 0
+    return control.tf(np.trim_zeros(num, "f") if num.any() else [0.0], np.trim_zeros(den, "f"), dt)
+
+
+class DiscretePID:
+    """Vectorised discrete PID over ``n`` joints: the law described in the module docstring.
+
+    Parameters
+    ----------
+    gains : PIDGains
+        Scalars or arrays of length ``n``.
+    n : int
+        Number of joints.
+    torque_limit : float or ndarray
+        Symmetric saturation, N m.
+    config : PIDConfig
+        Must be discrete.
+
+    Examples
+    --------
+    >>> pid = DiscretePID(PIDGains(3.0, 0.0, 0.3), n=2, torque_limit=2.7)
+    >>> pid.reset(np.zeros(2))
+    >>> tau = pid.step(np.array([0.1, 0.0]), np.zeros(2))   # delayed: first output is zero
+    >>> tau.tolist(), pid.step(np.array([0.1, 0.0]), np.zeros(2)).round(3).tolist()
+    ([0.0, 0.0], [0.3, 0.0])
+    """
+
+    def __init__(
+        self,
+        gains: PIDGains,
+        n: int,
+        torque_limit: float | np.ndarray,
+        config: PIDConfig | None = None,
+    ) -> None:
+        self.config = config or PIDConfig()
+        if not self.config.discrete:
+            raise ToolkitInputError("DiscretePID needs a discrete PIDConfig (dt > 0)")
+        self.n = int(n)
+        limit = np.broadcast_to(np.asarray(torque_limit, dtype=float), (self.n,)).copy()
+        if not np.all(np.isfinite(limit)) or np.any(limit <= 0):
+            raise ToolkitInputError(f"torque_limit must be finite and > 0, got {limit}")
+        self.torque_limit = limit
+        self.set_gains(gains)
+        self.reset(np.zeros(self.n))
+
+    def set_gains(self, gains: PIDGains) -> None:
+        """Change the gains; bumpless because the integral state already holds ``Ki * int(e)``."""
+        arr = gains.as_array() if isinstance(gains, PIDGains) else np.asarray(gains, float)
+        arr = np.broadcast_to(arr, (self.n, 3)).astype(float)
+        validate_gains(arr)
+        self.kp, self.ki, self.kd = arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+
+    @property
+    def gains(self) -> np.ndarray:
+        """Current gains, shape ``(n, 3)``."""
+        return np.stack([self.kp, self.ki, self.kd], axis=-1)
+
+    def reset(self, y0: np.ndarray) -> None:
+        """Clear the integral, filter and delay states; ``y0`` is the first measurement."""
+        self._y_prev = np.asarray(y0, dtype=float).copy()
+        self._v = np.zeros(self.n)
+        self.integral = np.zeros(self.n)
+        self._pending = [np.zeros(self.n) for _ in range(self.config.delay_samples)]
+        self.saturated = np.zeros(self.n, dtype=bool)
+
+    def step(
+        self,
+        reference: np.ndarray,
+        measurement: np.ndarray,
+        reference_rate: np.ndarray | None = None,
+        feedforward: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Advance one sample and return the torque to apply now (after the delay)."""
+        cfg = self.config
+        y = np.asarray(measurement, dtype=float)
+        e = np.asarray(reference, dtype=float) - y
+        a = cfg.filter_pole
+        self._v = a * self._v + (1.0 - a) * (y - self._y_prev) / cfg.dt
+        self._y_prev = y.copy()
+        rate_ref = 0.0 if reference_rate is None else np.asarray(reference_rate, dtype=float)
+        ff = 0.0 if feedforward is None else np.asarray(feedforward, dtype=float)
+        candidate = self.integral + self.ki * cfg.dt * e
+        u = self.kp * e + candidate + self.kd * (rate_ref - self._v) + ff
+        # Conditional integration: hold the integral while saturated in the error's direction.
+        winding = (np.abs(u) > self.torque_limit) & (np.sign(u) == np.sign(e))
+        self.integral = np.clip(
+            np.where(winding, self.integral, candidate), -self.torque_limit, self.torque_limit
+        )
+        u = self.kp * e + self.integral + self.kd * (rate_ref - self._v) + ff
+        tau = np.clip(u, -self.torque_limit, self.torque_limit)
+        self.saturated = np.abs(u) > self.torque_limit
+        if self._pending:
+            self._pending.append(tau)
+            return self._pending.pop(0)
+        return tau
