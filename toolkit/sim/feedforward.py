@@ -1,0 +1,169 @@
+"""Model-based joint torques of the trot reference, tabulated over one gait period.
+
+Two feedforwards and one floor, all computed with Pinocchio on the robot's floating-base model
+at the gait's reference configurations (base level at the nominal height; a constant forward
+base velocity changes no joint torque, so the base is taken at rest):
+
+- ``"static"``: ``tau = g_j(q) - sum_i J_i^T f_i`` with ``g_j`` the joint rows of the
+  generalised gravity (leg gravity) and ``f_i = (0, 0, m g / n_stance)`` an equal share of the
+  robot's weight pushed up through each stance foot ``i`` (``J_i``: joint columns of the
+  foot's translation Jacobian, world-aligned).
+- ``"id"``: inverse dynamics of the reference. ``pin.rnea(q, v, a)`` with the joint velocities
+  and accelerations of the reference (central differences of the tabulated IK) gives the joint
+  torques and the base wrench a fixed base would need; the base *force* is shared equally
+  among the stance feet (``f_i = F_base / n_stance``; the base moment is not balanced) and
+  mapped back through the feet's Jacobians. Swing legs carry only their own dynamics.
+- :func:`id_floor_power` is the period average of ``sum |tau_id qdot_ref|``: the mechanical
+  power the reference trajectory itself costs with that load sharing, a floor no tracking
+  controller of this gait can beat by much.
+
+Examples
+--------
+>>> from toolkit.gait import TrotGait
+>>> from toolkit.robots import load_robot
+>>> table = GaitTorqueTable(TrotGait(load_robot("solo12")), "static")
+>>> table(0.0).shape
+(12,)
+"""
+
+from __future__ import annotations
+
+__all__ = ["FEEDFORWARDS", "GaitTorqueTable", "id_floor_power", "stance_torques"]
+
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+
+from toolkit.errors import ToolkitInputError
+from toolkit.gait import TrotGait
+from toolkit.robots import Robot
+
+#: Names accepted by :class:`GaitTorqueTable` (and ``simulate(feedforward=...)``).
+FEEDFORWARDS: tuple[str, ...] = ("static", "id")
+
+GRAVITY = 9.81
+
+
+def stance_torques(
+    robot: Robot,
+    q: np.ndarray,
+    contacts: np.ndarray,
+    v_joints: np.ndarray | None = None,
+    a_joints: np.ndarray | None = None,
+    *,
+    data: pin.Data | None = None,
+) -> np.ndarray:
+    """Joint torques (12,) holding the robot at ``q`` with the load shared among stance feet.
+
+    Without velocities and accelerations this is the static feedforward (the stance feet carry
+    equal shares of the weight); with them, the inverse dynamics of the motion (the stance feet
+    carry equal shares of the base force).
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> robot = load_robot("solo12")
+    >>> tau = stance_torques(robot, robot.q_standing, np.ones(4, bool))
+    >>> bool(np.allclose(tau[[2, 5]], tau[[5, 2]], atol=1e-3))  # FL/FR knees alike
+    True
+    """
+    model = robot.model
+    data = data or model.createData()
+    n = len(robot.joint_names)
+    vi = np.array([robot.v_index(j) for j in range(n)])
+    v = np.zeros(model.nv)
+    a = np.zeros(model.nv)
+    if v_joints is not None:
+        v[vi] = v_joints
+    if a_joints is not None:
+        a[vi] = a_joints
+    tau_full = pin.rnea(model, data, np.asarray(q, float), v, a)
+    stance = [i for i, c in enumerate(contacts) if c]
+    if not stance:
+        return np.array(tau_full[vi])
+    if v_joints is None and a_joints is None:
+        force = np.array([0.0, 0.0, robot.total_mass * GRAVITY])
+    else:
+        # Base force in the base frame = world frame (the reference base is level).
+        force = np.array(tau_full[:3])
+    share = force / len(stance)
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    tau = np.array(tau_full[vi])
+    for i in stance:
+        frame = model.getFrameId(robot.foot_frames[i])
+        jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:3, vi]
+        tau -= jac.T @ share
+    return tau
+
+
+class GaitTorqueTable:
+    """Feedforward torques of a gait, tabulated over one period and interpolated in phase.
+
+    Parameters
+    ----------
+    gait : TrotGait
+        The reference.
+    kind : {"static", "id"}
+        Which torques (see the module docstring).
+
+    Attributes
+    ----------
+    torques, rates : ndarray, shape (n + 1, 12)
+        Torques and joint reference velocities at the table's samples (last row = first).
+    """
+
+    def __init__(self, gait: TrotGait, kind: Literal["static", "id"] | str) -> None:
+        if kind not in FEEDFORWARDS:
+            raise ToolkitInputError(
+                f"unknown feedforward {kind!r}; known: {', '.join(FEEDFORWARDS)} (or None)"
+            )
+        self.gait, self.kind = gait, kind
+        robot = gait.robot
+        n = gait.samples_per_period
+        self.period = gait.config.period
+        h = self.period / n
+        data = robot.model.createData()
+        torques = np.empty((n + 1, len(robot.joint_names)))
+        rates = np.empty_like(torques)
+        for k in range(n):
+            t = k * h
+            q = gait.configuration(t)
+            qd = gait.joint_reference_rate(t)
+            rates[k] = qd
+            contacts = gait.contacts(t + 1e-9)
+            if kind == "static":
+                torques[k] = stance_torques(robot, q, contacts, data=data)
+            else:
+                qdd = (
+                    gait.joint_reference(t + h)
+                    - 2 * gait.joint_reference(t)
+                    + gait.joint_reference(t - h)
+                ) / h**2
+                torques[k] = stance_torques(robot, q, contacts, qd, qdd, data=data)
+        torques[n], rates[n] = torques[0], rates[0]
+        self.torques, self.rates = torques, rates
+        self._n = n
+
+    def __call__(self, t: float) -> np.ndarray:
+        """Torques (12,) at time ``t``, linear interpolation in phase."""
+        x = (t / self.period) % 1.0 * self._n
+        k = min(int(x), self._n - 1)
+        f = x - k
+        return (1 - f) * self.torques[k] + f * self.torques[k + 1]
+
+
+def id_floor_power(gait: TrotGait, table: GaitTorqueTable | None = None) -> float:
+    """Period average of ``sum |tau_id qdot_ref|`` of the gait's inverse dynamics, W.
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> floor = id_floor_power(TrotGait(load_robot("solo12")))
+    >>> 0.5 < floor < 5.0
+    True
+    """
+    table = table if table is not None and table.kind == "id" else GaitTorqueTable(gait, "id")
+    power = np.abs(table.torques[:-1] * table.rates[:-1]).sum(axis=1)
+    return float(power.mean())

@@ -1,0 +1,343 @@
+"""Fixed-gain trot in PyBullet: the toolkit's PID on all joints, tracking the trot reference.
+
+Every control period (1 kHz for Solo12) :class:`TrotSimulation` reads the joint states, runs
+:class:`toolkit.pid.DiscretePID` (its one-sample computation delay and 200 Hz derivative filter
+included; D acts on ``qdot_ref`` minus the filtered derivative of the measurement) on the
+:class:`toolkit.gait.TrotGait` reference, optionally adds a model feedforward
+(:mod:`toolkit.sim.feedforward`), applies the torques clipped to the robot's limits and steps
+the physics once. :func:`simulate` runs one episode and returns a :class:`SimResult`.
+
+A run ends early, never raising, when the robot falls (base below ``fall_height`` above the
+ground, or ``|roll|`` or ``|pitch|`` beyond ``fall_angle``) or blows up (a non-finite torque or
+state, or a joint speed beyond ten times its limit): the result is flagged (``fell``,
+``blowups``) and its averages cover the measured steps done.
+
+Examples
+--------
+>>> from toolkit.pid import PIDGains
+>>> from toolkit.robots import load_robot
+>>> res = simulate(load_robot("solo12"), PIDGains(3.0, 0.0, 0.3), "flat", seconds=0.2, skip_s=0.1)
+>>> res.fell, res.steps
+(False, 200)
+"""
+
+from __future__ import annotations
+
+__all__ = ["SimResult", "StepRecord", "TrotSimulation", "simulate"]
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+from toolkit.gait import TrotConfig, TrotGait
+from toolkit.pid import DiscretePID, PIDConfig, PIDGains
+from toolkit.robots import Robot
+from toolkit.sim.energy import EnergyMeter
+from toolkit.sim.feedforward import FEEDFORWARDS, GaitTorqueTable, id_floor_power
+from toolkit.sim.terrain import TerrainConfig, parse_terrain
+from toolkit.sim.world import SimWorld
+
+#: ``torque_hook(t, tau) -> tau``: a last change to the torques before they are applied
+#: (disturbances, fault injection).
+TorqueHook = Callable[[float, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one control step did: time, states, reference, applied torque, end flags."""
+
+    t: float
+    q: np.ndarray
+    qdot: np.ndarray
+    q_ref: np.ndarray
+    tau: np.ndarray
+    base_position: np.ndarray
+    rpy: np.ndarray
+    height: float
+    fell: bool
+    blowup: bool
+
+    @property
+    def done(self) -> bool:
+        """Whether the episode must end here."""
+        return self.fell or self.blowup
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Measured averages of one run (the fields are the JSON keys, see :meth:`as_dict`).
+
+    Attributes
+    ----------
+    avg_mech_power_w : float
+        Mean of ``sum |tau qdot|``, W.
+    avg_elec_power_w : float
+        Mean of positive mechanical power plus copper losses, W.
+    cot : float
+        Electrical cost of transport ``E_elec / (m g d)`` (``inf`` without progress).
+    tracking_rmse_rad : float
+        RMS of ``q_ref - q`` over joints and steps, rad.
+    roll_pitch_var : float
+        ``var(roll) + var(pitch)``, rad^2.
+    distance_m : float
+        Base displacement along ``x`` over the measured window, m.
+    fell : bool
+        The run ended with a fall.
+    id_floor_power_w : float
+        Inverse-dynamics floor of the reference gait, W
+        (:func:`~toolkit.sim.feedforward.id_floor_power`).
+    duration_s : float
+        Measured time, s (shorter than asked when the run ended early).
+    steps : int
+        Measured control steps.
+    blowups : int
+        1 when the run ended on a non-finite or exploding state, else 0.
+    avg_joule_power_w, cot_mech, base_height_m : float
+        Mean copper losses, mechanical cost of transport, mean base height above ground.
+    """
+
+    avg_mech_power_w: float
+    avg_elec_power_w: float
+    cot: float
+    tracking_rmse_rad: float
+    roll_pitch_var: float
+    distance_m: float
+    fell: bool
+    id_floor_power_w: float
+    duration_s: float
+    steps: int
+    blowups: int
+    avg_joule_power_w: float
+    cot_mech: float
+    base_height_m: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """The result as a JSON-ready dict (non-finite floats stay floats)."""
+        return asdict(self)
+
+
+class TrotSimulation:
+    """A robot trotting under fixed (or externally changed) PID gains in its own world.
+
+    Parameters
+    ----------
+    robot : Robot
+    gains : PIDGains
+        Scalars or per-joint arrays of 12.
+    terrain : TerrainConfig or str or None
+        ``"flat"``, ``"rough:L"`` or a config; default flat.
+    seed : int
+        Terrain seed.
+    feedforward : {None, "static", "id"}
+        Model feedforward added to the PID output (off by default).
+    trot : TrotConfig or None
+        Gait parameters; default :class:`TrotConfig`.
+    settle_s : float
+        Time the PID holds the gait's start pose before the gait clock starts, s.
+    fall_height, fall_angle : float
+        Fall thresholds: base height above the ground (m) and ``|roll|``/``|pitch|`` (rad).
+    torque_hook : callable or None
+        ``torque_hook(t, tau) -> tau`` applied after the PID.
+    pid_config : PIDConfig or None
+        Default: :class:`PIDConfig` at the world's time step (1-sample delay, 200 Hz filter).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        gains: PIDGains,
+        terrain: TerrainConfig | str | None = None,
+        *,
+        seed: int = 0,
+        feedforward: str | None = None,
+        trot: TrotConfig | None = None,
+        settle_s: float = 0.3,
+        fall_height: float = 0.1,
+        fall_angle: float = 0.8,
+        torque_hook: TorqueHook | None = None,
+        pid_config: PIDConfig | None = None,
+    ) -> None:
+        if feedforward is not None and feedforward not in FEEDFORWARDS:
+            raise ToolkitInputError(
+                f"unknown feedforward {feedforward!r}; known: {', '.join(FEEDFORWARDS)} (or None)"
+            )
+        if not (math.isfinite(settle_s) and settle_s >= 0):
+            raise ToolkitInputError(f"settle_s must be finite and >= 0, got {settle_s}")
+        self.robot = robot
+        config = terrain if isinstance(terrain, TerrainConfig) else parse_terrain(terrain or "flat")
+        self.world = SimWorld(robot, config, seed=seed)
+        self.gait = TrotGait(robot, trot)
+        self.feedforward = GaitTorqueTable(self.gait, feedforward) if feedforward else None
+        cfg = pid_config or PIDConfig(dt=self.world.dt)
+        self.pid = DiscretePID(gains, len(robot.joint_names), robot.torque_limits(), cfg)
+        self.settle_s = float(settle_s)
+        self.fall_height, self.fall_angle = float(fall_height), float(fall_angle)
+        self.torque_hook = torque_hook
+        self._blowup_speed = 10.0 * robot.velocity_limits()
+        self.t = 0.0
+
+    @property
+    def dt(self) -> float:
+        """Control period = physics time step, s."""
+        return self.world.dt
+
+    def set_gains(self, gains: PIDGains) -> None:
+        """Change the PID gains from the next step on (bumpless)."""
+        self.pid.set_gains(gains)
+
+    def reset(self) -> StepRecord:
+        """Place the robot at the gait's start pose on the ground and let it settle.
+
+        The PID holds the reference at ``t = 0`` for ``settle_s``; then the gait clock is
+        reset to 0. Returns the record of the last settling step.
+        """
+        self.world.reset(self.gait.configuration(0.0))
+        q, _ = self.world.joint_states()
+        self.pid.reset(q)
+        rec = None
+        for _ in range(round(self.settle_s / self.dt)):
+            rec = self._step(0.0)
+            if rec.done:
+                break
+        self.t = 0.0
+        return rec if rec is not None else self._record(0.0, q, np.zeros_like(q), q, q * 0)
+
+    def step(self) -> StepRecord:
+        """One control period of the gait: read, control, apply, step the physics."""
+        rec = self._step(self.t)
+        self.t += self.dt
+        return rec
+
+    def _step(self, t: float) -> StepRecord:
+        q, qdot = self.world.joint_states()
+        q_ref = self.gait.joint_reference(t)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot))):
+            return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
+        ff = self.feedforward(t) if self.feedforward is not None else None
+        tau = self.pid.step(q_ref, q, self.gait.joint_reference_rate(t), ff)
+        if self.torque_hook is not None:
+            tau = np.asarray(self.torque_hook(t, tau), dtype=float)
+        if tau.shape != q.shape or not np.all(np.isfinite(tau)):
+            return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
+        tau = self.world.apply_torques(tau)
+        self.world.step()
+        blowup = bool(np.any(np.abs(qdot) > self._blowup_speed))
+        return self._record(t, q, qdot, q_ref, tau, blowup=blowup)
+
+    def _record(
+        self,
+        t: float,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        q_ref: np.ndarray,
+        tau: np.ndarray,
+        *,
+        blowup: bool = False,
+    ) -> StepRecord:
+        pos, orn, lin, ang = self.world.base_state()
+        finite = np.all(np.isfinite(pos)) and np.all(np.isfinite(orn))
+        if finite:
+            rpy = np.array(self.world.client.getEulerFromQuaternion(orn.tolist()))
+            height = float(pos[2]) - self.world.terrain.height_at(float(pos[0]), float(pos[1]))
+        else:
+            rpy, height = np.full(3, np.nan), math.nan
+        blowup = blowup or not finite or not np.all(np.isfinite(lin))
+        blowup = blowup or bool(np.linalg.norm(lin) > 50.0 or np.linalg.norm(ang) > 500.0)
+        fell = not blowup and (
+            height < self.fall_height or max(abs(rpy[0]), abs(rpy[1])) > self.fall_angle
+        )
+        return StepRecord(t, q, qdot, q_ref, tau, pos, rpy, height, bool(fell), bool(blowup))
+
+    def close(self) -> None:
+        """Release the PyBullet world."""
+        self.world.close()
+
+    def __enter__(self) -> TrotSimulation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def simulate(
+    robot: Robot,
+    gains: PIDGains,
+    terrain: TerrainConfig | str | None = "flat",
+    seconds: float = 10.0,
+    seed: int = 0,
+    *,
+    feedforward: str | None = None,
+    trot: TrotConfig | None = None,
+    skip_s: float = 1.0,
+    torque_hook: TorqueHook | None = None,
+    settle_s: float = 0.3,
+) -> SimResult:
+    """Trot for ``skip_s + seconds`` and measure the last ``seconds``.
+
+    Parameters
+    ----------
+    robot, gains, terrain, seed, feedforward, trot, torque_hook, settle_s
+        See :class:`TrotSimulation`.
+    seconds : float
+        Measured horizon, s (after ``settle_s`` of standing and ``skip_s`` of unmeasured gait).
+    skip_s : float
+        Gait time discarded before measuring (start-up transient), s.
+
+    Returns
+    -------
+    SimResult
+    """
+    for name, value in (("seconds", seconds), ("skip_s", skip_s)):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ToolkitInputError(f"{name} must be finite and >= 0, got {value!r}")
+    sim = TrotSimulation(
+        robot, gains, terrain, seed=seed, feedforward=feedforward, trot=trot,
+        torque_hook=torque_hook, settle_s=settle_s,
+    )  # fmt: skip
+    try:
+        floor = id_floor_power(sim.gait)
+        rec = sim.reset()
+        n_skip = round(skip_s / sim.dt)
+        n_meas = round(seconds / sim.dt)
+        meter = EnergyMeter(robot)
+        sq_err, heights, rolls, pitches = 0.0, 0.0, [], []
+        steps = 0
+        done = rec.done
+        k = 0
+        while not done and k < n_skip + n_meas:
+            rec = sim.step()
+            k += 1
+            done = rec.done
+            if k <= n_skip or rec.blowup:
+                continue
+            meter.update(rec.tau, rec.qdot, sim.dt, float(rec.base_position[0]))
+            sq_err += float(np.sum((rec.q_ref - rec.q) ** 2))
+            heights += rec.height
+            rolls.append(rec.rpy[0])
+            pitches.append(rec.rpy[1])
+            steps += 1
+    finally:
+        sim.close()
+    s = meter.summary()
+    n_joints = len(robot.joint_names)
+    nan = math.nan
+    return SimResult(
+        avg_mech_power_w=s.avg_mech_power,
+        avg_elec_power_w=s.avg_elec_power,
+        cot=s.cot if steps else nan,
+        tracking_rmse_rad=math.sqrt(sq_err / (steps * n_joints)) if steps else nan,
+        roll_pitch_var=float(np.var(rolls) + np.var(pitches)) if steps else nan,
+        distance_m=s.distance,
+        fell=bool(rec.fell),
+        id_floor_power_w=floor,
+        duration_s=steps * sim.dt,
+        steps=steps,
+        blowups=int(rec.blowup),
+        avg_joule_power_w=s.avg_joule_power,
+        cot_mech=s.cot_mech if steps else nan,
+        base_height_m=heights / steps if steps else nan,
+    )
