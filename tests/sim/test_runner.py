@@ -1,0 +1,92 @@
+"""Tests of toolkit.sim.runner: the fixed-gain trot and its guards."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from toolkit.errors import ToolkitInputError
+from toolkit.gait import TrotGait
+from toolkit.pid import PIDGains
+from toolkit.sim import SimResult, TrotSimulation, id_floor_power, simulate
+
+KEYS = {
+    "avg_mech_power_w",
+    "avg_elec_power_w",
+    "cot",
+    "tracking_rmse_rad",
+    "roll_pitch_var",
+    "distance_m",
+    "fell",
+    "id_floor_power_w",
+    "duration_s",
+    "steps",
+    "blowups",
+}
+HAND = PIDGains(3.0, 0.0, 0.3)
+
+
+def test_hand_gain_trot_walks_on_flat_ground(solo12) -> None:
+    res = simulate(solo12, HAND, "flat", seconds=2.0, seed=0, skip_s=1.0)
+    assert isinstance(res, SimResult)
+    d = res.as_dict()
+    assert KEYS <= set(d)
+    assert not res.fell and res.blowups == 0
+    assert res.steps == 2000 and res.duration_s == pytest.approx(2.0)
+    # Prototype: pure PD sags and tracks at about 0.137 rad but walks forward.
+    assert 0.05 < res.distance_m < 0.5
+    assert 0.05 < res.tracking_rmse_rad < 0.25
+    assert 0.5 < res.avg_mech_power_w < 20.0
+    assert res.avg_elec_power_w > 0 and math.isfinite(res.cot) and res.cot > 0
+    assert res.base_height_m > 0.15
+    assert 1.0 < res.id_floor_power_w < 3.0
+
+
+def test_static_feedforward_tracks_better(solo12) -> None:
+    res = simulate(solo12, HAND, "flat", seconds=1.0, skip_s=0.5, feedforward="static")
+    assert not res.fell
+    assert res.tracking_rmse_rad < 0.03
+    with pytest.raises(ToolkitInputError, match="feedforward"):
+        simulate(solo12, HAND, "flat", seconds=0.1, feedforward="magic")
+
+
+def test_hand_gain_trot_on_rough_ground(solo12) -> None:
+    res = simulate(solo12, HAND, "rough:1", seconds=1.0, seed=1, skip_s=0.5)
+    assert not res.fell and res.blowups == 0 and res.distance_m > 0.02
+
+
+def test_nan_torque_ends_cleanly(solo12) -> None:
+    def inject(t: float, tau: np.ndarray) -> np.ndarray:
+        return tau * np.nan if t >= 0.2 else tau
+
+    res = simulate(solo12, HAND, "flat", seconds=1.0, skip_s=0.0, torque_hook=inject)
+    assert res.blowups == 1 and not res.fell
+    assert res.steps == pytest.approx(200, abs=1)
+    assert math.isfinite(res.avg_mech_power_w)
+
+
+def test_exploding_state_is_flagged(solo12) -> None:
+    with TrotSimulation(solo12, HAND, "flat") as sim:
+        sim.reset()
+        for jid in sim.world.joint_ids:
+            sim.world.client.resetJointState(sim.world.body, jid, 0.0, 5000.0)
+        rec = sim.step()
+        assert rec.blowup and rec.done
+
+
+def test_fall_detected(solo12) -> None:
+    """With almost no stiffness the robot collapses and the run ends as a fall."""
+    res = simulate(solo12, PIDGains(0.01, 0.0, 0.0), "flat", seconds=3.0, skip_s=0.0)
+    assert res.fell and res.blowups == 0 and res.steps < 3000
+
+
+def test_id_floor_power_positive(solo12) -> None:
+    floor = id_floor_power(TrotGait(solo12))
+    assert 1.0 < floor < 3.0
+
+
+def test_bad_horizon(solo12) -> None:
+    with pytest.raises(ToolkitInputError, match="seconds"):
+        simulate(solo12, HAND, "flat", seconds=-1.0)
