@@ -23,8 +23,9 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["SimResult", "StepRecord", "TrotSimulation", "simulate"]
+__all__ = ["SimResult", "StepRecord", "TrotSimulation", "simulate", "trot_gait"]
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -120,6 +121,18 @@ class SimResult:
         return asdict(self)
 
 
+@functools.lru_cache(maxsize=32)
+def trot_gait(robot: Robot, trot: TrotConfig | None = None) -> TrotGait:
+    """The (shared, cached) :class:`TrotGait` of a robot and trot config; its IK table is
+    built once per pair."""
+    return TrotGait(robot, trot)
+
+
+@functools.lru_cache(maxsize=32)
+def _id_floor(gait: TrotGait) -> float:
+    return id_floor_power(gait)
+
+
 class TrotSimulation:
     """A robot trotting under fixed (or externally changed) PID gains in its own world.
 
@@ -170,7 +183,7 @@ class TrotSimulation:
         self.robot = robot
         config = terrain if isinstance(terrain, TerrainConfig) else parse_terrain(terrain or "flat")
         self.world = SimWorld(robot, config, seed=seed)
-        self.gait = TrotGait(robot, trot)
+        self.gait = trot_gait(robot, trot)
         self.feedforward = GaitTorqueTable(self.gait, feedforward) if feedforward else None
         cfg = pid_config or PIDConfig(dt=self.world.dt)
         self.pid = DiscretePID(gains, len(robot.joint_names), robot.torque_limits(), cfg)
@@ -215,13 +228,13 @@ class TrotSimulation:
     def _step(self, t: float) -> StepRecord:
         q, qdot = self.world.joint_states()
         q_ref = self.gait.joint_reference(t)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot))):
+        if not math.isfinite(float(q.sum() + qdot.sum())):
             return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
         ff = self.feedforward(t) if self.feedforward is not None else None
         tau = self.pid.step(q_ref, q, self.gait.joint_reference_rate(t), ff)
         if self.torque_hook is not None:
             tau = np.asarray(self.torque_hook(t, tau), dtype=float)
-        if tau.shape != q.shape or not np.all(np.isfinite(tau)):
+        if tau.shape != q.shape or not math.isfinite(float(tau.sum())):
             return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
         tau = self.world.apply_torques(tau)
         self.world.step()
@@ -239,14 +252,15 @@ class TrotSimulation:
         blowup: bool = False,
     ) -> StepRecord:
         pos, orn, lin, ang = self.world.base_state()
-        finite = np.all(np.isfinite(pos)) and np.all(np.isfinite(orn))
+        finite = math.isfinite(float(pos.sum() + orn.sum()))
         if finite:
             rpy = np.array(self.world.client.getEulerFromQuaternion(orn.tolist()))
             height = float(pos[2]) - self.world.terrain.height_at(float(pos[0]), float(pos[1]))
         else:
             rpy, height = np.full(3, np.nan), math.nan
-        blowup = blowup or not finite or not np.all(np.isfinite(lin))
-        blowup = blowup or bool(np.linalg.norm(lin) > 50.0 or np.linalg.norm(ang) > 500.0)
+        speed2, spin2 = float(lin @ lin), float(ang @ ang)
+        # NaN compares False: `not (x < limit)` catches both NaN and explosion.
+        blowup = blowup or not finite or not (speed2 < 2500.0 and spin2 < 250000.0)
         fell = not blowup and (
             height < self.fall_height or max(abs(rpy[0]), abs(rpy[1])) > self.fall_angle
         )
@@ -299,7 +313,7 @@ def simulate(
         torque_hook=torque_hook, settle_s=settle_s,
     )  # fmt: skip
     try:
-        floor = id_floor_power(sim.gait)
+        floor = _id_floor(sim.gait)
         rec = sim.reset()
         n_skip = round(skip_s / sim.dt)
         n_meas = round(seconds / sim.dt)

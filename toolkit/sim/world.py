@@ -24,6 +24,7 @@ from __future__ import annotations
 
 __all__ = ["SimWorld"]
 
+import functools
 import math
 from typing import Any
 
@@ -114,6 +115,14 @@ class SimWorld:
         # Base inertial frame expressed in the URDF base link frame.
         self._inertial = (tuple(dyn[3]), tuple(dyn[4]))
         self._inertial_inv = c.invertTransform(*self._inertial)
+        self._offset = self._inertial != ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        # Bound per-client calls: skip BulletClient.__getattr__ in the hot loop.
+        cid = c._client
+        self._get_states = functools.partial(p.getJointStates, physicsClientId=cid)
+        self._set_torques = functools.partial(p.setJointMotorControlArray, physicsClientId=cid)
+        self._step_sim = functools.partial(p.stepSimulation, physicsClientId=cid)
+        self._get_base = functools.partial(p.getBasePositionAndOrientation, physicsClientId=cid)
+        self._get_vel = functools.partial(p.getBaseVelocity, physicsClientId=cid)
         self.time = 0.0
         self.steps = 0
 
@@ -157,7 +166,7 @@ class SimWorld:
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities, each shape (12,), in ``robot.joint_names`` order."""
-        states = self.client.getJointStates(self.body, self._ids)
+        states = self._get_states(self.body, self._ids)
         q = np.fromiter((s[0] for s in states), float, len(states))
         qdot = np.fromiter((s[1] for s in states), float, len(states))
         return q, qdot
@@ -167,10 +176,10 @@ class SimWorld:
 
         The linear velocity is PyBullet's, of the base centre of mass.
         """
-        c = self.client
-        com, orn = c.getBasePositionAndOrientation(self.body)
-        pos, orn = c.multiplyTransforms(com, orn, *self._inertial_inv)
-        lin, ang = c.getBaseVelocity(self.body)
+        pos, orn = self._get_base(self.body)
+        if self._offset:
+            pos, orn = self.client.multiplyTransforms(pos, orn, *self._inertial_inv)
+        lin, ang = self._get_vel(self.body)
         return np.array(pos), np.array(orn), np.array(lin), np.array(ang)
 
     def base_rpy(self) -> np.ndarray:
@@ -195,14 +204,12 @@ class SimWorld:
         if tau.shape != (len(self._ids),) or not np.all(np.isfinite(tau)):
             raise ToolkitInputError(f"torques must be finite, shape ({len(self._ids)},)")
         tau = np.clip(tau, -self.torque_limit, self.torque_limit)
-        self.client.setJointMotorControlArray(
-            self.body, self._ids, p.TORQUE_CONTROL, forces=tau.tolist()
-        )
+        self._set_torques(self.body, self._ids, p.TORQUE_CONTROL, forces=tau.tolist())
         return tau
 
     def step(self) -> None:
         """Advance the physics by one time step ``dt``."""
-        self.client.stepSimulation()
+        self._step_sim()
         self.time += self.dt
         self.steps += 1
 
