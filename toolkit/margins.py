@@ -1,0 +1,676 @@
+"""Vectorised stability margins of batches of SISO loops (python-control ``margins.py`` style).
+
+A *loop batch* (:class:`LoopBatch`) supplies frequency responses and closed-loop characteristic
+polynomials of ``K`` loops at once; :func:`margins` returns gain, phase and delay margins, the
+sensitivity peaks and closed-loop stability for all of them, with Python loops only over grid
+blocks and refinement iterations. Conventions follow :func:`control.stability_margins`
+(``method='poly'``) except where noted in :func:`margins`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from toolkit._polyroots import (
+    batched_roots,
+    deflate_origin,
+    horner_complex,
+    horner_jw,
+    hurwitz_stable,
+    modulus_bounds,
+    origin_order,
+    schur_stable,
+)
+from toolkit._refine import golden_max, illinois
+from toolkit.errors import ToolkitInputError
+
+__all__ = [
+    "LoopBatch",
+    "Margins",
+    "TransferFunctionLoops",
+    "closed_loop_poles",
+    "is_stable",
+    "margins",
+]
+
+#: Grid block size: frequency_response is asked for ``max(b, 2**17 // K)`` frequencies at a
+#: time (b = 2 for frequency-major results, else 16), so a block holds ``max(b K, 2**17)``
+#: complex values (1.8 MiB, or 15 MiB for loop-major results, at K = 60,000).
+_BLOCK_ELEMS = 2**17
+_MIN_BLOCK = 16
+#: Above this many loops, continuous frequency_band uses Fujiwara root-modulus bounds.
+_EXACT_BAND_ROWS = 4096
+#: Gain and phase crossings beyond the end of the grid are searched this many times (x e^3).
+_EXTEND_STEPS = 6
+
+
+def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
+    """Gain, phase and delay margins, Ms, Mt and stability of every loop of a batch.
+
+    The loops are evaluated once on a log grid over ``[w_lo/100, w_hi*100]`` (discrete: up to
+    exactly ``pi/dt``), ``(w_lo, w_hi) = loops.frequency_band()``, in blocks of
+    ``max(b, 2**17 // K)`` frequencies, b = 2 or 16 (peak memory ~ 8 x ``16 max(b K, 2**17)``
+    bytes plus ``O(K)`` per crossing). Crossings of ``|L| = 1`` and of the negative real axis
+    are bracketed on the grid, the asymptotic slope of ``|L|`` at each end predicts gain
+    crossovers beyond it, and all brackets are refined at once (Illinois in ``ln w``, ~1e-10
+    relative). Ms and Mt are grid maxima refined by golden-section search in the neighbouring
+    intervals (plus a local grid around gain crossovers found beyond the grid, and ``w -> inf``).
+
+    Conventions (as :func:`control.stability_margins`): the reported gain margin is the crossing
+    of the negative real axis with the smallest ``|log GM|``, the phase margin the gain crossover
+    with the smallest ``|PM|``, ``PM = remainder(angle L, 360) - 180``. A phase crossover at
+    ``w = 0`` (``L(0)`` finite negative real) is included, as python-control does. Differences:
+    a discrete phase crossover exactly at the Nyquist frequency (``L(-1) < 0``) is included
+    (python-control drops ``z = -1``); tangencies of the negative real axis or of ``|L| = 1``
+    without a crossing, and features narrower than the grid spacing, are not found; Ms/Mt
+    include ``w = 0`` and both grid ends (python-control only reports interior stationary
+    points). ``delay_margin_s`` is 0 for an unstable closed loop.
+
+    Parameters
+    ----------
+    loops : LoopBatch
+        The loops; ``loops.shape`` is the shape of every output field.
+    points_per_decade : int, optional
+        Grid density (default 40).
+
+    Returns
+    -------
+    Margins
+
+    Examples
+    --------
+    >>> m = margins(TransferFunctionLoops([2.0], [1.0, 3.0, 2.0, 0.0]))   # 2/(s(s+1)(s+2))
+    >>> round(float(m.gain_margin_db), 6), round(float(m.phase_crossover_rad_s), 6)
+    (9.542425, 1.414214)
+    """
+    if isinstance(points_per_decade, bool) or not isinstance(points_per_decade, int | np.integer):
+        raise ToolkitInputError(f"points_per_decade must be an integer, got {points_per_decade!r}")
+    if points_per_decade < 2:
+        raise ToolkitInputError(f"points_per_decade must be >= 2, got {points_per_decade}")
+    dt = _check_dt(loops.dt)
+    shape = tuple(int(n) for n in loops.shape)
+    k = math.prod(shape)
+    stable = is_stable(loops.characteristic_polynomial(), dt).reshape(shape)
+    if k == 0:
+        e = np.zeros(shape)
+        return Margins(e, e, e, e, e, e, e, e, stable, dt)
+    w_lo, w_hi = (float(v) for v in loops.frequency_band())
+    if not (np.isfinite(w_lo) and np.isfinite(w_hi) and 0 < w_lo <= w_hi):
+        raise ToolkitInputError(f"frequency_band must be 0 < w_lo <= w_hi, got {(w_lo, w_hi)}")
+    top = math.pi / dt if dt else w_hi * 100.0
+    bottom = min(w_lo / 100.0, top / 100.0)
+    n_grid = max(math.ceil(math.log10(top / bottom) * points_per_decade), 4) + 1
+    u = np.linspace(math.log(bottom), math.log(top), n_grid)
+    w = np.exp(u)
+    w[-1] = top
+
+    scan = _scan(loops, w, bool(dt))
+    ev = loops.frequency_response_at
+    gain_u = [u[scan["gain"][1]], u[scan["gain"][1] + 1]]
+    gain_i = scan["gain"][0]
+    ext_i, ext_a, ext_b = _extension_brackets(ev, u, scan["edge"], bool(dt))
+    gi, gu, gl, _ = illinois(
+        ev,
+        _log_abs,
+        np.concatenate([gain_i, ext_i]),
+        np.concatenate([gain_u[0], ext_a]),
+        np.concatenate([gain_u[1], ext_b]),
+    )
+    pi_, pu, pl, _ = illinois(ev, _sin_phase, scan["phase"][0], *_ends(u, scan["phase"][1]))
+    keep = pl.real < 0
+    pi_, pw, pl = pi_[keep], np.exp(pu[keep]), pl[keep]
+    # explicit crossings at w = 0 and (discrete) at the Nyquist frequency
+    extra = [(scan["l0"], 0.0)] + ([(scan["lnyq"], top)] if dt else [])
+    for lv, wx in extra:
+        on = np.flatnonzero(np.isfinite(lv) & (lv.real < 0))
+        pi_ = np.concatenate([pi_, on])
+        pw = np.concatenate([pw, np.full(on.size, wx)])
+        pl = np.concatenate([pl, lv[on].real + 0j])
+
+    with np.errstate(divide="ignore"):
+        gm_all = -20.0 * np.log10(np.abs(pl))
+    gm, wpc = _select(pi_, gm_all, pw, k, np.inf)
+    gw = np.exp(gu)
+    pm_all = np.remainder(np.angle(gl, deg=True), 360.0) - 180.0
+    pm, wgc = _select(gi, pm_all, gw, k, np.inf)
+    dm_all = np.deg2rad(np.remainder(pm_all, 360.0)) / gw
+    dm = np.full(k, np.inf)
+    np.minimum.at(dm, gi, dm_all)
+    dm = np.where(stable.ravel(), dm, 0.0)
+
+    outside = (gu < u[0]) | (gu > u[-1])
+    ms, wms, mt = _peaks(ev, u, scan, k, gi[outside], gu[outside], bool(dt))
+    r = lambda a: np.asarray(a, dtype=float).reshape(shape)  # noqa: E731
+    return Margins(r(gm), r(pm), r(dm), r(ms), r(mt), r(wgc), r(wpc), r(wms), stable, dt)
+
+
+def closed_loop_poles(loops: LoopBatch) -> np.ndarray:
+    """Closed-loop poles: roots of every characteristic-polynomial row.
+
+    Returns ``(K, n)`` complex (``n`` = the polynomial width minus one), nan-padded where a row
+    has lower degree; computed by batched companion-matrix eigenvalues, one call per degree.
+
+    >>> p = closed_loop_poles(TransferFunctionLoops([2.0], [1.0, 3.0, 0.0]))  # s^2 + 3s + 2
+    >>> np.sort_complex(p[0]).real
+    array([-2., -1.])
+    """
+    return batched_roots(_check_poly(loops.characteristic_polynomial()))
+
+
+def is_stable(char_poly: np.ndarray, dt: float) -> np.ndarray:
+    """Exact vectorised stability test of characteristic-polynomial rows.
+
+    Routh-Hurwitz (``dt == 0``: all roots ``Re < 0``) or Schur-Cohn-Jury (``dt > 0``: all roots
+    ``|z| < 1``) on every row of ``(K, n+1)`` real coefficients, highest power first (leading
+    zeros allowed); numerically degenerate rows (a Routh pivot or ``1 - |k|`` below 1e-9) are
+    decided by eigenvalues. An all-zero row is unstable; a nonzero constant row is stable.
+
+    Parameters
+    ----------
+    char_poly : ndarray, shape (K, n+1) or (n+1,)
+    dt : float
+        0 for continuous time, else the sample time.
+
+    Returns
+    -------
+    ndarray of bool, shape (K,) (or a 0-d array for one row)
+
+    Examples
+    --------
+    >>> is_stable(np.array([[1.0, 2.0, 1.0], [1.0, -1.0, 1.0]]), 0.0)
+    array([ True, False])
+    >>> is_stable(np.array([1.0, -1.5, 0.56]), 0.01)   # roots 0.7, 0.8
+    array(True)
+    """
+    dt = _check_dt(dt)
+    c = _check_poly(char_poly)
+    out = schur_stable(c) if dt else hurwitz_stable(c)
+    return out.reshape(np.shape(char_poly)[:-1])
+
+
+@runtime_checkable
+class LoopBatch(Protocol):
+    """A batch of SISO loop transfer functions ``L`` (``K = prod(shape)`` loops, C order).
+
+    ``dt`` is 0.0 for continuous time, else the sample time (s). ``frequency_response(omega)``
+    maps ``(G,)`` rad/s to ``(K, G)`` complex ``L(j w)`` / ``L(exp(j w dt))``;
+    ``frequency_response_at(index, omega)`` evaluates one frequency per listed loop;
+    ``characteristic_polynomial()`` is ``(K, n+1)`` real, highest power first, minimal form;
+    ``frequency_band()`` brackets all pole/zero break frequencies.
+
+    >>> isinstance(TransferFunctionLoops([1.0], [1.0, 1.0]), LoopBatch)
+    True
+    """
+
+    dt: float
+    shape: tuple[int, ...]
+
+    def frequency_response(self, omega: np.ndarray) -> np.ndarray: ...
+
+    def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray: ...
+
+    def characteristic_polynomial(self) -> np.ndarray: ...
+
+    def frequency_band(self) -> tuple[float, float]: ...
+
+
+@dataclass(frozen=True)
+class TransferFunctionLoops:
+    """Generic :class:`LoopBatch` of rational loops ``L = num/den`` (Horner evaluation).
+
+    ``num`` and ``den`` are ``(*shape, n)`` real coefficient arrays, highest power first; the
+    shorter one is padded with leading zeros. A 1-D pair is one loop with ``shape == ()``.
+
+    >>> tf = TransferFunctionLoops([[1.0], [2.0]], [[1.0, 1.0], [1.0, 1.0]])
+    >>> tf.shape, tf.frequency_response(np.array([0.0]))[:, 0].real
+    ((2,), array([1., 2.]))
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+    dt: float = 0.0
+
+    def __post_init__(self) -> None:
+        num = _as_coef(self.num, "num")
+        den = _as_coef(self.den, "den")
+        if num.shape[:-1] != den.shape[:-1]:
+            raise ToolkitInputError(
+                f"num and den batch shapes differ: {num.shape[:-1]} vs {den.shape[:-1]}"
+            )
+        n = max(num.shape[-1], den.shape[-1])
+        num, den = (
+            np.concatenate([np.zeros((*c.shape[:-1], n - c.shape[-1])), c], axis=-1)
+            for c in (num, den)
+        )
+        if (den == 0).all(axis=-1).any():
+            raise ToolkitInputError("den has an all-zero row")
+        object.__setattr__(self, "num", num)
+        object.__setattr__(self, "den", den)
+        object.__setattr__(self, "dt", _check_dt(self.dt))
+
+    @classmethod
+    def from_control(cls, systems: Any) -> TransferFunctionLoops:
+        """Build from a python-control ``TransferFunction`` or a list of SISO ones (same dt).
+
+        >>> import control as ct
+        >>> TransferFunctionLoops.from_control([ct.tf([1], [1, 1]), ct.tf([2], [1, 2])]).shape
+        (2,)
+        """
+        single = not isinstance(systems, list | tuple)
+        syss = [systems] if single else list(systems)
+        dts = {float(s.dt or 0.0) if s.dt is not True else None for s in syss}
+        if None in dts or len(dts) > 1:
+            raise ToolkitInputError(f"systems need one numeric dt, got {sorted(map(str, dts))}")
+        if any(s.ninputs != 1 or s.noutputs != 1 for s in syss):
+            raise ToolkitInputError("from_control needs SISO systems")
+        nums = [np.atleast_1d(np.asarray(s.num[0][0], float)) for s in syss]
+        dens = [np.atleast_1d(np.asarray(s.den[0][0], float)) for s in syss]
+        n = max(len(c) for c in nums + dens)
+        pad = lambda c: np.concatenate([np.zeros(n - len(c)), c])  # noqa: E731
+        num = np.stack([pad(c) for c in nums])
+        den = np.stack([pad(c) for c in dens])
+        return cls(num[0] if single else num, den[0] if single else den, dts.pop() if dts else 0)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Batch shape."""
+        return tuple(self.num.shape[:-1])
+
+    def _flat(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.num.shape[-1]
+        return self.num.reshape(-1, n), self.den.reshape(-1, n)
+
+    def _flat_t(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(n, K)`` C-contiguous coefficient copies (cached): fast column gathers."""
+        cache = self.__dict__.get("_coef_t")
+        if cache is None:
+            num, den = self._flat()
+            cache = (np.ascontiguousarray(num.T), np.ascontiguousarray(den.T))
+            object.__setattr__(self, "_coef_t", cache)
+        return cache
+
+    def frequency_response(self, omega: np.ndarray) -> np.ndarray:
+        """``(K, G)`` complex ``L`` on a shared frequency vector (rad/s).
+
+        Computed frequency-major: the result is the transpose of a C-contiguous ``(G, K)``.
+        """
+        omega = np.asarray(omega, dtype=float).ravel()
+        num, den = self._flat_t()
+        if self.dt:
+            z = np.exp(1j * omega * self.dt)
+            nr, ni = horner_complex(num, z)
+            dr, di = horner_complex(den, z)
+        else:
+            nr, ni = horner_jw(num, omega)
+            dr, di = horner_jw(den, omega)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d2 = dr * dr
+            d2 += di * di
+            out = np.empty(nr.shape, dtype=complex)
+            re = nr * dr
+            re += ni * di
+            re /= d2
+            out.real = re
+            ni *= dr
+            nr *= di
+            ni -= nr
+            ni /= d2
+            out.imag = ni
+        return out.T
+
+    def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """``(P,)`` complex ``L`` of loop ``index[p]`` at ``omega[p]``."""
+        index = np.asarray(index, dtype=np.intp)
+        omega = np.asarray(omega, dtype=float)
+        num, den = self._flat_t()
+        x = np.exp(1j * omega * self.dt) if self.dt else 1j * omega
+        nv = np.zeros(index.shape, dtype=complex)
+        dv = np.zeros(index.shape, dtype=complex)
+        for j in range(num.shape[0]):
+            nv *= x
+            nv += num[j][index]
+            dv *= x
+            dv += den[j][index]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return nv / dv
+
+    def characteristic_polynomial(self) -> np.ndarray:
+        """``num + den`` with common ``s`` (or ``z - 1``) factors removed, ``(K, n)``."""
+        num, den = self._flat()
+        m = np.minimum(origin_order(num, bool(self.dt)), origin_order(den, bool(self.dt)))
+        return deflate_origin(num, m, bool(self.dt)) + deflate_origin(den, m, bool(self.dt))
+
+    def frequency_band(self) -> tuple[float, float]:
+        """Range of the nonzero pole/zero break frequencies (default decade span if none)."""
+        num, den = self._flat()
+        disc = bool(self.dt)
+        ws = []
+        for c in (num, den):
+            c = deflate_origin(c, origin_order(c, disc), disc)
+            if disc:  # break frequency |ln z| / dt (z = 0, a pure delay, has none)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    br = np.abs(np.log(batched_roots(c))) / self.dt
+            elif c.shape[0] > _EXACT_BAND_ROWS:  # Fujiwara bounds: within 2n of the extremes
+                br = np.concatenate(modulus_bounds(c))
+            else:
+                br = np.abs(batched_roots(c))
+            ws.append(br[np.isfinite(br) & (br > 0)])
+        b = np.concatenate(ws)
+        nyq = math.pi / self.dt if disc else np.inf
+        if b.size == 0:
+            return (1e-2, 1e2) if not disc else (nyq * 1e-3, nyq)
+        return float(min(b.min(), nyq)), float(min(b.max(), nyq))
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Stability margins of a loop batch; every array field has the batch shape.
+
+    ``gain_margin_db`` / ``phase_margin_deg`` / ``delay_margin_s`` are ``+inf`` without a phase /
+    gain crossover; the crossover frequencies are then nan. ``ms`` / ``mt`` are the peaks of
+    ``|1/(1+L)|`` and ``|L/(1+L)|``; ``stable`` is closed-loop stability.
+
+    >>> m = margins(TransferFunctionLoops([[1.0], [4.0]], [[1.0, 0.0], [1.0, 0.0]]))
+    >>> m.worst().phase_margin_deg.item(), m[1].gain_crossover_rad_s.item()
+    (90.0, 4.0)
+    """
+
+    gain_margin_db: np.ndarray
+    phase_margin_deg: np.ndarray
+    delay_margin_s: np.ndarray
+    ms: np.ndarray
+    mt: np.ndarray
+    gain_crossover_rad_s: np.ndarray
+    phase_crossover_rad_s: np.ndarray
+    ms_frequency_rad_s: np.ndarray
+    stable: np.ndarray
+    dt: float
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "dt"}
+
+    def __getitem__(self, idx: Any) -> Margins:
+        """Index every field alike (numpy indexing of the batch shape)."""
+        return Margins(**{k: np.asarray(v[idx]) for k, v in self._arrays().items()}, dt=self.dt)
+
+    def worst(self, axis: int = -1) -> Margins:
+        """Worst case over ``axis``: min margins, max peaks, all-stable, arg-worst frequencies.
+
+        >>> m = margins(TransferFunctionLoops([[1.0], [4.0]], [[1.0, 0.0], [1.0, 0.0]]))
+        >>> float(m.worst().delay_margin_s) == np.pi / 8
+        True
+        """
+
+        def pick(values: np.ndarray, arg: np.ndarray) -> np.ndarray:
+            return np.take_along_axis(values, np.expand_dims(arg, axis), axis).squeeze(axis)
+
+        gm = np.nan_to_num(self.gain_margin_db, nan=np.inf)
+        pm = np.nan_to_num(self.phase_margin_deg, nan=np.inf)
+        ms = np.nan_to_num(self.ms, nan=-np.inf)
+        return Margins(
+            gain_margin_db=self.gain_margin_db.min(axis=axis),
+            phase_margin_deg=self.phase_margin_deg.min(axis=axis),
+            delay_margin_s=self.delay_margin_s.min(axis=axis),
+            ms=self.ms.max(axis=axis),
+            mt=self.mt.max(axis=axis),
+            gain_crossover_rad_s=pick(self.gain_crossover_rad_s, pm.argmin(axis=axis)),
+            phase_crossover_rad_s=pick(self.phase_crossover_rad_s, gm.argmin(axis=axis)),
+            ms_frequency_rad_s=pick(self.ms_frequency_rad_s, ms.argmax(axis=axis)),
+            stable=self.stable.all(axis=axis),
+            dt=self.dt,
+        )
+
+    def to_records(self) -> list[dict[str, float | bool]]:
+        """One plain-Python dict per loop (C order); floats stay floats (inf/nan included).
+
+        >>> margins(TransferFunctionLoops([1.0], [1.0, 0.0])).to_records()[0]["phase_margin_deg"]
+        90.0
+        """
+        flat = {k: np.asarray(v).ravel() for k, v in self._arrays().items()}
+        n = flat["stable"].size
+        return [
+            {k: (bool(v[i]) if k == "stable" else float(v[i])) for k, v in flat.items()}
+            | {"dt": float(self.dt)}
+            for i in range(n)
+        ]
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _check_dt(dt: Any) -> float:
+    try:
+        v = float(dt)
+    except (TypeError, ValueError):
+        raise ToolkitInputError(f"dt must be a number, got {dt!r}") from None
+    if not np.isfinite(v) or v < 0:
+        raise ToolkitInputError(f"dt must be finite and >= 0, got {dt!r}")
+    return v
+
+
+def _as_coef(c: Any, name: str) -> np.ndarray:
+    try:
+        a = np.asarray(c, dtype=float)
+    except (TypeError, ValueError):
+        raise ToolkitInputError(f"{name} must be a real numeric array") from None
+    if a.ndim == 0 or a.shape[-1] == 0:
+        raise ToolkitInputError(f"{name} needs at least one coefficient, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ToolkitInputError(f"{name} has non-finite (NaN/inf) coefficients")
+    return a
+
+
+def _check_poly(c: Any) -> np.ndarray:
+    a = _as_coef(c, "char_poly")
+    return a.reshape(-1, a.shape[-1])
+
+
+def _log_abs(lv: np.ndarray) -> np.ndarray:
+    return np.log(np.abs(lv))
+
+
+def _sin_phase(lv: np.ndarray) -> np.ndarray:
+    return lv.imag / np.abs(lv)
+
+
+def _ends(u: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return u[j], u[j + 1]
+
+
+def _scan(loops: LoopBatch, w: np.ndarray, discrete: bool) -> dict[str, Any]:
+    """One pass over the grid: crossing brackets, grid peaks of |S| and |T|, end values.
+
+    Works on ``h.T`` (frequency-major); an implementation returning ``(K, G)`` as the transpose
+    of a C-contiguous ``(G, K)`` array (as :class:`TransferFunctionLoops` does) is fastest.
+    """
+    n_g = w.size
+    k = max(math.prod(loops.shape), 1)
+    # frequency-major results (h.T C-contiguous) run fastest in small cache-sized blocks;
+    # loop-major ones need longer rows to keep numpy's inner loops long.
+    probe = loops.frequency_response(w[:2])
+    blk = _BLOCK_ELEMS // k
+    blk = max(2 if probe.T.flags.c_contiguous else _MIN_BLOCK, blk)
+    gain_r: list[np.ndarray] = []
+    gain_c: list[np.ndarray] = []
+    ph_r: list[np.ndarray] = []
+    ph_c: list[np.ndarray] = []
+    prev = None
+    best_s = best_t = arg_s = arg_t = lnyq = None
+    edge = {}
+    for j0 in range(0, n_g, blk):
+        ht = loops.frequency_response(w[j0 : j0 + blk]).T  # (c, K)
+        hr, hi = ht.real, ht.imag
+        m2 = hr * hr
+        m2 += hi * hi
+        s2 = hr + 1.0
+        s2 *= s2
+        s2 += hi * hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t2 = m2 / s2
+        # one code per point: bit 0 |L| > 1, bit 1 Im L > 0, bit 2 Re L < 0
+        code = np.empty((ht.shape[0] + 1, k), dtype=np.uint8)
+        code[0] = prev if prev is not None else 0
+        body = code[1:]
+        np.greater(m2, 1.0, out=body.view(bool))
+        body |= np.left_shift(np.greater(hi, 0.0).view(np.uint8), 1)
+        body |= np.left_shift(np.less(hr, 0.0).view(np.uint8), 2)
+        first = 0 if prev is not None else 1
+        flip = code[1 + first :] ^ code[first:-1]
+        c, r = np.nonzero(flip)
+        fc = flip[c, r]
+        ca, cb = code[first:-1][c, r], code[1 + first :][c, r]
+        g = (fc & 1).astype(bool)
+        ph = ((fc & 2) != 0) & (((ca | cb) & 4) != 0)
+        left = c + j0 - 1 + first
+        if discrete and j0 + blk >= n_g:
+            ph &= left < n_g - 2  # Im L(-1) = 0: the Nyquist point is checked explicitly
+        gain_r.append(r[g])
+        gain_c.append(left[g])
+        ph_r.append(r[ph])
+        ph_c.append(left[ph])
+        prev = code[-1].copy()
+        for row in range(ht.shape[0]):
+            if best_s is None:
+                best_s, best_t = s2[row].copy(), t2[row].copy()
+                arg_s, arg_t = np.full(k, j0 + row), np.full(k, j0 + row)
+                continue
+            us, ut = s2[row] < best_s, t2[row] > best_t
+            np.copyto(best_s, s2[row], where=us)
+            np.copyto(arg_s, j0 + row, where=us)
+            np.copyto(best_t, t2[row], where=ut)
+            np.copyto(arg_t, j0 + row, where=ut)
+        for e in (0, 1, n_g - 2, n_g - 1):
+            if j0 <= e < j0 + ht.shape[0]:
+                with np.errstate(divide="ignore"):
+                    edge[e] = 0.5 * np.log(m2[e - j0])
+        if discrete and j0 + blk >= n_g:
+            lnyq = ht[-1].copy()
+    with np.errstate(all="ignore"):
+        l0 = loops.frequency_response(np.zeros(1))[:, 0]
+    return {
+        "gain": (np.concatenate(gain_r), np.concatenate(gain_c)),
+        "phase": (np.concatenate(ph_r), np.concatenate(ph_c)),
+        "arg_s": arg_s,
+        "arg_t": arg_t,
+        "best_s": 1.0 / best_s,
+        "best_t": best_t,
+        "edge": edge,
+        "l0": l0,
+        "lnyq": lnyq,
+    }
+
+
+def _extension_brackets(
+    ev: Any, u: np.ndarray, edge: dict[int, np.ndarray], discrete: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Brackets for gain crossovers beyond the grid, predicted from the end slopes of ln|L|."""
+    n_g = u.size
+    out_i, out_a, out_b = [], [], []
+    ends = [(0, 1, -1.0)] + ([] if discrete else [(n_g - 1, n_g - 2, 1.0)])
+    for e, e2, direction in ends:
+        l_e, l_2 = edge[e], edge[e2]
+        with np.errstate(all="ignore"):
+            slope = (l_e - l_2) / (u[e] - u[e2])  # d ln|L| / d ln w at that end
+            cross = -l_e / slope  # predicted distance (in u) to |L| = 1
+        idx = np.flatnonzero(np.isfinite(cross) & (np.abs(slope) > 0.5) & (cross * direction > 0))
+        if idx.size == 0:
+            continue
+        far = u[e] + cross[idx] + direction * 1.0
+        for _ in range(_EXTEND_STEPS):
+            with np.errstate(all="ignore"):
+                f_far = np.log(np.abs(ev(idx, np.exp(far))))
+            fine = np.sign(f_far) != np.sign(l_e[idx])
+            if fine.all():
+                break
+            far = np.where(fine, far, far + direction * 3.0)
+        a, b = (far, np.full(idx.size, u[e])) if direction < 0 else (np.full(idx.size, u[e]), far)
+        out_i.append(idx)
+        out_a.append(a)
+        out_b.append(b)
+    if not out_i:
+        z = np.zeros(0)
+        return z.astype(np.intp), z, z
+    return np.concatenate(out_i), np.concatenate(out_a), np.concatenate(out_b)
+
+
+def _select(
+    idx: np.ndarray, value: np.ndarray, w: np.ndarray, k: int, empty: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per loop, the value of smallest magnitude (ties: lowest frequency) and its frequency."""
+    out_v, out_w = np.full(k, empty), np.full(k, np.nan)
+    if idx.size:
+        order = np.lexsort((w, np.abs(value), idx))
+        first = np.unique(idx[order], return_index=True)[1]
+        sel = order[first]
+        out_v[idx[sel]], out_w[idx[sel]] = value[sel], w[sel]
+    return out_v, out_w
+
+
+def _peaks(
+    ev: Any,
+    u: np.ndarray,
+    scan: dict[str, Any],
+    k: int,
+    ext_i: np.ndarray,
+    ext_u: np.ndarray,
+    discrete: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Refined Ms (with its frequency) and Mt, including ``w = 0`` and ``w -> inf``.
+
+    Loops with a gain crossover beyond the grid also get a local grid (+-3 in ln w) around it.
+    """
+    n_g = u.size
+    rows = np.arange(k)
+    js, jt = scan["arg_s"], scan["arg_t"]
+    ua_s, ub_s = u[np.maximum(js - 1, 0)], u[np.minimum(js + 1, n_g - 1)]
+    ua_t, ub_t = u[np.maximum(jt - 1, 0)], u[np.minimum(jt + 1, n_g - 1)]
+    if ext_i.size:
+        loc = np.linspace(-3.0, 3.0, 121)
+        ul = ext_u[:, None] + loc
+        with np.errstate(all="ignore"):
+            lv = ev(np.repeat(ext_i, loc.size), np.exp(ul.ravel())).reshape(ul.shape)
+            sv = np.nan_to_num(1.0 / np.abs(1.0 + lv) ** 2, nan=-np.inf)
+            tv = np.nan_to_num(np.abs(lv) ** 2 / np.abs(1.0 + lv) ** 2, nan=-np.inf)
+        for vals, ua, ub, best in (
+            (sv, ua_s, ub_s, scan["best_s"]),
+            (tv, ua_t, ub_t, scan["best_t"]),
+        ):
+            j = vals.argmax(axis=1)
+            r = np.arange(ext_i.size)
+            win = vals[r, j] > best[ext_i]
+            best[ext_i[win]] = vals[r, j][win]
+            ua[ext_i[win]] = ul[r, np.maximum(j - 1, 0)][win]
+            ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
+    idx = np.concatenate([rows, rows])
+    ua, ub = np.concatenate([ua_s, ua_t]), np.concatenate([ub_s, ub_t])
+    which = np.concatenate([np.zeros(k, bool), np.ones(k, bool)])
+
+    def objective(lv: np.ndarray) -> np.ndarray:
+        s2 = np.abs(1.0 + lv) ** 2
+        return np.where(which, np.abs(lv) ** 2 / s2, 1.0 / s2)
+
+    best_u, best_v = golden_max(ev, objective, idx, ua, ub)
+    s_v, t_v = best_v[:k], best_v[k:]
+    wms = np.exp(best_u[:k])
+    with np.errstate(all="ignore"):
+        l0 = scan["l0"]
+        s0 = 1.0 / np.abs(1.0 + l0) ** 2
+        t0 = np.abs(l0) ** 2 / np.abs(1.0 + l0) ** 2
+        s0 = np.where(np.isfinite(l0), s0, 0.0)
+        t0 = np.where(np.isfinite(l0), t0, 1.0)
+    cand_s, cand_t, cand_w = [s_v, s0], [t_v, np.nan_to_num(t0)], [wms, np.zeros(k)]
+    if not discrete:  # the limit w -> inf, sampled far above the grid
+        with np.errstate(all="ignore"):
+            lf = ev(rows, np.full(k, np.exp(u[-1]) * 1e6))
+            cand_s.append(np.nan_to_num(1.0 / np.abs(1.0 + lf) ** 2))
+            cand_t.append(np.nan_to_num(np.abs(lf) ** 2 / np.abs(1.0 + lf) ** 2))
+            cand_w.append(np.full(k, np.inf))
+    cs = np.stack(cand_s)
+    pick = np.argmax(cs, axis=0)
+    ms = np.sqrt(cs[pick, rows])
+    wms = np.stack(cand_w)[pick, rows]
+    return ms, wms, np.sqrt(np.stack(cand_t).max(axis=0))
