@@ -8,6 +8,7 @@ one-line ``sacpid: error: ...`` message on stderr and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -102,11 +103,7 @@ def _gain_args(p: argparse.ArgumentParser) -> None:
 
 def cmd_linearize(args: argparse.Namespace) -> int:
     """``sacpid linearize``: plant parameters per group and operating point."""
-    from toolkit.plants import linearize
-    from toolkit.robots import load_robot
-
-    robot = load_robot(args.robot)
-    families = linearize(robot)
+    robot, families = _families(args.robot)
     groups = [args.group] if args.group else list(families)
     rows = [p.to_record() for g in groups for p in families[g]]
     if args.json:
@@ -150,11 +147,8 @@ def cmd_margins(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     """``sacpid demo``: linearise the robot and tabulate margins of the hand-tuned gains."""
     from toolkit.loops import family_margins
-    from toolkit.plants import linearize
-    from toolkit.robots import load_robot
 
-    robot = load_robot(args.robot)
-    families = linearize(robot)
+    robot, families = _families(args.robot)
     n_plants = sum(len(f) for f in families.values())
     print(
         f"sac-pid-toolkit {__version__}: {robot.name}, {len(families)} joint groups, "
@@ -178,6 +172,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+@functools.lru_cache(maxsize=4)
+def _families(robot_name: str):
+    """Linearised plant families of a robot, cached for repeated calls in one process."""
+    from toolkit.plants import linearize
+    from toolkit.robots import load_robot
+
+    robot = load_robot(robot_name)
+    return robot, linearize(robot)
+
+
 def _check_gains(gains: np.ndarray) -> None:
     for name, value in zip(("kp", "ki", "kd"), gains, strict=True):
         if not math.isfinite(value):
@@ -189,11 +193,8 @@ def _check_gains(gains: np.ndarray) -> None:
 def _robot_margin_rows(args: argparse.Namespace, gains: np.ndarray) -> list[dict]:
     from toolkit.loops import family_margins
     from toolkit.pid import PIDConfig
-    from toolkit.plants import linearize
-    from toolkit.robots import load_robot
 
-    robot = load_robot(args.robot or "solo12")
-    families = linearize(robot)
+    robot, families = _families(args.robot or "solo12")
     dt = robot.control_period if args.pid_dt is None else args.pid_dt
     if args.dt is not None and not math.isclose(args.dt, robot.control_period):
         raise ToolkitInputError(

@@ -51,7 +51,15 @@ def pid_loops(gains: np.ndarray, family: PlantFamily, config: PIDConfig | None =
         raise ToolkitInputError(
             f"mismatched sample times: PID dt {config.dt} s, plants dt {family.dt} s"
         )
-    return PIDPlantLoops(g, family.inertia, family.damping, family.stiffness, config, family)
+    if config.discrete:
+        plant_num, plant_den = joint_plant_arrays(family)
+    else:
+        plant_num = np.zeros((len(family), 3))
+        plant_num[:, 2] = 1.0
+        plant_den = np.stack([family.inertia, family.damping, family.stiffness], axis=-1)
+    return PIDPlantLoops(
+        g, family.inertia, family.damping, family.stiffness, config, plant_num, plant_den
+    )
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,8 @@ class PIDPlantLoops:
     damping: np.ndarray
     stiffness: np.ndarray
     config: PIDConfig
-    family: PlantFamily | None = None
+    plant_num: np.ndarray
+    plant_den: np.ndarray
 
     @property
     def dt(self) -> float:
@@ -80,14 +89,8 @@ class PIDPlantLoops:
         return (self.gains.shape[0], self.inertia.shape[0])
 
     def _plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.config.discrete:
-            if self.family is not None:
-                return joint_plant_arrays(self.family)
-            raise ToolkitInputError("discrete loops need the plant family")
-        m = self.inertia.shape[0]
-        num = np.zeros((m, 3))
-        num[:, 2] = 1.0
-        return num, np.stack([self.inertia, self.damping, self.stiffness], axis=-1)
+        """Plant numerators and denominators (M, 3): ZOH in ``z``, or in ``s`` if continuous."""
+        return self.plant_num, self.plant_den
 
     def plant_response(self, omega: np.ndarray) -> np.ndarray:
         """Plant frequency response (M, G)."""
@@ -106,7 +109,10 @@ class PIDPlantLoops:
         """Loop response on a shared grid: (N*M, G) complex."""
         c = pid_frequency_response(self.gains, omega, self.config)  # (N, G)
         p = self.plant_response(omega)  # (M, G)
-        return (c[:, None, :] * p[None, :, :]).reshape(-1, np.size(omega))
+        # Frequency-major layout (the transpose of a C-contiguous (G, K) array): the margin
+        # engine then scans in small frequency blocks, which is faster and bounds memory.
+        loop = c.T[:, :, None] * p.T[:, None, :]  # (G, N, M)
+        return loop.reshape(np.size(omega), -1).T
 
     def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Loop response of loops ``index`` at one frequency each: (P,) complex."""
@@ -120,14 +126,18 @@ class PIDPlantLoops:
         if cfg.discrete:
             z = np.exp(1j * w * cfg.dt)
             a = cfg.filter_pole
-            c = kp + ki * cfg.dt * z / (z - 1) + kd * (1 - a) * (z - 1) / (cfg.dt * (z - a))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                integ = np.where(ki == 0, 0.0, ki * cfg.dt * z / (z - 1))
+            c = kp + integ + kd * (1 - a) * (z - 1) / (cfg.dt * (z - a))
             c = c * z ** (-cfg.delay_samples)
             num, den = self._plant_polynomials()
             zz = np.stack([z**2, z, np.ones_like(z)], axis=-1)
             p = (num[plant] * zz).sum(-1) / (den[plant] * zz).sum(-1)
         else:
             s = 1j * w
-            c = kp + ki / s + kd * s / (cfg.filter_time_constant * s + 1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                integ = np.where(ki == 0, 0.0, ki / s)
+            c = kp + integ + kd * s / (cfg.filter_time_constant * s + 1)
             p = 1.0 / (self.inertia[plant] * s**2 + self.damping[plant] * s + self.stiffness[plant])
         return c * p
 
@@ -160,7 +170,13 @@ class PIDPlantLoops:
     def take(self, rows: slice) -> PIDPlantLoops:
         """The loops of a slice of candidates (used to bound memory)."""
         return PIDPlantLoops(
-            self.gains[rows], self.inertia, self.damping, self.stiffness, self.config, self.family
+            self.gains[rows],
+            self.inertia,
+            self.damping,
+            self.stiffness,
+            self.config,
+            self.plant_num,
+            self.plant_den,
         )
 
 

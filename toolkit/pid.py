@@ -246,7 +246,7 @@ def pid_polynomials(
         num = (
             kp[..., None] * den
             + ki[..., None] * np.stack([0 * one, tf * one, one], axis=-1)
-            + kd[..., None] * np.stack([0 * one, one, 0 * one], axis=-1)
+            + kd[..., None] * np.stack([one, 0 * one, 0 * one], axis=-1)
         )
         red_den = np.stack([0 * one, tf * one, one], axis=-1)
         red_num = kp[..., None] * red_den + kd[..., None] * np.stack(
@@ -288,17 +288,26 @@ def pid_frequency_response(gains: np.ndarray, omega: np.ndarray, config: PIDConf
     if config.discrete:
         z = np.exp(1j * w * config.dt)
         a = config.filter_pole
-        integ = config.dt * z / (z - 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            integ = config.dt * z / (z - 1.0)
         deriv = (1.0 - a) * (z - 1.0) / (config.dt * (z - a))
         delay = z ** (-config.delay_samples)
-        return (kp + ki * integ + kd * deriv) * delay
+        return (kp + _integral_term(ki, integ) + kd * deriv) * delay
     s = 1j * w
     tf = config.filter_time_constant
     if tf == 0 and np.any(kd > 0):
         raise ToolkitInputError(
             "a derivative term needs a filter in continuous time: set derivative_cutoff_hz"
         )
-    return kp + ki / s + kd * s / (tf * s + 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        integ = 1.0 / s
+    return kp + _integral_term(ki, integ) + kd * s / (tf * s + 1.0)
+
+
+def _integral_term(ki: np.ndarray, integ: np.ndarray) -> np.ndarray:
+    """``ki * integ`` with ``0 * inf = 0``: without integral action L(0) stays finite."""
+    with np.errstate(invalid="ignore"):
+        return np.where(ki == 0, 0.0, ki * integ)
 
 
 def pid_transfer_function(

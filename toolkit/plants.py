@@ -61,6 +61,11 @@ class LinearizationConfig:
         Extra base mass as a fraction of the body mass (0 is always included).
     include_locked_swing : bool
         Add the ``swing_locked`` inertia bound.
+    stance_stiffness : {"dead_load", "gravity"}
+        ``"dead_load"`` (default) includes the geometric stiffness of the body weight carried
+        by a stance foot, ``d(-J_c^T lambda)/dq`` with ``lambda`` fixed: about ``-F l`` for a
+        leg of length ``l`` carrying ``F``, an inverted-pendulum (destabilising) term and the
+        conservative choice. ``"gravity"`` keeps only the robot's own ``dg_i / dq_i``.
     trot : TrotConfig
         The gait sampled.
 
@@ -73,9 +78,14 @@ class LinearizationConfig:
     gait_samples: int = 8
     payload_fractions: tuple[float, ...] = (0.25, 0.5)
     include_locked_swing: bool = True
+    stance_stiffness: str = "dead_load"
     trot: TrotConfig = field(default_factory=TrotConfig)
 
     def __post_init__(self) -> None:
+        if self.stance_stiffness not in ("dead_load", "gravity"):
+            raise ToolkitInputError(
+                f"stance_stiffness must be 'dead_load' or 'gravity', got {self.stance_stiffness!r}"
+            )
         if int(self.gait_samples) != self.gait_samples or self.gait_samples < 0:
             raise ToolkitInputError(
                 f"gait_samples must be an integer >= 0, got {self.gait_samples}"
@@ -265,7 +275,7 @@ def linearize(robot: Robot, config: LinearizationConfig | None = None) -> PlantF
 
     plants: dict[str, list[JointPlant]] = {g: [] for g in robot.group_names}
     for name, variant, q, contacts, payload in points:
-        inertia, stiffness = _joint_parameters(variant, q, contacts)
+        inertia, stiffness = _joint_parameters(variant, q, contacts, config.stance_stiffness)
         swing_leg = name.split(":")[1] if name.startswith("swing:") else None
         for j, joint in enumerate(robot.joint_names):
             leg = robot.leg_of(j)
@@ -409,10 +419,12 @@ def _contact_jacobian(robot: Robot, data: pin.Data, q: np.ndarray, contacts: np.
     return np.vstack(rows) if rows else np.zeros((0, model.nv))
 
 
-def _joint_parameters(robot: Robot, q: np.ndarray, contacts: np.ndarray):
+def _joint_parameters(robot: Robot, q: np.ndarray, contacts: np.ndarray, stance_stiffness: str):
     """Effective inertia and gravity stiffness of every actuated joint at one point."""
     minv = constrained_inverse_inertia(robot, q, contacts)
     _, forces = static_joint_torque(robot, q, contacts)
+    if stance_stiffness == "gravity":
+        forces = np.zeros_like(forces)
     n = len(robot.joint_names)
     inertia = np.empty(n)
     stiffness = np.empty(n)

@@ -1,0 +1,106 @@
+"""Vectorised margin engine vs ``control.stability_margins`` looped over the same loops.
+
+2,000 PID candidates x the Solo12 plant family of one joint group (KFE), continuous and
+discrete, in one run. python-control is timed on a random sample of the same loops (it takes
+~0.5 ms per continuous and tens of ms per discrete loop, so looping over all of them would take
+hours); its per-loop time is measured, not assumed. The script prints the speed-up per loop,
+the largest disagreement on the sample, and the peak memory of the engine at 100,000
+candidates (tracemalloc, chunked by ``toolkit.loops.family_margins``).
+
+Run: ``.venv/bin/python benchmarks/margins.py [--candidates 2000] [--sample 200]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+import warnings
+
+import control
+import numpy as np
+
+from toolkit.loops import family_margins
+from toolkit.pid import PIDConfig, pid_transfer_function
+from toolkit.plants import linearize
+from toolkit.robots import load_robot
+
+
+def _candidates(n: int, rng: np.random.Generator) -> np.ndarray:
+    return np.column_stack(
+        [rng.uniform(1.0, 10.0, n), rng.uniform(0.0, 20.0, n), rng.uniform(0.02, 0.5, n)]
+    )
+
+
+def _python_control(gains, family, cfg, pairs):
+    out = []
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for n, m in pairs:
+            plant = family.plants[m]
+            if cfg.discrete:
+                loop = pid_transfer_function(gains[n], cfg) * plant.discrete_tf()
+            else:
+                loop = pid_transfer_function(gains[n], cfg) * plant.continuous_tf()
+            try:
+                gm, pm, *_ = control.stability_margins(loop)
+            except Exception:  # its frd fallback raises on some loops; count as no answer
+                gm, pm = np.nan, np.nan
+            out.append((gm, pm))
+    return (time.perf_counter() - start) / len(pairs), np.array(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--candidates", type=int, default=2000)
+    parser.add_argument("--sample", type=int, default=200)
+    parser.add_argument("--memory-candidates", type=int, default=100_000)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    family = linearize(load_robot("solo12"))["KFE"]
+    gains = _candidates(args.candidates, rng)
+    loops = args.candidates * len(family)
+    print(f"{args.candidates} candidates x {len(family)} KFE plants = {loops} loops per case")
+    for name, cfg in (("continuous", PIDConfig(dt=0.0)), ("discrete", PIDConfig(dt=0.001))):
+        family_margins(gains[:10], family, cfg)  # warm-up
+        start = time.perf_counter()
+        m = family_margins(gains, family, cfg)
+        ours = (time.perf_counter() - start) / loops
+        pairs = list(
+            zip(
+                rng.integers(0, args.candidates, args.sample),
+                rng.integers(0, len(family), args.sample),
+                strict=True,
+            )
+        )
+        ref_time, ref = _python_control(gains, family, cfg, pairs)
+        gm_db = np.array([m.gain_margin_db[n, k] for n, k in pairs])
+        pm = np.array([m.phase_margin_deg[n, k] for n, k in pairs])
+        ref_db = 20 * np.log10(ref[:, 0])
+        ok = np.isfinite(ref_db) & np.isfinite(gm_db)
+        okp = np.isfinite(ref[:, 1]) & np.isfinite(pm)
+        dgm = np.abs(gm_db[ok] - ref_db[ok]).max() if ok.any() else np.nan
+        dpm = np.abs(pm[okp] - ref[okp, 1]).max() if okp.any() else np.nan
+        print(
+            f"{name:10}: engine {ours * 1e6:8.2f} us/loop, python-control "
+            f"{ref_time * 1e6:9.1f} us/loop -> speed-up {ref_time / ours:7.1f}x; "
+            f"largest disagreement on {args.sample} sampled loops: {dgm:.3g} dB, {dpm:.3g} deg "
+            f"({ok.sum()} gm / {okp.sum()} pm comparable)"
+        )
+    big = _candidates(args.memory_candidates, rng)
+    tracemalloc.start()
+    start = time.perf_counter()
+    family_margins(big, family, PIDConfig(dt=0.001))
+    elapsed = time.perf_counter() - start
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    print(
+        f"memory: {args.memory_candidates} candidates x {len(family)} plants "
+        f"({args.memory_candidates * len(family)} loops) peak {peak / 2**20:.0f} MiB "
+        f"in {elapsed:.1f} s (chunked)"
+    )
+
+
+if __name__ == "__main__":
+    main()
