@@ -659,7 +659,7 @@ def _prepare(gains, family: PlantFamily, config: PIDConfig | None, omega):
     cfg = config or PIDConfig(dt=family.dt)
     if omega is None:
         top = math.pi / cfg.dt if cfg.discrete else 1e4
-        omega = np.logspace(-1, math.log10(top * 0.995), 500)
+        omega = np.logspace(-2, math.log10(top * 0.995), 600)
     w = np.asarray(omega, dtype=float)
     if w.ndim != 1 or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise ToolkitInputError("omega must be a 1-d array of positive frequencies")
