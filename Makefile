@@ -33,6 +33,7 @@ format: $(BIN)/.installed
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/margins.py
+	$(BIN)/python benchmarks/env.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
