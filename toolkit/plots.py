@@ -549,7 +549,7 @@ def margin_map_plot(data: MarginMapData, ax=None):
 
     fig, axes = _axes(ax, 2, figsize=(11.0, 4.6), ncols=2)
     specs = (
-        (data.gain_margin_db, "worst gain margin (dB)", 0.0, 20.0, "viridis"),
+        (data.gain_margin_db, "worst gain margin (dB)", -20.0, 20.0, "RdBu"),
         (data.phase_margin_deg, "worst phase margin (deg)", 0.0, 90.0, "magma"),
     )
     ext = _edges(data.kp), _edges(data.kd)

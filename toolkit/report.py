@@ -294,7 +294,9 @@ def _map_extent(g, box, hand) -> tuple[float, float]:
 def _map_caption(box) -> str:
     text = (
         "Worst case over every plant of the group. Hatched: closed loop unstable for at least "
-        "one plant. Star: analysed (nominal) gains; cross: hand-tuned gains"
+        "one plant. A negative gain margin (red) is a gain-reduction margin: with an "
+        "open-loop-unstable plant (negative stance stiffness) the loop tolerates only that "
+        "much less gain. Star: analysed (nominal) gains; cross: hand-tuned gains"
     )
     if box is not None:
         lo, hi = box
