@@ -1,0 +1,435 @@
+"""Margin-optimal fixed PID gains and certified gain boxes per joint group (CasADi + IPOPT).
+
+:func:`design_fixed_gains` is the Astrom-Hagglund robust design (MIGO): maximise the integral
+gain ``Ki`` (equivalently, minimise the IAE bound ``1/Ki`` for a load step) subject, at every
+frequency of a grid and for *every* plant of the family, to ``|1 + L| >= 1/Ms`` (the Ms
+circle) and ``|T| <= 1/(2 sin(PM/2))`` (which guarantees the phase margin), plus the bandwidth
+(``|L(j w_b)| >= 1``) and the first-sample torque bound. ``L`` is written in CasADi from the
+exact discrete law of :mod:`toolkit.pid` and the ZOH plant polynomials. The result of a
+multi-start is verified with the margin engine against the whole spec; a violation tightens
+the design circles and retries, then falls back to the best verified random candidate.
+
+:func:`certify_gain_box` grows the largest axis-aligned ``(Kp, Ki, Kd)`` box around the
+nominal gains (per-direction bisection, then a common scale bisected on dense samples:
+corners, edge and face points and random interior points), then verifies it with ``samples``
+dense points x all plants through the margin engine and an adversarial CasADi search for the
+point of the box (and frequency) nearest ``-1``, i.e. the largest ``|S|``. Because ``|1+L|``
+stays away from 0 over a connected box, no closed-loop pole crosses the unit circle inside it,
+so stability at the sampled points extends to the whole box (Nyquist continuity). Anything
+failing shrinks the box and repeats.
+
+:class:`GainSet` is the certified result for a robot; :func:`certify` builds it,
+:func:`save_gain_set` writes it atomically and :func:`load_gain_set` validates it again.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+from toolkit.loops import family_margins
+from toolkit.margins import Margins
+from toolkit.pid import PIDConfig, pid_frequency_response
+from toolkit.plants import PlantFamily, joint_plant_arrays
+from toolkit.spec import MarginSpec, SpecCheck, spec_violations, step_peak_torque
+
+__all__ = [
+    "HAND_TUNED",
+    "SCHEMA_VERSION",
+    "FamilyChecker",
+    "certify_gain_box",
+    "design_fixed_gains",
+]
+
+SCHEMA_VERSION = 1
+#: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3.
+HAND_TUNED = (3.0, 0.0, 0.3)
+_GAIN_NAMES = ("kp", "ki", "kd")
+
+
+class FamilyChecker:
+    """Spec check of many candidate gains against one plant family.
+
+    Examples
+    --------
+    >>> from toolkit.plants import JointPlant
+    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 2e-3, 0.0, 1e-3),), 1e-3)
+    >>> chk = FamilyChecker(fam, MarginSpec(min_bandwidth_rad_s=0.0), 2.7)
+    >>> chk.passes(np.array([[3.0, 0.0, 0.3], [3.0, 0.0, 0.0]])).tolist()
+    [True, False]
+    """
+
+    def __init__(
+        self,
+        family: PlantFamily,
+        spec: MarginSpec,
+        torque_limit: float,
+        config: PIDConfig | None = None,
+    ) -> None:
+        self.family, self.spec, self.torque_limit = family, spec, float(torque_limit)
+        self.config = config or PIDConfig(dt=family.dt)
+        self.plant_num, self.plant_den = joint_plant_arrays(family)
+        self.evaluations = 0
+
+    def margins(self, gains: np.ndarray) -> Margins:
+        """Margins ``(N, M)`` of the candidates over the family."""
+        g = np.atleast_2d(np.asarray(gains, dtype=float))
+        self.evaluations += g.shape[0] * len(self.family)
+        return family_margins(g, self.family, self.config)
+
+    def check(self, gains: np.ndarray) -> tuple[SpecCheck, Margins, np.ndarray]:
+        """``(SpecCheck, Margins, peak torque)``, each ``(N, M)``."""
+        g = np.atleast_2d(np.asarray(gains, dtype=float))
+        m = self.margins(g)
+        peak = step_peak_torque(
+            g,
+            self.family,
+            self.spec.step_size_rad,
+            self.config,
+            horizon_s=self.spec.horizon_s,
+            plant_polynomials=(self.plant_num, self.plant_den),
+        )
+        return spec_violations(m, g, self.spec, self.torque_limit, peak_torque=peak), m, peak
+
+    def passes(self, gains: np.ndarray) -> np.ndarray:
+        """Whether each candidate meets the spec for every plant: ``(N,)`` bool."""
+        return self.check(gains)[0].passed.all(axis=-1)
+
+
+# ------------------------------------------------------------------ CasADi loop expressions
+
+
+def _loop_terms(checker: FamilyChecker, omega: np.ndarray) -> np.ndarray:
+    """Complex ``A[k] (M*G,)`` with ``L = kp A0 + ki A1 + kd A2`` on the grid."""
+    eye = np.eye(3)
+    c = pid_frequency_response(eye, omega, checker.config)  # (3, G)
+    z = np.exp(1j * omega * checker.config.dt)
+    powers = z[None, :] ** np.arange(2, -1, -1)[:, None]
+    p = (checker.plant_num @ powers) / (checker.plant_den @ powers)  # (M, G)
+    return (c[:, None, :] * p[None]).reshape(3, -1)
+
+
+def _symbolic_loop(g: Any, w: Any, num: np.ndarray, den: np.ndarray, cfg: PIDConfig):
+    """``(Re L, Im L)`` of the discrete loop as CasADi expressions of gains and frequency."""
+    dt, a, d = cfg.dt, cfg.filter_pole, cfg.delay_samples
+    th = w * dt
+
+    def zp(k):  # z**k as (re, im)
+        return (ca.cos(k * th), ca.sin(k * th))
+
+    def mul(x, y):
+        return (x[0] * y[0] - x[1] * y[1], x[0] * y[1] + x[1] * y[0])
+
+    def div(x, y):
+        n = y[0] ** 2 + y[1] ** 2
+        return ((x[0] * y[0] + x[1] * y[1]) / n, (x[1] * y[0] - x[0] * y[1]) / n)
+
+    z1, z2 = zp(1), zp(2)
+    zm1 = (z1[0] - 1.0, z1[1])
+    integ = div((dt * z1[0], dt * z1[1]), zm1)
+    deriv = div(((1 - a) * zm1[0] / dt, (1 - a) * zm1[1] / dt), (z1[0] - a, z1[1]))
+    c = (g[0] + g[1] * integ[0] + g[2] * deriv[0], g[1] * integ[1] + g[2] * deriv[1])
+    c = mul(c, zp(-d))
+    pn = (num[0] * z2[0] + num[1] * z1[0] + num[2], num[0] * z2[1] + num[1] * z1[1])
+    pd = (den[0] * z2[0] + den[1] * z1[0] + den[2], den[0] * z2[1] + den[1] * z1[1])
+    return mul(c, div(pn, pd))
+
+
+def _gain_scale(family: PlantFamily, limit: float, spec: MarginSpec) -> np.ndarray:
+    kp_max = limit / spec.step_size_rad
+    return np.array([kp_max, 50.0 * kp_max, 0.05 * kp_max])
+
+
+def design_fixed_gains(
+    family: PlantFamily,
+    spec: MarginSpec,
+    config: PIDConfig | None = None,
+    *,
+    torque_limit: float | None = None,
+    starts: int = 6,
+    seed: int = 0,
+    grid_points: int = 40,
+) -> np.ndarray:
+    """Margin-optimal fixed ``(Kp, Ki, Kd)`` for a family: maximise ``Ki`` within the spec.
+
+    Parameters
+    ----------
+    family : PlantFamily
+    spec : MarginSpec
+    config : PIDConfig, optional
+    torque_limit : float, optional
+        Actuator limit (default: ``spec.torque_limit``, else 2.7 N m).
+    starts : int
+        IPOPT multi-starts (the hand-tuned gains and random points).
+    seed : int
+    grid_points : int
+        Log-spaced design frequencies up to Nyquist.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Gains verified by the margin engine to meet the spec on every plant.
+
+    Raises
+    ------
+    ToolkitInputError
+        ``"no gains meet the spec for group G: best Ms x > y"`` when nothing verifies.
+
+    Examples
+    --------
+    >>> from toolkit.plants import JointPlant
+    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 2e-3, 0.0, 1e-3),), 1e-3)
+    >>> g = design_fixed_gains(fam, MarginSpec(), starts=2)
+    >>> bool(FamilyChecker(fam, MarginSpec(), 2.7).passes(g)[0])
+    True
+    """
+    limit = float(torque_limit if torque_limit is not None else spec.limit_for(2.7))
+    checker = FamilyChecker(family, spec, limit, config)
+    cfg = checker.config
+    scale = _gain_scale(family, limit, spec)
+    omega = np.logspace(0.0, math.log10(0.999 * math.pi / cfg.dt), grid_points)
+    terms = _loop_terms(checker, omega)
+    t_bw = _loop_terms(checker, np.array([max(spec.min_bandwidth_rad_s, 1e-3)]))
+    rng = np.random.default_rng(seed)
+    x0s = [np.array(HAND_TUNED) / scale + [0.05, 0.0, 0.0]]
+    x0s += [rng.uniform([0.1, 0.0, 0.05], [0.8, 0.2, 1.5]) for _ in range(max(starts - 1, 0))]
+    candidates: list[np.ndarray] = []
+    for tighten in (1.0, 0.93, 0.85):
+        solver = _migo_solver(terms, t_bw, scale, spec, cfg.dt, limit, tighten)
+        for x0 in x0s:
+            try:
+                sol = solver(x0=x0, lbx=0.0, ubx=[1.0, 0.2, 2.0], lbg=-np.inf, ubg=0.0)
+            except RuntimeError:
+                continue
+            candidates.append(np.clip(np.asarray(sol["x"]).ravel(), 0, None) * scale)
+        cand = np.array(candidates)
+        ok = checker.passes(cand)
+        if ok.any():
+            best = cand[ok][np.argmax(cand[ok, 1])]
+            return best
+    # Fallback: random candidates within the torque bound, verified by the engine.
+    rand = rng.uniform(0, 1, (1500, 3)) * scale * [1.0, 0.4, 1.0]
+    pool = np.vstack([cand, rand, np.array(HAND_TUNED)])
+    chk, m, _ = checker.check(pool)
+    ok = chk.passed.all(axis=-1)
+    if ok.any():
+        return pool[ok][np.argmax(pool[ok, 1])]
+    ms = np.where(m.stable.all(axis=-1), m.ms.max(axis=-1), np.inf)
+    counts = chk.counts()
+    worst = max(counts, key=counts.get)
+    raise ToolkitInputError(
+        f"no gains meet the spec for group {family.group}: best Ms {np.nanmin(ms):.3g} > "
+        f"{spec.max_ms:g} (most violated: {worst})"
+        if np.nanmin(ms) > spec.max_ms
+        else f"no gains meet the spec for group {family.group}: best Ms {np.nanmin(ms):.3g}, "
+        f"but {worst} fails for every candidate tried"
+    )
+
+
+def _migo_solver(terms, t_bw, scale, spec, dt, limit, tighten):
+    x = ca.SX.sym("x", 3)
+    g = x * ca.DM(scale)
+    re = ca.DM(terms.real.T) @ g
+    im = ca.DM(terms.imag.T) @ g
+    one_l2 = (1 + re) ** 2 + im**2
+    l2 = re**2 + im**2
+    ms, mt = spec.max_ms * tighten, spec.max_mt * tighten
+    cons = [1.0 / ms**2 - one_l2, l2 - mt**2 * one_l2]
+    if spec.min_bandwidth_rad_s > 0:
+        rb, ib = ca.DM(t_bw.real.T) @ g, ca.DM(t_bw.imag.T) @ g
+        cons.append(1.0 - (rb**2 + ib**2))
+    cons.append(ca.reshape((g[0] + g[1] * dt) * spec.step_size_rad / limit - 1.0, 1, 1))
+    nlp = {"x": x, "f": -x[1], "g": ca.vertcat(*cons)}
+    opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": 80, "ipopt.sb": "yes"}
+    return ca.nlpsol("migo", "ipopt", nlp, opts)
+
+
+# ------------------------------------------------------------------ certified box
+
+
+def _box_points(lo: np.ndarray, hi: np.ndarray, n_random: int, rng, levels: int = 3):
+    """Grid (``levels`` per axis: corners, edges, faces, centre) plus random interior points."""
+    axes = [np.linspace(lo[i], hi[i], levels) for i in range(3)]
+    grid = np.array(list(itertools.product(*axes)))
+    rand = rng.uniform(lo, hi, (max(n_random, 0), 3))
+    return np.vstack([grid, rand])
+
+
+def certify_gain_box(
+    family: PlantFamily,
+    spec: MarginSpec,
+    nominal: np.ndarray,
+    config: PIDConfig | None = None,
+    *,
+    torque_limit: float | None = None,
+    samples: int = 2000,
+    seed: int = 0,
+    adversarial_starts: int = 8,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Largest verified axis-aligned box of gains around ``nominal``.
+
+    Returns
+    -------
+    lower, upper : ndarray, shape (3,)
+    evidence : dict
+        Samples, evaluations, the worst margins found in the box and where (gains, plant),
+        the adversarial search's worst ``|S|`` and point, shrink rounds, seconds.
+
+    Examples
+    --------
+    >>> from toolkit.plants import JointPlant
+    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 2e-3, 0.0, 1e-3),), 1e-3)
+    >>> g0 = design_fixed_gains(fam, MarginSpec(), starts=2)
+    >>> lo, hi, ev = certify_gain_box(fam, MarginSpec(), g0, samples=50, adversarial_starts=2)
+    >>> bool(np.all(lo <= g0) and np.all(g0 <= hi)), ev["passed"]
+    (True, True)
+    """
+    t0 = time.perf_counter()
+    limit = float(torque_limit if torque_limit is not None else spec.limit_for(2.7))
+    checker = FamilyChecker(family, spec, limit, config)
+    g0 = np.asarray(nominal, dtype=float)
+    if not checker.passes(g0)[0]:
+        chk, _, _ = checker.check(g0)
+        raise ToolkitInputError(
+            f"nominal gains {g0.tolist()} do not meet the spec for group {family.group} "
+            f"({', '.join(k for k, v in chk.counts().items() if v)})"
+        )
+    rng = np.random.default_rng(seed)
+    scale = _gain_scale(family, limit, spec)
+    ext = np.zeros((2, 3))  # extents down / up per axis
+    probe = np.linspace(0.0, 1.0, 9)[1:]
+    for side, i in itertools.product((0, 1), range(3)):
+        tmax = g0[i] if side == 0 else max(2.0 * g0[i], 0.2 * scale[i])
+        if tmax <= 0:
+            continue
+        sign = -1.0 if side == 0 else 1.0
+
+        def seg_ok(t, i=i, sign=sign):
+            pts = np.repeat(g0[None], probe.size, 0)
+            pts[:, i] += sign * t * probe
+            return bool(checker.passes(pts).all())
+
+        if seg_ok(tmax):
+            ext[side, i] = tmax
+            continue
+        a, b = 0.0, tmax
+        for _ in range(10):
+            mid = 0.5 * (a + b)
+            a, b = (mid, b) if seg_ok(mid) else (a, mid)
+        ext[side, i] = a
+
+    def box(lam):
+        return g0 - lam * ext[0], g0 + lam * ext[1]
+
+    def quick_ok(lam):
+        lo, hi = box(lam)
+        return bool(checker.passes(_box_points(lo, hi, 64, rng)).all())
+
+    lam = 1.0
+    if not quick_ok(lam):
+        a, b = 0.0, 1.0
+        for _ in range(8):
+            mid = 0.5 * (a + b)
+            a, b = (mid, b) if quick_ok(mid) else (a, mid)
+        lam = a
+    rounds = 0
+    while True:
+        rounds += 1
+        lo, hi = box(lam)
+        pts = _box_points(lo, hi, samples - 125, rng, levels=5)
+        chk, m, peak = checker.check(pts)
+        adv = _adversarial(checker, lo, hi, pts, m, adversarial_starts)
+        adv_ok = bool(checker.passes(adv["points"]).all()) if len(adv["points"]) else True
+        passed = bool(chk.passed.all()) and adv_ok and adv["min_abs_1_plus_l"] >= 1 / spec.max_ms
+        if passed or rounds >= 8:
+            break
+        lam *= 0.8
+    evidence = _evidence(family, pts, chk, m, peak, adv, lo, hi)
+    evidence.update(
+        passed=passed,
+        shrink_rounds=rounds,
+        scale_factor=float(lam),
+        evaluations=int(checker.evaluations),
+        seconds=round(time.perf_counter() - t0, 3),
+    )
+    if not passed:
+        raise ToolkitInputError(f"could not certify a gain box for group {family.group}")
+    return lo, hi, evidence
+
+
+def _adversarial(checker, lo, hi, pts, m, starts):
+    """Minimise ``|1 + L|`` over the box and frequency, from the worst sampled points."""
+    fam, cfg = checker.family, checker.config
+    ms = np.where(np.isfinite(m.ms), m.ms, -np.inf)
+    order = np.argsort(ms.ravel())[::-1][:starts]
+    g = ca.SX.sym("g", 3)
+    w = ca.SX.sym("w")
+    span = np.maximum(hi - lo, 1e-12)
+    x = ca.vertcat(g, w)
+    w_top = 0.999 * math.pi / cfg.dt
+    best = {"min_abs_1_plus_l": math.inf, "gains": None, "plant": None, "omega": None}
+    found = []
+    for flat in order:
+        cand, plant = divmod(int(flat), len(fam))
+        re, im = _symbolic_loop(g, w, checker.plant_num[plant], checker.plant_den[plant], cfg)
+        f = (1 + re) ** 2 + im**2
+        # Solve in scaled variables: y = ((g - lo)/span, ln w).
+        y = ca.SX.sym("y", 4)
+        gy = ca.DM(lo) + y[:3] * ca.DM(span)
+        fy = ca.substitute(f, x, ca.vertcat(gy, ca.exp(y[3])))
+        nlp = {"x": y, "f": fy}
+        opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": 100, "ipopt.sb": "yes"}
+        solver = ca.nlpsol("adv", "ipopt", nlp, opts)
+        w0 = m.ms_frequency_rad_s.ravel()[flat]
+        w0 = float(w0) if np.isfinite(w0) and w0 > 0 else 100.0
+        y0 = np.concatenate([(pts[cand] - lo) / span, [math.log(min(w0, w_top))]])
+        try:
+            sol = solver(x0=y0, lbx=[0, 0, 0, math.log(0.1)], ubx=[1, 1, 1, math.log(w_top)])
+        except RuntimeError:
+            continue
+        yv = np.asarray(sol["x"]).ravel()
+        val = math.sqrt(max(float(sol["f"]), 0.0))
+        gv = lo + np.clip(yv[:3], 0, 1) * span
+        found.append(gv)
+        if val < best["min_abs_1_plus_l"]:
+            best = {
+                "min_abs_1_plus_l": val,
+                "gains": gv.tolist(),
+                "plant": fam.labels[plant],
+                "omega": float(math.exp(yv[3])),
+            }
+    best["worst_ms"] = 1.0 / best["min_abs_1_plus_l"] if best["min_abs_1_plus_l"] else math.inf
+    best["starts"] = len(order)
+    best["points"] = np.array(found).reshape(-1, 3)
+    return best
+
+
+def _evidence(fam, pts, chk, m, peak, adv, lo, hi) -> dict[str, Any]:
+    def where(arr, fn):
+        flat = int(fn(np.nan_to_num(arr, nan=np.inf if fn is np.argmin else -np.inf)))
+        c, p = divmod(flat, len(fam))
+        return {"value": float(arr.ravel()[flat]), "gains": pts[c].tolist(), "plant": fam.labels[p]}
+
+    wc = np.nan_to_num(m.gain_crossover_rad_s, nan=0.0)
+    return {
+        "samples": int(pts.shape[0]),
+        "plants": len(fam),
+        "candidate_plant_evaluations": int(pts.shape[0] * len(fam)),
+        "failures": chk.counts(),
+        "worst": {
+            "gain_margin_db": where(m.gain_margin_db, np.argmin),
+            "phase_margin_deg": where(m.phase_margin_deg, np.argmin),
+            "delay_margin_s": where(m.delay_margin_s, np.argmin),
+            "ms": where(m.ms, np.argmax),
+            "mt": where(m.mt, np.argmax),
+            "gain_crossover_rad_s": where(wc, np.argmin),
+            "peak_step_torque_nm": where(peak, np.argmax),
+        },
+        "adversarial": {k: v for k, v in adv.items() if k != "points"},
+    }
