@@ -110,3 +110,10 @@ def test_console_entry_point_and_module():
     )
     assert bad.returncode == 2
     assert "must be finite" in bad.stderr
+
+
+def test_report_is_wired_and_refuses_bad_gains(capsys, tmp_path):
+    out = tmp_path / "r.html"
+    assert main(["report", "--robot", "solo12", "--kp", "-1", "--out", str(out)]) == 2
+    assert "--kp" in capsys.readouterr().err
+    assert not out.exists()

@@ -76,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=cmd_margins)
 
+    from toolkit.commands import report
+
+    report.register(sub)
+
     p = sub.add_parser("demo", help="the main job: Solo12 analysis end to end")
     p.add_argument("--robot", default="solo12")
     p.set_defaults(handler=cmd_demo)
