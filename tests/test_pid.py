@@ -43,7 +43,7 @@ def test_frequency_response_matches_polynomials():
 
 
 def test_integrator_cancelled_when_ki_is_zero():
-    num, den = pid_polynomials(np.array([3.0, 0.0, 0.3]), PIDConfig(dt=0.001))
+    _num, den = pid_polynomials(np.array([3.0, 0.0, 0.3]), PIDConfig(dt=0.001))
     assert not np.isclose(np.polyval(den, 1.0), 0.0)
     _num, den = pid_polynomials(np.array([3.0, 1.0, 0.3]), PIDConfig(dt=0.001))
     assert np.isclose(np.polyval(den, 1.0), 0.0)
