@@ -117,3 +117,10 @@ def test_report_is_wired_and_refuses_bad_gains(capsys, tmp_path):
     assert main(["report", "--robot", "solo12", "--kp", "-1", "--out", str(out)]) == 2
     assert "--kp" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_demo_prints_the_worst_case_table(capsys):
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    assert "Worst-case margins of the hand-tuned gains" in out
+    assert all(group in out for group in ("HAA", "HFE", "KFE"))

@@ -161,18 +161,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"PID at {1 / robot.control_period:g} Hz with one sample of computation delay")
     gains = np.array(HAND_TUNED_GAINS)
     print(f"\nWorst-case margins of the hand-tuned gains Kp {gains[0]:g} Kd {gains[2]:g}:")
-    rows = []
+    rows, notes = [], []
     for group, fam in families.items():
-        worst = family_margins(gains[None, :], fam).worst(axis=-1)
-        rows.append(
-            {
-                "group": group,
-                "joint": f"{len(fam)} plants",
-                "operating_point": "worst",
-                **_margin_record(worst, 0),
-            }
-        )
+        m = family_margins(gains[None, :], fam)
+        record = {"group": group, "joint": f"{len(fam)} plants", "operating_point": "worst"}
+        rows.append({**record, **_margin_record(m.worst(axis=-1), 0)})
+        unstable = sorted({fam.plants[i].operating_point for i in np.flatnonzero(~m.stable[0])})
+        if unstable:
+            notes.append(
+                f"{group}: unstable at {len(unstable)} operating points, e.g. "
+                + ", ".join(unstable[:4])
+            )
     _print_margin_table(rows)
+    if notes:
+        print("\nStance plants carry the body weight as a destabilising (negative) stiffness;")
+        print("Kp must exceed it:")
+        for line in notes:
+            print("  " + line)
+    print("\nA negative GM dB is a gain-reduction margin (open-loop unstable stance plants).")
+    print("Per-plant detail: sacpid margins --robot solo12 --kp 3 --kd 0.3")
     return 0
 
 
