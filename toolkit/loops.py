@@ -13,7 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.errors import ToolkitInputError
-from toolkit.pid import PIDConfig, pid_frequency_response, pid_polynomials, validate_gains
+from toolkit.pid import (
+    PIDConfig,
+    pid_frequency_response,
+    pid_polynomials,
+    pid_response_elementwise,
+    validate_gains,
+)
 from toolkit.plants import PlantFamily, joint_plant_arrays
 
 __all__ = ["PIDPlantLoops", "family_margins", "pid_loops"]
@@ -122,22 +128,14 @@ class PIDPlantLoops:
         cand, plant = np.divmod(index, m)
         g = self.gains[cand]
         cfg = self.config
-        kp, ki, kd = g[:, 0], g[:, 1], g[:, 2]
+        c = pid_response_elementwise(g[:, 0], g[:, 1], g[:, 2], w, cfg)
         if cfg.discrete:
             z = np.exp(1j * w * cfg.dt)
-            a = cfg.filter_pole
-            with np.errstate(divide="ignore", invalid="ignore"):
-                integ = np.where(ki == 0, 0.0, ki * cfg.dt * z / (z - 1))
-            c = kp + integ + kd * (1 - a) * (z - 1) / (cfg.dt * (z - a))
-            c = c * z ** (-cfg.delay_samples)
             num, den = self._plant_polynomials()
             zz = np.stack([z**2, z, np.ones_like(z)], axis=-1)
             p = (num[plant] * zz).sum(-1) / (den[plant] * zz).sum(-1)
         else:
             s = 1j * w
-            with np.errstate(divide="ignore", invalid="ignore"):
-                integ = np.where(ki == 0, 0.0, ki / s)
-            c = kp + integ + kd * s / (cfg.filter_time_constant * s + 1)
             p = 1.0 / (self.inertia[plant] * s**2 + self.damping[plant] * s + self.stiffness[plant])
         return c * p
 

@@ -42,6 +42,7 @@ __all__ = [
     "PIDGains",
     "pid_frequency_response",
     "pid_polynomials",
+    "pid_response_elementwise",
     "pid_transfer_function",
     "validate_gains",
 ]
@@ -284,7 +285,25 @@ def pid_frequency_response(gains: np.ndarray, omega: np.ndarray, config: PIDConf
     g = np.atleast_2d(np.asarray(gains, dtype=float))
     validate_gains(g)
     w = np.asarray(omega, dtype=float)
-    kp, ki, kd = g[:, 0:1], g[:, 1:2], g[:, 2:3]
+    return pid_response_elementwise(g[:, 0:1], g[:, 1:2], g[:, 2:3], w, config)
+
+
+def pid_response_elementwise(
+    kp: np.ndarray, ki: np.ndarray, kd: np.ndarray, omega: np.ndarray, config: PIDConfig
+) -> np.ndarray:
+    """``C`` (delay included) for broadcastable gain and frequency arrays; gains unchecked.
+
+    The one evaluation of the law's frequency response: :func:`pid_frequency_response` calls
+    it on an (N, 1) x (G,) grid, the margin engine's refinement on one frequency per loop.
+
+    Examples
+    --------
+    >>> c = pid_response_elementwise(np.array([1.0]), np.array([0.0]), np.array([0.0]),
+    ...                              np.array([0.0]), PIDConfig(dt=0.001))
+    >>> complex(c[0])
+    (1+0j)
+    """
+    w = np.asarray(omega, dtype=float)
     if config.discrete:
         z = np.exp(1j * w * config.dt)
         a = config.filter_pole

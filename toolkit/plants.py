@@ -276,6 +276,8 @@ def linearize(robot: Robot, config: LinearizationConfig | None = None) -> PlantF
     plants: dict[str, list[JointPlant]] = {g: [] for g in robot.group_names}
     for name, variant, q, contacts, payload in points:
         inertia, stiffness = _joint_parameters(variant, q, contacts, config.stance_stiffness)
+        # Mass matrix of the point once, for the locked-joint (swing_locked) inertia bound.
+        m = pin.crba(robot.model, robot.data(), q)
         swing_leg = name.split(":")[1] if name.startswith("swing:") else None
         for j, joint in enumerate(robot.joint_names):
             leg = robot.leg_of(j)
@@ -300,7 +302,6 @@ def linearize(robot: Robot, config: LinearizationConfig | None = None) -> PlantF
                 )
             )
             if swing_leg and config.include_locked_swing:
-                m = pin.crba(robot.model, robot.data(), q)
                 v = robot.v_index(j)
                 plants[group].append(
                     JointPlant(
