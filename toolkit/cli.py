@@ -24,6 +24,9 @@ __all__ = ["build_parser", "main"]
 #: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3.
 HAND_TUNED_GAINS = (3.0, 0.0, 0.3)
 
+#: Subcommand modules in ``toolkit.commands``, in the order ``sacpid --help`` lists them.
+COMMAND_MODULES: tuple[str, ...] = ("report",)
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (2 on bad input).
@@ -76,9 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=cmd_margins)
 
-    from toolkit.commands import report
+    # Each stage's command lives in its own module under toolkit/commands with `register(sub)`.
+    import importlib
 
-    report.register(sub)
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"toolkit.commands.{name}").register(sub)
 
     p = sub.add_parser("demo", help="the main job: Solo12 analysis end to end")
     p.add_argument("--robot", default="solo12")

@@ -1,0 +1,59 @@
+"""Atomic file writes shared by every command that writes an artefact.
+
+A file is first written to a temporary sibling in the same directory, flushed and fsynced,
+then moved over the target with :func:`os.replace`, so a reader (or a crash) never sees a
+half-written file.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> d = pathlib.Path(tempfile.mkdtemp())
+>>> _ = atomic_write_text(d / "a" / "x.json", "{}")
+>>> (d / "a" / "x.json").read_text()
+'{}'
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_write_bytes", "atomic_write_text"]
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int = 0o644) -> Path:
+    """Write ``data`` to ``path`` atomically (parents created); returns the path.
+
+    Parameters
+    ----------
+    path : path-like
+        Target file.
+    data : bytes
+        Full contents.
+    mode : int
+        File permissions of the result (default ``0o644``).
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return target
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, mode: int = 0o644) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path.
+
+    See :func:`atomic_write_bytes`.
+    """
+    return atomic_write_bytes(path, text.encode("utf-8"), mode)
