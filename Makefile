@@ -13,7 +13,7 @@ $(BIN)/.installed: pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(PIP) --upgrade pip
 	$(PIP) "torch==2.13.0"
-	$(PIP) -e ".[dev]"
+	$(PIP) -e ".[dev,docs]"
 	touch $@
 
 demo: $(BIN)/.installed
@@ -30,6 +30,14 @@ lint: $(BIN)/.installed
 format: $(BIN)/.installed
 	$(BIN)/ruff format toolkit tests benchmarks
 	$(BIN)/ruff check --fix toolkit tests benchmarks
+
+# The docs site (mkdocs.yml): figures, the CLI and API reference and the reproduction tables
+# are generated at build time by docs/hooks, so they cannot drift from the code.
+docs: $(BIN)/.installed
+	$(BIN)/mkdocs build --strict
+
+docs-serve: $(BIN)/.installed
+	$(BIN)/mkdocs serve
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/margins.py
