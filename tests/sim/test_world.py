@@ -36,7 +36,7 @@ def test_joint_mapping_by_name(solo12) -> None:
 
 def test_inertias_from_file(solo12) -> None:
     """PyBullet's joint-space mass matrix equals pin.crba (URDF_USE_INERTIA_FROM_FILE)."""
-    with SimWorld(solo12) as world:
+    with SimWorld(solo12, rotor_inertia=False) as world:
         c = world.client
         mass = sum(c.getDynamicsInfo(world.body, k)[0] for k in range(-1, 16))
         assert mass == pytest.approx(solo12.total_mass, rel=1e-9)
@@ -78,3 +78,65 @@ def test_close_is_idempotent(solo12) -> None:
     world.close()
     world.close()
     assert world.client is None
+
+
+def _pin_mass_matrix(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    m = pin.crba(model, model.createData(), q)  # adds model.armature on the diagonal
+    return np.triu(m) + np.triu(m, 1).T
+
+
+def test_rotor_inertia_matches_pinocchio_armature_diagonal(solo12) -> None:
+    """The mass-matrix diagonal PyBullet uses equals Pinocchio's with armature N^2 J_r.
+
+    Tolerances: 3e-4 relative on the diagonal (the only leak is the lower leg's principal axis,
+    tilted 1.5 deg from the knee axis, seen by HAA: below 7e-4 of N^2 J_r, 2e-4 of M_ii);
+    the HFE-KFE off-diagonal is documented to gain exactly N^2 J_r, the HAA rows below 3% of it.
+    """
+    model = solo12.fixed_base_model()
+    arm = solo12.actuator_of(0).reflected_inertia
+    assert arm == pytest.approx(3.645e-4)
+    rng = np.random.default_rng(0)
+    poses = [solo12.q_standing[7:], np.zeros(12), *rng.uniform(-1.5, 1.5, (3, 12))]
+    with SimWorld(solo12, fixed_base=True) as world:
+        assert set(world.rotor_increments) == set(solo12.joint_names)
+        for q in poses:
+            m_bullet = np.array(world.client.calculateMassMatrix(world.body, list(q)))
+            m_pin = _pin_mass_matrix(model, q)
+            assert m_bullet.shape == (12, 12)
+            assert_allclose(np.diag(m_bullet), np.diag(m_pin), rtol=3e-4)
+            diff = m_bullet - m_pin
+            for leg in range(4):
+                hfe, kfe = 3 * leg + 1, 3 * leg + 2
+                assert diff[hfe, kfe] == pytest.approx(arm, rel=1e-3)
+                diff[hfe, kfe] = diff[kfe, hfe] = 0.0
+            assert np.abs(diff).max() < 0.03 * arm
+    # Without the option the diagonal lacks exactly N^2 J_r (the URDF has no armature).
+    with SimWorld(solo12, fixed_base=True, rotor_inertia=False) as world:
+        q = solo12.q_standing[7:]
+        m_bullet = np.array(world.client.calculateMassMatrix(world.body, list(q)))
+        assert world.rotor_increments == {}
+        assert_allclose(np.diag(_pin_mass_matrix(model, q)) - np.diag(m_bullet), arm, rtol=1e-9)
+
+
+def test_rotor_inertia_on_floating_base(solo12) -> None:
+    """On the floating base the joint block's diagonal also carries N^2 J_r."""
+    with SimWorld(solo12) as world:
+        q = solo12.q_standing
+        m_bullet = np.array(world.client.calculateMassMatrix(world.body, list(q[7:])))
+        m_pin = _pin_mass_matrix(solo12.model, q) + np.diag(solo12.armature())
+        assert_allclose(np.diag(m_bullet)[6:], np.diag(m_pin)[6:], rtol=1e-4)
+
+
+def test_fixed_base_holds_the_base(solo12) -> None:
+    with SimWorld(solo12, fixed_base=True) as world:
+        q0 = solo12.q_standing.copy()
+        q0[2] = 0.5
+        world.reset(q0)
+        for _ in range(100):
+            world.apply_torques(np.zeros(12))
+            world.step()
+        pos, quat, _, _ = world.base_state()
+        assert_allclose(pos, q0[:3], atol=1e-9)
+        assert_allclose(quat, q0[3:7], atol=1e-9)
+        q, _ = world.joint_states()
+        assert np.abs(q - q0[7:]).max() > 0.05  # the legs still move under gravity

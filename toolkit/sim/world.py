@@ -4,8 +4,40 @@
 process), loads the robot's URDF in place with ``URDF_USE_INERTIA_FROM_FILE`` (so the link
 inertias are the ones Pinocchio reads), maps the robot's ``joint_names`` to PyBullet joint
 indices *by name*, switches the default velocity motors off and applies joint torques clipped
-to :meth:`toolkit.robots.Robot.torque_limits`. Rotor inertia is not modelled by PyBullet here
-(the URDF has no armature), as in the energy prototype.
+to :meth:`toolkit.robots.Robot.torque_limits`. ``fixed_base=True`` welds the base to the world
+(``useFixedBase``), for tests of a leg in the air.
+
+Rotor inertia
+-------------
+PyBullet has no joint armature, and the URDF carries none, so by default (``rotor_inertia=True``)
+the reflected rotor inertia ``N^2 J_r`` of every actuated joint (3.645e-4 kg m^2 on Solo12, as
+large as a lower leg's own inertia) is added to link inertias with ``changeDynamics(
+localInertiaDiagonal=...)``. What the analysis uses (:meth:`toolkit.robots.Robot.armature`) is a
+*diagonal* armature ``M + diag(N^2 J_r)``; link inertias cannot produce exactly that, because a
+link inertia couples every joint whose axis it sees. The increments are therefore chosen so that
+the joint-space mass-matrix **diagonal** equals Pinocchio's with armature:
+
+* joint ``i``'s increment goes on its child link, along the principal axis of that link's
+  inertial frame closest to the joint axis (PyBullet keeps inertias diagonal in a principal
+  frame, so an increment ``c u u^T`` about an oblique axis ``u`` cannot be represented; the
+  increment is scaled by ``1 / (u . e)^2`` so that the joint itself sees exactly ``c``);
+* an increment on a link is also seen by every ancestor joint with an axis that is not
+  orthogonal to it, so the increments solve the (unit-triangular) system ``D c = N^2 J_r``
+  along each chain, ``D[i, l] = (a_i . e_l)^2 / (u_l . e_l)^2`` evaluated at the load pose
+  (negative solutions are clipped to 0). For Solo12, whose HFE and KFE axes are parallel,
+  this puts ``N^2 J_r`` about ``y`` on the lower leg (seen by both KFE and HFE), nothing on
+  the upper leg, and ``N^2 J_r`` (over ``cos^2 7 deg``) about the shoulder's near-``x`` axis.
+
+What it neglects or gets wrong, measured by ``tests/sim/test_world.py``: the diagonal matches
+Pinocchio's within 3e-4 relative at any pose (the HAA entry sees a configuration-dependent
+leak of below 7e-4 of ``N^2 J_r`` from the 1.5 deg tilted lower-leg principal axis, and the
+HAA-HFE/KFE off-diagonals gain below 3% of ``N^2 J_r``); the
+HFE-KFE off-diagonal gains ``+N^2 J_r`` (diagonal armature: 0; a real belt-driven knee rotor
+riding on the thigh: ``N J_r``), which lowers the KFE inertia seen with the hip *free*,
+``1 / [M^-1]_ii``, by about 20% against the armature model (with the hip held still it is
+exact); on a floating base the base's rotational inertia and base-joint coupling gain a few
+``N^2 J_r`` (physically ``J_r``). Gyroscopic rotor torques are neglected, as in the armature
+model.
 
 Positions and orientations are those of the URDF base *link* frame (the frame Pinocchio's
 free-flyer uses), not PyBullet's base inertial frame; the two coincide for Solo12.
@@ -55,6 +87,12 @@ class SimWorld:
         Seed of the terrain generator.
     clearance : float
         Gap left between the lowest robot point and the ground by :meth:`reset`, m.
+    fixed_base : bool
+        Weld the base to the world (PyBullet ``useFixedBase``); :meth:`reset` then places it
+        at ``q[:7]`` as given (``on_ground`` is ignored).
+    rotor_inertia : bool
+        Add the reflected rotor inertia ``N^2 J_r`` to the link inertias (default on; see the
+        module docstring for the method and what it neglects).
 
     Attributes
     ----------
@@ -66,6 +104,9 @@ class SimWorld:
         PyBullet joint index of each of ``robot.joint_names``, in that order.
     terrain : Terrain
         The ground that was built.
+    rotor_increments : dict of str to float
+        Rotor inertia added per actuated joint's child link (about the chosen principal axis,
+        before the ``1 / (u . e)^2`` scaling), kg m^2; empty when ``rotor_inertia`` is off.
     """
 
     def __init__(
@@ -76,6 +117,8 @@ class SimWorld:
         dt: float | None = None,
         seed: int = 0,
         clearance: float = 1e-3,
+        fixed_base: bool = False,
+        rotor_inertia: bool = True,
     ) -> None:
         self.client: Any = None
         self.robot = robot
@@ -94,7 +137,9 @@ class SimWorld:
             str(robot.urdf_path),
             [0.0, 0.0, 1.0],
             flags=p.URDF_USE_INERTIA_FROM_FILE,
+            useFixedBase=bool(fixed_base),
         )
+        self.fixed_base = bool(fixed_base)
         names = {
             c.getJointInfo(self.body, j)[1].decode(): j for j in range(c.getNumJoints(self.body))
         }
@@ -111,6 +156,9 @@ class SimWorld:
         for link in range(-1, c.getNumJoints(self.body)):
             c.changeDynamics(self.body, link, lateralFriction=FRICTION, linearDamping=0.0,
                              angularDamping=0.0, jointDamping=0.0)  # fmt: skip
+        self.rotor_increments: dict[str, float] = {}
+        if rotor_inertia:
+            self.rotor_increments = self._add_rotor_inertia()
         dyn = c.getDynamicsInfo(self.body, -1)
         # Base inertial frame expressed in the URDF base link frame.
         self._inertial = (tuple(dyn[3]), tuple(dyn[4]))
@@ -125,6 +173,46 @@ class SimWorld:
         self._get_vel = functools.partial(p.getBaseVelocity, physicsClientId=cid)
         self.time = 0.0
         self.steps = 0
+
+    def _add_rotor_inertia(self) -> dict[str, float]:
+        """Add ``N^2 J_r`` per actuated joint to link inertias (module docstring); returns the
+        increment per joint."""
+        c = self.client
+        n = len(self._ids)
+        link_of = {jid: i for i, jid in enumerate(self._ids)}
+        axes, principal, scale = [], [], []
+        for jid in self._ids:
+            # PyBullet's link frame is the link's (principal) inertial frame; the joint axis
+            # is given in it.
+            u = np.asarray(c.getJointInfo(self.body, jid)[13], dtype=float)
+            u /= np.linalg.norm(u)
+            k = int(np.argmax(np.abs(u)))
+            rot = np.array(c.getMatrixFromQuaternion(c.getLinkState(self.body, jid)[1]))
+            rot = rot.reshape(3, 3)
+            axes.append(rot @ u)
+            principal.append((k, rot[:, k]))
+            scale.append(1.0 / u[k] ** 2)
+        # D[i, l]: what a unit increment on joint l's child link adds to M_ii.
+        d = np.zeros((n, n))
+        for i in range(n):
+            for l_ in range(n):
+                if self._is_ancestor_or_self(self._ids[i], self._ids[l_], link_of):
+                    d[i, l_] = float(axes[i] @ principal[l_][1]) ** 2 * scale[l_]
+        target = np.array([self.robot.actuator_of(i).reflected_inertia for i in range(n)])
+        inc = np.clip(np.linalg.solve(d, target), 0.0, None)
+        for l_, jid in enumerate(self._ids):
+            diag = list(c.getDynamicsInfo(self.body, jid)[2])
+            diag[principal[l_][0]] += inc[l_] * scale[l_]
+            c.changeDynamics(self.body, jid, localInertiaDiagonal=diag)
+        return {name: float(v) for name, v in zip(self.robot.joint_names, inc, strict=True)}
+
+    def _is_ancestor_or_self(self, joint: int, link: int, link_of: dict[int, int]) -> bool:
+        """Whether PyBullet joint ``joint`` moves link ``link``."""
+        while link >= 0:
+            if link == joint:
+                return True
+            link = self.client.getJointInfo(self.body, link)[16]
+        return False
 
     # -- state -------------------------------------------------------------------------------
     def reset(self, q: np.ndarray, *, on_ground: bool = True) -> None:
@@ -141,6 +229,7 @@ class SimWorld:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.robot.model.nq,) or not np.all(np.isfinite(q)):
             raise ToolkitInputError(f"reset needs a finite q of shape ({self.robot.model.nq},)")
+        on_ground = on_ground and not self.fixed_base
         c = self.client
         joints = [q[self.robot.q_index(j)] for j in range(len(self._ids))]
         for jid, angle in zip(self._ids, joints, strict=True):
