@@ -1,0 +1,262 @@
+"""From agent actions to PID gains: gain grouping, delta/absolute mapping, projection.
+
+A :class:`GainGrouping` says which joints share gains (the *action groups*) and which box of
+the gain set each action group lives in. :class:`GainActionMap` turns an action in
+``[-1, 1]^(groups x 3)`` (group-major: ``Kp, Ki, Kd`` of group 0, then group 1, ...) into gains:
+
+- ``"delta"``: ``g <- g + a * max_delta_fraction * (upper - lower)``, a bounded change per
+  decision;
+- ``"absolute"``: ``g = lower + (a + 1) / 2 * (upper - lower)``;
+
+then projects them into the gain set (:meth:`toolkit.gainset.GainSet.clip`, box by box).
+
+Examples
+--------
+>>> from toolkit.gainset import GainSet
+>>> from toolkit.robots import load_robot
+>>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"))
+>>> grouping = GainGrouping.build(load_robot("solo12"), gs, "joint_type")
+>>> amap = GainActionMap(gs, grouping, "delta", max_delta_fraction=0.1)
+>>> g0 = amap.initial("nominal")
+>>> requested, applied = amap.apply(g0, np.ones(9, dtype=np.float32))
+>>> applied[0].round(3).tolist(), amap.contains(applied)
+([3.3, 0.0, 0.33], True)
+"""
+
+from __future__ import annotations
+
+__all__ = ["GainActionMap", "GainGrouping", "resolve_gain_set"]
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from toolkit.envs.config import DEFAULT_GAIN_SET, GROUPINGS
+from toolkit.errors import ToolkitInputError
+from toolkit.gainset import HAND_TUNED, GainSet, load_gain_set
+from toolkit.robots import Robot
+
+_REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def resolve_gain_set(path: str | None, robot: Robot) -> GainSet:
+    """The gain set the env projects into.
+
+    ``path`` relative paths are tried from the working directory, then from the repository.
+    The default path (:data:`~toolkit.envs.config.DEFAULT_GAIN_SET`) and ``None`` fall back to
+    an uncertified :meth:`GainSet.provisional` box around the hand-tuned gains when there is
+    no file; any other missing path is an error.
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> gs = resolve_gain_set(None, load_robot("solo12"))
+    >>> gs.certified, gs.groups
+    (False, ('HAA', 'HFE', 'KFE'))
+    >>> resolve_gain_set("no/such.json", load_robot("solo12"))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: gain-set file not found: no/such.json...
+    """
+    groups = tuple(robot.group_names)
+    if path is not None:
+        candidates = [Path(path)]
+        if not Path(path).is_absolute():
+            candidates.append(_REPO_ROOT / path)
+        found = next((c for c in candidates if c.is_file()), None)
+        if found is not None:
+            gs = load_gain_set(found, check_plants=False)
+            if gs.robot != robot.name or tuple(gs.groups) != groups:
+                raise ToolkitInputError(
+                    f"gain set {found} is for robot {gs.robot!r} groups {gs.groups}, "
+                    f"not {robot.name!r} {groups}"
+                )
+            return gs
+        if str(path) != DEFAULT_GAIN_SET:
+            raise ToolkitInputError(
+                f"gain-set file not found: {path} (looked in {', '.join(map(str, candidates))})"
+            )
+    return GainSet.provisional(robot.name, groups, center=HAND_TUNED)
+
+
+@dataclass(frozen=True)
+class GainGrouping:
+    """Which joints share one set of ``(Kp, Ki, Kd)``.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`~toolkit.envs.config.GROUPINGS`.
+    labels : tuple of str
+        One label per action group (``"HFE"``, ``"FL_HFE"``, ``"stance_HFE"``...).
+    box_of : ndarray of int, shape (n_groups,)
+        Index into ``gain_set.groups`` of each action group's box.
+    blocks : tuple of ndarray
+        Action-group indices that together cover each gain-set group once, in gain-set order
+        (what :meth:`GainSet.clip` takes).
+    joint_group : ndarray of int, shape (2, n_joints)
+        Action group driving each joint, row 0 in stance (or always), row 1 in swing.
+    leg_of_joint : ndarray of int, shape (n_joints,)
+        Leg index of each joint (for the stance/swing switch).
+    """
+
+    name: str
+    labels: tuple[str, ...]
+    box_of: np.ndarray
+    blocks: tuple[np.ndarray, ...]
+    joint_group: np.ndarray
+    leg_of_joint: np.ndarray
+
+    @property
+    def n_groups(self) -> int:
+        """Number of action groups."""
+        return len(self.labels)
+
+    @property
+    def contact_dependent(self) -> bool:
+        """Whether the joint-to-group map changes with the feet's contact state."""
+        return self.name == "stance_swing"
+
+    @classmethod
+    def build(cls, robot: Robot, gain_set: GainSet, name: str) -> GainGrouping:
+        """The grouping ``name`` of a robot over a gain set's joint-type boxes."""
+        if name not in GROUPINGS:
+            raise ToolkitInputError(f"grouping must be one of {', '.join(GROUPINGS)}, got {name!r}")
+        types = tuple(gain_set.groups)
+        n_joints = len(robot.joint_names)
+        type_of = np.array([types.index(robot.group_of(j)) for j in range(n_joints)])
+        leg_of = np.array([robot.legs.index(robot.leg_of(j)) for j in range(n_joints)])
+        n_types = len(types)
+        if name == "joint_type":
+            labels = types
+            joint_group = np.stack([type_of, type_of])
+            box_of = np.arange(n_types)
+        elif name == "leg_joint":
+            labels = tuple(f"{leg}_{t}" for leg in robot.legs for t in types)
+            idx = leg_of * n_types + type_of
+            joint_group = np.stack([idx, idx])
+            box_of = np.tile(np.arange(n_types), len(robot.legs))
+        else:
+            labels = tuple(f"{phase}_{t}" for phase in ("stance", "swing") for t in types)
+            joint_group = np.stack([type_of, type_of + n_types])
+            box_of = np.tile(np.arange(n_types), 2)
+        n_blocks = len(labels) // n_types
+        blocks = tuple(np.arange(b * n_types, (b + 1) * n_types) for b in range(n_blocks))
+        return cls(name, tuple(labels), box_of, blocks, joint_group, leg_of)
+
+    def joint_gains(self, gains: np.ndarray, contacts: np.ndarray | None = None) -> np.ndarray:
+        """Per-joint gains ``(n_joints, 3)`` from action-group gains ``(n_groups, 3)``.
+
+        ``contacts`` (one bool per leg) selects stance or swing gains for
+        ``"stance_swing"``; other groupings ignore it.
+        """
+        if self.contact_dependent and contacts is not None:
+            swing = ~np.asarray(contacts, dtype=bool)[self.leg_of_joint]
+            idx = np.where(swing, self.joint_group[1], self.joint_group[0])
+        else:
+            idx = self.joint_group[0]
+        return gains[idx]
+
+
+class GainActionMap:
+    """Maps actions to gains and projects gains into the gain set.
+
+    Parameters
+    ----------
+    gain_set : GainSet
+        Boxes per joint type.
+    grouping : GainGrouping
+        Action groups over those boxes.
+    mode : {"delta", "absolute"}
+        How an action is read.
+    max_delta_fraction : float
+        Largest change per decision in delta mode, fraction of the box width.
+    project : bool
+        Project into the gain set (else only clip at zero, so the PID stays valid).
+    """
+
+    def __init__(
+        self,
+        gain_set: GainSet,
+        grouping: GainGrouping,
+        mode: str = "delta",
+        max_delta_fraction: float = 0.05,
+        project: bool = True,
+    ) -> None:
+        if mode not in ("delta", "absolute"):
+            raise ToolkitInputError(f"action_mode must be 'delta' or 'absolute', got {mode!r}")
+        if not (math.isfinite(max_delta_fraction) and 0 < max_delta_fraction <= 1):
+            raise ToolkitInputError(
+                f"max_delta_fraction must be in (0, 1], got {max_delta_fraction}"
+            )
+        self.gain_set, self.grouping, self.mode = gain_set, grouping, mode
+        self.max_delta_fraction, self.project_gains = float(max_delta_fraction), bool(project)
+        self.lower = gain_set.lower[grouping.box_of]
+        self.upper = gain_set.upper[grouping.box_of]
+        self.width = self.upper - self.lower
+        self._inv_width = np.divide(
+            1.0, self.width, out=np.zeros_like(self.width), where=self.width > 0
+        )
+        self.nominal = gain_set.nominal_array[grouping.box_of]
+        self.hand = gain_set.hand_tuned_array[grouping.box_of]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Shape of the gains: ``(n_groups, 3)``."""
+        return (self.grouping.n_groups, 3)
+
+    @property
+    def action_size(self) -> int:
+        """Length of the flat action vector."""
+        return 3 * self.grouping.n_groups
+
+    def initial(self, spec: str | tuple[float, float, float]) -> np.ndarray:
+        """Gains at reset: ``"nominal"``, ``"hand"`` or one ``(kp, ki, kd)`` for every group
+        (projected when projection is on)."""
+        if isinstance(spec, str):
+            if spec not in ("nominal", "hand"):
+                raise ToolkitInputError(f"initial_gains must be nominal or hand, got {spec!r}")
+            gains = (self.nominal if spec == "nominal" else self.hand).copy()
+        else:
+            gains = np.broadcast_to(np.asarray(spec, dtype=float), self.shape).copy()
+        return self.project(gains)
+
+    def project(self, gains: np.ndarray) -> np.ndarray:
+        """Gains inside the set (box by box through ``GainSet.clip``); with projection off
+        only negatives and non-finite values are repaired (to 0 and the nominal gains)."""
+        g = np.asarray(gains, dtype=float)
+        if not self.project_gains:
+            g = np.where(np.isfinite(g), g, self.nominal)
+            return np.maximum(g, 0.0)
+        out = np.empty_like(g)
+        for block in self.grouping.blocks:
+            out[block] = self.gain_set.clip(g[block])
+        return out
+
+    def contains(self, gains: np.ndarray) -> bool:
+        """Whether the gains lie in the gain set (every block)."""
+        g = np.asarray(gains, dtype=float)
+        return all(self.gain_set.contains(g[block]) for block in self.grouping.blocks)
+
+    def apply(self, current: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(requested, applied)`` gains for ``action`` from the ``current`` gains.
+
+        The action is clipped to ``[-1, 1]`` (non-finite entries count as 0).
+        """
+        a = np.asarray(action, dtype=float).reshape(self.shape)
+        a = np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
+        if self.mode == "delta":
+            requested = current + a * (self.max_delta_fraction * self.width)
+        else:
+            requested = self.lower + 0.5 * (a + 1.0) * self.width
+        return requested, self.project(requested)
+
+    def normalised(self, gains: np.ndarray) -> np.ndarray:
+        """Gains mapped to ``[-1, 1]`` over their box (0 where a box has zero width)."""
+        return (2.0 * (gains - self.lower) * self._inv_width - 1.0) * (self.width > 0)
+
+    def change(self, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        """Mean absolute change per gain (Kp, Ki, Kd) over groups, in box widths."""
+        return np.mean(np.abs(new - old) * self._inv_width, axis=0)

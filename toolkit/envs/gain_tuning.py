@@ -1,0 +1,576 @@
+"""The Gymnasium env in which an agent adapts the PID gains of a trotting Solo12.
+
+:class:`Solo12GainTuningEnv` is composed of separate objects, each built from the frozen
+:class:`~toolkit.envs.config.EnvConfig`:
+
+- the robot (:func:`toolkit.robots.load_robot`) and its gain set
+  (:func:`~toolkit.envs.actions.resolve_gain_set`);
+- the world, terrain, trot gait and PID layer: a :class:`toolkit.sim.TrotSimulation`
+  (PID and physics at 1 kHz, gait reference, optional feedforward, fall/blow-up flags);
+- the action map (:class:`~toolkit.envs.actions.GainActionMap`: grouping, delta/absolute
+  mapping, projection into the gain set);
+- the energy model (per-joint Joule coefficients of the actuators, as
+  :class:`toolkit.sim.EnergyMeter`);
+- the reward (:class:`~toolkit.envs.reward.PaperReward`) and the stability index and monitor
+  (:mod:`toolkit.envs.monitor`).
+
+One :meth:`~Solo12GainTuningEnv.step` is one decision (50 Hz by default): the action sets the
+gains, then ``1 / (decision_hz dt)`` physics steps run. The observation is the paper's
+``[q, qdot, tau, P]``, normalised, plus (by default) sin/cos of the gait phase, base roll,
+pitch and their rates, and the current gains normalised over the box. A fall or a blow-up
+terminates (a blow-up never raises: ``info["blowup"]``); the time limit comes from the
+registration (500 decisions = 10 s).
+
+Examples
+--------
+>>> env = Solo12GainTuningEnv()
+>>> obs, info = env.reset(seed=0)
+>>> obs.shape, env.action_space.shape
+((52,), (9,))
+>>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+>>> info["gains"].shape, info["in_gain_set"], terminated
+((3, 3), True, False)
+>>> env.close()
+"""
+
+from __future__ import annotations
+
+__all__ = ["EPISODE_METRIC_KEYS", "Solo12GainTuningEnv"]
+
+import functools
+import math
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+from gymnasium import spaces
+
+from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
+from toolkit.envs.config import EnvConfig
+from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
+from toolkit.envs.reward import REWARD_TERMS, PaperReward
+from toolkit.errors import ToolkitInputError
+from toolkit.gait import TrotConfig, TrotGait
+from toolkit.pid import PIDGains
+from toolkit.robots import load_robot
+from toolkit.sim.energy import cost_of_transport
+from toolkit.sim.feedforward import id_floor_power
+from toolkit.sim.runner import TrotSimulation, trot_gait
+from toolkit.sim.terrain import TerrainConfig
+
+#: Keys of ``info["episode_metrics"]``: ``sacpid simulate``'s JSON keys and four more.
+EPISODE_METRIC_KEYS = (
+    "avg_mech_power_w", "avg_elec_power_w", "cot", "tracking_rmse_rad", "roll_pitch_var",
+    "distance_m", "fell", "id_floor_power_w", "fallbacks", "gain_violations", "steps", "blowup",
+)  # fmt: skip
+
+# Normalisation of the observation (divide by these).
+_Q_SCALE = 0.5  # rad, joint angle about the standing pose
+_QDOT_SCALE = 10.0  # rad/s
+_POWER_SCALE = 10.0  # W
+_ANGLE_SCALE = 0.5  # rad, base roll and pitch
+_RATE_SCALE = 5.0  # rad/s, base roll and pitch rates
+
+#: ``hook(t, tau) -> tau`` run after the PID on every physics step (faults, disturbances).
+TorqueHook = Callable[[float, np.ndarray], np.ndarray]
+
+
+@functools.lru_cache(maxsize=16)
+def _floor(gait: TrotGait) -> float:
+    return id_floor_power(gait)
+
+
+class Solo12GainTuningEnv(gym.Env):
+    """Adapt the PID gains of a trotting quadruped for low power and stable gait.
+
+    Parameters
+    ----------
+    config : EnvConfig or None
+        Default :class:`EnvConfig`.
+    render_mode : {None, "rgb_array"}
+        ``"rgb_array"`` renders with PyBullet's TinyRenderer (headless).
+    **overrides
+        Fields of :class:`EnvConfig` replacing those of ``config``
+        (``gymnasium.make(ENV_ID, terrain_level=2)``).
+
+    Attributes
+    ----------
+    config : EnvConfig
+    robot : toolkit.robots.Robot
+    gain_set : toolkit.gainset.GainSet
+    grouping : GainGrouping
+    action_map : GainActionMap
+    sim : TrotSimulation or None
+        The running simulation (``None`` before the first reset).
+    torque_hook : callable or None
+        ``hook(t, tau) -> tau`` applied on every physics step after the PID; set it (or pass
+        it to :meth:`set_torque_hook`) to inject faults, e.g. a NaN torque.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        super().__init__()
+        if config is not None and not isinstance(config, EnvConfig):
+            raise ToolkitInputError(f"config must be an EnvConfig, got {type(config).__name__}")
+        cfg = config or EnvConfig()
+        if overrides:
+            unknown = sorted(set(overrides) - set(EnvConfig.__dataclass_fields__))
+            if unknown:
+                raise ToolkitInputError(f"unknown EnvConfig field(s): {', '.join(unknown)}")
+            cfg = cfg.replace(**overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ToolkitInputError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.config = cfg
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": cfg.decision_hz}
+        self.robot = load_robot(cfg.robot)
+        self.dt = float(self.robot.control_period)
+        self.n_sub = cfg.physics_steps_for(self.dt)
+        self.gain_set = resolve_gain_set(cfg.gain_set, self.robot)
+        self.grouping = GainGrouping.build(self.robot, self.gain_set, cfg.grouping)
+        self.action_map = GainActionMap(
+            self.gain_set, self.grouping, cfg.action_mode, cfg.max_delta_fraction,
+            cfg.project_gains,
+        )  # fmt: skip
+        self.trot = TrotConfig(
+            period=cfg.trot_period, speed=cfg.trot_speed, step_height=cfg.step_height
+        )
+        self.gait = trot_gait(self.robot, self.trot)
+        self.id_floor_power_w = float(_floor(self.gait))
+        self.reward_fn = PaperReward(cfg)
+        window = max(1, round(cfg.stability_window_s * cfg.decision_hz))
+        self.stability = StabilityIndex(window, cfg.stability_rp_scale, cfg.stability_com_scale)
+        self.monitor = StabilityMonitor(
+            cfg.monitor_angle, cfg.monitor_height, cfg.monitor_tracking_rad
+        )
+        self.fallback = Fallback(math.ceil(cfg.fallback_hold_s * cfg.decision_hz - 1e-9))
+        self.terrain_level = cfg.terrain_level
+        self.torque_hook: TorqueHook | None = None
+        n = len(self.robot.joint_names)
+        self._n_joints = n
+        self._q_stand = np.asarray(self.gait.nominal_configuration, dtype=float)[
+            [self.robot.q_index(j) for j in range(n)]
+        ]
+        self._tau_limit = self.robot.torque_limits()
+        self._joule = np.array(
+            [float(self.robot.actuator_of(i).joule_power(np.array(1.0))) for i in range(n)]
+        )
+        self._mass = float(self.robot.total_mass)
+        size = 3 * n + 1
+        size += 2 * cfg.obs_gait_phase + 4 * cfg.obs_base
+        size += self.action_map.action_size * cfg.obs_gains
+        clip = float(cfg.obs_clip)
+        self.observation_space = spaces.Box(-clip, clip, (size,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.action_map.action_size,), np.float32)
+        # Per-decision buffers.
+        self._buf_tau = np.zeros((self.n_sub, n))
+        self._buf_qdot = np.zeros((self.n_sub, n))
+        self._buf_err2 = np.zeros(self.n_sub)
+        self._buf_rp = np.zeros((self.n_sub, 2))
+        self._buf_h = np.zeros(self.n_sub)
+        self.sim: TrotSimulation | None = None
+        self._sim_key: tuple[int, int | None] | None = None
+        self._ref_height: float | None = None
+        self._gains = self.action_map.initial(cfg.initial_gains)
+        self._contacts: np.ndarray | None = None
+        self._settling = False
+        self._done = False
+        self._push_rng = np.random.default_rng(0)
+        self._push_dirs: list[np.ndarray] = []
+        self._reset_episode_stats()
+
+    # ------------------------------------------------------------------ public controls
+    def set_terrain_level(self, level: int) -> None:
+        """Terrain level for the next reset and those after it (the curriculum's knob)."""
+        top = self.config.max_terrain_level
+        if isinstance(level, bool) or not isinstance(level, int | np.integer):
+            raise ToolkitInputError(f"terrain_level must be an integer in 0..{top}, got {level!r}")
+        if not 0 <= int(level) <= top:
+            raise ToolkitInputError(f"terrain_level must be an integer in 0..{top}, got {level}")
+        self.terrain_level = int(level)
+
+    def set_torque_hook(self, hook: TorqueHook | None) -> None:
+        """Install (or remove with ``None``) a ``hook(t, tau) -> tau`` on every physics step."""
+        if hook is not None and not callable(hook):
+            raise ToolkitInputError(f"torque hook must be callable, got {hook!r}")
+        self.torque_hook = hook
+
+    @property
+    def gains(self) -> np.ndarray:
+        """Gains applied now, ``(n_action_groups, 3)`` (a copy)."""
+        return self._gains.copy()
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: terrain from the seed, robot at the gait's start, settled.
+
+        Options: ``{"terrain_level": L}`` sets the level for this and later episodes.
+        """
+        super().reset(seed=seed)
+        opts = dict(options or {})
+        if "terrain_level" in opts:
+            self.set_terrain_level(opts.pop("terrain_level"))
+        if opts:
+            raise ToolkitInputError(f"unknown reset option(s): {', '.join(sorted(opts))}")
+        rng = self.np_random
+        terrain_seed = int(rng.integers(0, 2**31 - 1))
+        self._push_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
+        self._push_dirs = []
+        cfg = self.config
+        self._gains = self.action_map.initial(cfg.initial_gains)
+        self._contacts = self.gait.contacts(0.0)
+        joint = self.grouping.joint_gains(self._gains, self._contacts)
+        pid_gains = PIDGains(joint[:, 0], joint[:, 1], joint[:, 2])
+        key = (self.terrain_level, terrain_seed if self.terrain_level > 0 else None)
+        if self.sim is None or key != self._sim_key or key[1] is not None:
+            # A fresh world for every new ground (PyBullet reuses a flat world exactly; a
+            # heightfield world only approximately, so rough episodes always rebuild).
+            self._close_sim()
+            terrain = TerrainConfig(level=self.terrain_level, max_level=cfg.max_terrain_level)
+            self.sim = TrotSimulation(
+                self.robot, pid_gains, terrain, seed=terrain_seed, feedforward=cfg.feedforward,
+                trot=self.trot, settle_s=cfg.settle_s, fall_height=cfg.fall_height,
+                fall_angle=cfg.fall_angle,
+            )  # fmt: skip
+            self._sim_key = key
+        else:
+            self.sim.pid.set_gains(pid_gains)
+        sim = self.sim
+        if self._ref_height is None:
+            sim.world.reset(self.gait.configuration(0.0))
+            self._ref_height = float(sim.world.base_state()[0][2])
+        self._install_hook()
+        self._settling = True
+        try:
+            rec = sim.reset()
+        finally:
+            self._settling = False
+        self._reset_episode_stats()
+        self.stability.reset()
+        self.fallback.reset()
+        self._done = bool(rec.done)
+        self._last_tau = np.asarray(rec.tau, dtype=float)
+        self._x0 = float(rec.base_position[0]) if np.isfinite(rec.base_position[0]) else 0.0
+        self._x_last = self._x0
+        obs = self._observation(0.0)
+        info = self._info(
+            requested=self._gains, powers=(0.0, 0.0, 0.0), tracking=0.0,
+            terms=dict.fromkeys(REWARD_TERMS, 0.0), blowup=False,
+            fell=False, projected=False,
+        )  # fmt: skip
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One decision: set the gains from ``action``, run the physics for one period."""
+        if self.sim is None:
+            raise ToolkitInputError("call reset() before step()")
+        cfg, amap = self.config, self.action_map
+        prev = self._gains
+        if self.fallback.active:
+            requested, applied = amap.nominal.copy(), amap.project(amap.nominal)
+        else:
+            requested, applied = amap.apply(prev, action)
+        projected = not np.array_equal(requested, applied)
+        self._gains = applied
+        self._apply_joint_gains(force=True)
+        self._install_hook()
+        k, fell, blowup, tripped = self._run_physics()
+        self.fallback_tripped_now = tripped
+        # Energy and tracking of the decision.
+        if k:
+            tau, qdot = self._buf_tau[:k], self._buf_qdot[:k]
+            power = tau * qdot
+            t_dec = k * self.dt
+            e_mech = float(np.abs(power).sum()) * self.dt
+            e_pos = float(np.maximum(power, 0.0).sum()) * self.dt
+            e_joule = float(((tau * tau) @ self._joule).sum()) * self.dt
+            powers = (e_mech / t_dec, e_pos / t_dec, (e_pos + e_joule) / t_dec)
+            err2 = float(self._buf_err2[:k].sum())
+            tracking = math.sqrt(err2 / (k * self._n_joints))
+            rp, h = self._buf_rp[:k], self._buf_h[:k]
+            self._acc_time += t_dec
+            self._acc_mech += e_mech
+            self._acc_pos += e_pos
+            self._acc_joule += e_joule
+            self._acc_err2 += err2
+            self._acc_n += k
+            self._acc_rp += rp.sum(axis=0)
+            self._acc_rp2 += (rp * rp).sum(axis=0)
+            height_dev = abs(float(h.mean()) - self._ref_height_ground())
+            stability = self.stability.update(rp[:, 0], rp[:, 1], height_dev)
+        else:
+            e_mech, powers, tracking, stability = 0.0, (0.0, 0.0, 0.0), 0.0, 0.0
+        if (
+            cfg.fallback
+            and k
+            and not tripped
+            and not self.fallback.active
+            and self.monitor.tracking_tripped(tracking)
+        ):
+            tripped = True
+            self.fallback.trigger()
+            self._gains = amap.project(amap.nominal)
+            self._apply_joint_gains(force=True)
+        if not tripped:
+            self.fallback.tick()
+        terminated = bool(fell or blowup)
+        self._done = self._done or terminated
+        self._steps += 1
+        self._violations += int(not amap.contains(applied))
+        self._fell, self._blowup = self._fell or fell, self._blowup or blowup
+        d_gain = amap.change(prev, applied)
+        reward, terms = self.reward_fn(
+            power_w=powers[0], energy_j=self._acc_mech, decision_energy_j=e_mech,
+            stability=stability, d_kp=float(d_gain[0]), d_kd=float(d_gain[2]),
+            tracking_rad=tracking, ended_badly=terminated,
+        )  # fmt: skip
+        obs = self._observation(powers[0])
+        info = self._info(
+            requested=requested, powers=powers, tracking=tracking, terms=terms, blowup=blowup,
+            fell=fell, projected=projected,
+        )  # fmt: skip
+        info["stability_index"] = float(stability)
+        return obs, reward, terminated, False, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame ``(height, width, 3)`` uint8 of the robot (TinyRenderer, headless)."""
+        if self.render_mode != "rgb_array":
+            return None
+        w, h = self.config.render_width, self.config.render_height
+        if self.sim is None or self.sim.world.client is None:
+            return np.zeros((h, w, 3), dtype=np.uint8)
+        c = self.sim.world.client
+        pos = self.sim.world.base_state()[0]
+        target = [float(x) if math.isfinite(x) else 0.0 for x in pos]
+        view = c.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=target, distance=0.9, yaw=50.0, pitch=-25.0, roll=0.0,
+            upAxisIndex=2,
+        )  # fmt: skip
+        proj = c.computeProjectionMatrixFOV(fov=60.0, aspect=w / h, nearVal=0.01, farVal=20.0)
+        _, _, rgba, _, _ = c.getCameraImage(
+            w, h, viewMatrix=view, projectionMatrix=proj, renderer=p.ER_TINY_RENDERER
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+
+    def close(self) -> None:
+        """Release the PyBullet world (idempotent)."""
+        self._close_sim()
+        super().close()
+
+    # ------------------------------------------------------------------ internals
+    def _close_sim(self) -> None:
+        sim, self.sim, self._sim_key = self.sim, None, None
+        if sim is not None:
+            sim.close()
+
+    def _ref_height_ground(self) -> float:
+        return float(self._ref_height or 0.0)
+
+    def _install_hook(self) -> None:
+        sim = self.sim
+        assert sim is not None
+        needed = self.config.push_force_n > 0 or self.torque_hook is not None
+        sim.torque_hook = self._hook if needed else None
+
+    def _hook(self, t: float, tau: np.ndarray) -> np.ndarray:
+        """Pushes (world force on the base) and the user's torque hook."""
+        cfg = self.config
+        if self._settling:
+            return tau
+        if cfg.push_force_n > 0 and t >= cfg.push_start_s:
+            since = t - cfg.push_start_s
+            index = int(since // cfg.push_interval_s)
+            if since - index * cfg.push_interval_s < cfg.push_duration_s:
+                while len(self._push_dirs) <= index:
+                    angle = float(self._push_rng.uniform(0.0, 2.0 * math.pi))
+                    self._push_dirs.append(np.array([math.cos(angle), math.sin(angle), 0.0]))
+                world = self.sim.world  # type: ignore[union-attr]
+                pos, _ = world.client.getBasePositionAndOrientation(world.body)
+                force = (cfg.push_force_n * self._push_dirs[index]).tolist()
+                world.client.applyExternalForce(world.body, -1, force, pos, p.WORLD_FRAME)
+        if self.torque_hook is not None:
+            return np.asarray(self.torque_hook(t, tau), dtype=float)
+        return tau
+
+    def _apply_joint_gains(self, *, force: bool = False) -> None:
+        sim = self.sim
+        assert sim is not None
+        contacts = None
+        if self.grouping.contact_dependent:
+            contacts = self.gait.contacts(sim.t)
+            if not force and np.array_equal(contacts, self._contacts):
+                return
+            self._contacts = contacts
+        elif not force:
+            return
+        sim.pid.set_gains(self.grouping.joint_gains(self._gains, contacts))
+
+    def _run_physics(self) -> tuple[int, bool, bool, bool]:
+        """Run one decision of physics; returns (steps measured, fell, blowup, tripped)."""
+        sim = self.sim
+        assert sim is not None
+        if self._done:
+            return 0, self._fell, self._blowup, False
+        cfg, mon = self.config, self.monitor
+        watch = cfg.fallback and not self.fallback.active
+        switching = self.grouping.contact_dependent
+        fell = blowup = tripped = False
+        k = 0
+        b_tau, b_qdot, b_err2, b_rp, b_h = (
+            self._buf_tau,
+            self._buf_qdot,
+            self._buf_err2,
+            self._buf_rp,
+            self._buf_h,
+        )
+        try:
+            for _ in range(self.n_sub):
+                if switching:
+                    self._apply_joint_gains()
+                rec = sim.step()
+                if rec.blowup:
+                    blowup = True
+                    break
+                b_tau[k] = rec.tau
+                b_qdot[k] = rec.qdot
+                e = rec.q_ref - rec.q
+                b_err2[k] = e @ e
+                roll, pitch = rec.rpy[0], rec.rpy[1]
+                b_rp[k, 0], b_rp[k, 1] = roll, pitch
+                b_h[k] = rec.height
+                self._x_last = float(rec.base_position[0])
+                self._last_tau = rec.tau
+                k += 1
+                if rec.fell:
+                    fell = True
+                    break
+                if watch and mon.tripped(roll, pitch, rec.height):
+                    tripped, watch = True, False
+                    self.fallback.trigger()
+                    self._gains = self.action_map.project(self.action_map.nominal)
+                    self._apply_joint_gains(force=True)
+        except (ToolkitInputError, p.error, FloatingPointError, ValueError):
+            blowup = True
+        return k, fell, blowup, tripped
+
+    def _observation(self, power_w: float) -> np.ndarray:
+        sim = self.sim
+        assert sim is not None
+        cfg = self.config
+        q, qdot = sim.world.joint_states()
+        parts = [
+            (q - self._q_stand) / _Q_SCALE,
+            qdot / _QDOT_SCALE,
+            self._last_tau / self._tau_limit,
+            [power_w / _POWER_SCALE],
+        ]
+        if cfg.obs_gait_phase:
+            phi = 2.0 * math.pi * self.gait.phase(sim.t)
+            parts.append([math.sin(phi), math.cos(phi)])
+        if cfg.obs_base:
+            _, orn, _, ang = sim.world.base_state()
+            if np.all(np.isfinite(orn)) and np.all(np.isfinite(ang)):
+                c = sim.world.client
+                roll, pitch, _ = c.getEulerFromQuaternion(orn.tolist())
+                rot = np.array(c.getMatrixFromQuaternion(orn.tolist())).reshape(3, 3)
+                rates = rot.T @ ang
+            else:
+                roll = pitch = 0.0
+                rates = np.zeros(3)
+            parts.append(
+                [roll / _ANGLE_SCALE, pitch / _ANGLE_SCALE, rates[0] / _RATE_SCALE,
+                 rates[1] / _RATE_SCALE]
+            )  # fmt: skip
+        if cfg.obs_gains:
+            parts.append(self.action_map.normalised(self._gains).ravel())
+        obs = np.concatenate([np.asarray(x, dtype=float) for x in parts])
+        obs = np.nan_to_num(obs, nan=0.0, posinf=cfg.obs_clip, neginf=-cfg.obs_clip)
+        return np.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
+
+    def _reset_episode_stats(self) -> None:
+        self._acc_time = self._acc_mech = self._acc_pos = self._acc_joule = 0.0
+        self._acc_err2 = 0.0
+        self._acc_n = 0
+        self._acc_rp = np.zeros(2)
+        self._acc_rp2 = np.zeros(2)
+        self._steps = self._violations = 0
+        self._fell = self._blowup = False
+        self._x0 = self._x_last = 0.0
+        self._last_tau = np.zeros(len(self.robot.joint_names))
+        self.fallback_tripped_now = False
+
+    def episode_metrics(self) -> dict[str, Any]:
+        """Running aggregates of the episode (:data:`EPISODE_METRIC_KEYS`).
+
+        Averages cover the decisions taken since reset (no start-up skip, unlike
+        ``sacpid simulate``); ``steps`` counts decisions. ``cot`` is ``inf`` before the base
+        has moved.
+        """
+        t, n = self._acc_time, self._acc_n
+        distance = self._x_last - self._x0 if math.isfinite(self._x_last) else 0.0
+        if n:
+            mean, mean2 = self._acc_rp / n, self._acc_rp2 / n
+            rp_var = float(np.sum(np.maximum(mean2 - mean * mean, 0.0)))
+            cot = cost_of_transport(self._acc_pos + self._acc_joule, self._mass, distance)
+        else:
+            rp_var, cot = 0.0, math.inf
+        return {
+            "avg_mech_power_w": self._acc_mech / t if t else 0.0,
+            "avg_elec_power_w": (self._acc_pos + self._acc_joule) / t if t else 0.0,
+            "cot": cot if not math.isnan(cot) else math.inf,
+            "tracking_rmse_rad": math.sqrt(self._acc_err2 / (n * self._n_joints)) if n else 0.0,
+            "roll_pitch_var": rp_var,
+            "distance_m": float(distance),
+            "fell": bool(self._fell),
+            "id_floor_power_w": self.id_floor_power_w,
+            "fallbacks": int(self.fallback.count),
+            "gain_violations": int(self._violations),
+            "steps": int(self._steps),
+            "blowup": bool(self._blowup),
+        }
+
+    def _info(
+        self,
+        *,
+        requested: np.ndarray,
+        powers: tuple[float, float, float],
+        tracking: float,
+        terms: dict[str, float],
+        blowup: bool,
+        fell: bool,
+        projected: bool,
+    ) -> dict[str, Any]:
+        sim = self.sim
+        assert sim is not None
+        gains = self._gains
+        return {
+            "gains": np.array(gains, dtype=float),
+            "requested_gains": np.array(requested, dtype=float),
+            "projected": bool(projected),
+            "in_gain_set": bool(self.action_map.contains(gains)),
+            "power_mech_w": float(powers[0]),
+            "power_pos_w": float(powers[1]),
+            "power_elec_w": float(powers[2]),
+            "energy_j": float(self._acc_pos + self._acc_joule),
+            "energy_mech_j": float(self._acc_mech),
+            "tracking_error_rad": float(tracking),
+            "fallback": bool(self.fallback.active),
+            "fallback_count": int(self.fallback.count),
+            "blowup": bool(blowup),
+            "fell": bool(fell),
+            "terrain_level": int(self.terrain_level),
+            "gait_phase": float(self.gait.phase(sim.t)),
+            "reward_terms": {k: float(v) for k, v in terms.items()},
+            "id_floor_power_w": self.id_floor_power_w,
+            "episode_metrics": self.episode_metrics(),
+        }
