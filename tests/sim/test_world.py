@@ -140,3 +140,37 @@ def test_fixed_base_holds_the_base(solo12) -> None:
         assert_allclose(quat, q0[3:7], atol=1e-9)
         q, _ = world.joint_states()
         assert np.abs(q - q0[7:]).max() > 0.05  # the legs still move under gravity
+
+
+@pytest.mark.parametrize("substeps", [1, 8])
+def test_integrator_is_semi_implicit_euler_converging_to_zoh(solo12, substeps) -> None:
+    """A held torque on a locked-neighbour joint: PyBullet's step is semi-implicit Euler per
+    substep (exact to 1e-3 relative: the lock and the inertia leak), converging to ZOH."""
+    j, tau, n, dt = 2, 0.01, 10, solo12.control_period
+    q0 = solo12.q_standing.copy()
+    q0[2] = 0.5
+    model = solo12.fixed_base_model()
+    inertia = _pin_mass_matrix(model, q0[7:])[j, j]
+    with SimWorld(solo12, fixed_base=True, substeps=substeps) as world:
+        c = world.client
+        c.setGravity(0.0, 0.0, 0.0)
+        world.reset(q0)
+        others = [x for i, x in enumerate(world.joint_ids) if i != j]
+        c.setJointMotorControlArray(
+            world.body, others, p.VELOCITY_CONTROL, targetVelocities=[0.0] * 11, forces=[50.0] * 11
+        )
+        for _ in range(n):
+            c.setJointMotorControl2(world.body, world.joint_ids[j], p.TORQUE_CONTROL, force=tau)
+            world.step()
+        q, _ = world.joint_states()
+    h = dt / substeps
+    m = n * substeps
+    euler = tau / inertia * h**2 * m * (m + 1) / 2
+    zoh = tau / inertia * (n * dt) ** 2 / 2
+    assert q[j] - q0[7 + j] == pytest.approx(euler, rel=1e-3)
+    assert abs(q[j] - q0[7 + j] - zoh) / zoh < 0.6 / substeps
+
+
+def test_bad_substeps(solo12) -> None:
+    with pytest.raises(ToolkitInputError, match="substeps"):
+        SimWorld(solo12, substeps=0)

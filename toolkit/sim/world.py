@@ -7,6 +7,17 @@ indices *by name*, switches the default velocity motors off and applies joint to
 to :meth:`toolkit.robots.Robot.torque_limits`. ``fixed_base=True`` welds the base to the world
 (``useFixedBase``), for tests of a leg in the air.
 
+Integrator
+----------
+PyBullet integrates by semi-implicit (symplectic) Euler: ``v+ = v + dt a``, ``q+ = q + dt v+``.
+Seen from a torque held over the step, that is *not* the zero-order-hold discretisation the
+analysis uses (:func:`toolkit.plants.zoh_joint_plant`): ``q/tau = dt^2 z / (J (z - 1)^2)``
+instead of ``dt^2 (z + 1) / (2 J (z - 1)^2)``, half a sample *less* phase lag, so a loop in
+the simulator tolerates higher gains than the real, continuous robot (about +25% in Kd and
++50% in Kp at Solo12's stability limits, see :mod:`toolkit.validation`). ``substeps=n`` splits
+every step into ``n`` PyBullet substeps with the torque held, which converges to the ZOH plant
+(the residual lead is half a substep) at ``n`` times the cost.
+
 Rotor inertia
 -------------
 PyBullet has no joint armature, and the URDF carries none, so by default (``rotor_inertia=True``)
@@ -90,6 +101,8 @@ class SimWorld:
     fixed_base : bool
         Weld the base to the world (PyBullet ``useFixedBase``); :meth:`reset` then places it
         at ``q[:7]`` as given (``on_ground`` is ignored).
+    substeps : int
+        PyBullet substeps per step (``numSubSteps``), torques held over them; 1 by default.
     rotor_inertia : bool
         Add the reflected rotor inertia ``N^2 J_r`` to the link inertias (default on; see the
         module docstring for the method and what it neglects).
@@ -119,6 +132,7 @@ class SimWorld:
         clearance: float = 1e-3,
         fixed_base: bool = False,
         rotor_inertia: bool = True,
+        substeps: int = 1,
     ) -> None:
         self.client: Any = None
         self.robot = robot
@@ -126,11 +140,16 @@ class SimWorld:
         if not (math.isfinite(self.dt) and 0 < self.dt <= 0.05):
             raise ToolkitInputError(f"time step dt must be in (0, 0.05] s, got {dt}")
         self.clearance = float(clearance)
+        if isinstance(substeps, bool) or int(substeps) != substeps or not 1 <= substeps <= 64:
+            raise ToolkitInputError(f"substeps must be an integer in [1, 64], got {substeps!r}")
+        self.substeps = int(substeps)
         self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
         c = self.client
         c.setGravity(0.0, 0.0, -9.81)
         c.setTimeStep(self.dt)
         c.setPhysicsEngineParameter(numSolverIterations=50)
+        if self.substeps > 1:
+            c.setPhysicsEngineParameter(numSubSteps=self.substeps)
         self.terrain: Terrain = make_terrain(c, terrain or TerrainConfig(), seed)
         c.setAdditionalSearchPath(str(robot.package_root))
         self.body: int = c.loadURDF(
