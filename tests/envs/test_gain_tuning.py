@@ -1,0 +1,282 @@
+"""The gain-tuning env: checkers, determinism, gain-set invariant, fallback, NaN guard, trot."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import toolkit.envs as envs
+from toolkit.envs import ENV_ID, EPISODE_METRIC_KEYS, REWARD_TERMS, EnvConfig, Solo12GainTuningEnv
+from toolkit.errors import ToolkitInputError
+
+STEP_INFO_KEYS = {
+    "gains", "in_gain_set", "power_mech_w", "power_pos_w", "power_elec_w", "energy_j",
+    "tracking_error_rad", "fallback", "fallback_count", "blowup", "fell", "terrain_level",
+    "gait_phase", "reward_terms", "id_floor_power_w", "episode_metrics",
+}  # fmt: skip
+
+
+def zeros(env: gym.Env) -> np.ndarray:
+    return np.zeros(env.action_space.shape, dtype=np.float32)
+
+
+def rollout(env: gym.Env, seed: int, n: int, action_seed: int = 0) -> list[tuple]:
+    """(obs, reward, terminated, gains) of ``n`` random decisions after ``reset(seed)``."""
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(action_seed)
+    out = [(obs, 0.0, False, None)]
+    for _ in range(n):
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        obs, r, term, _, info = env.step(a)
+        out.append((obs, r, term, info["gains"]))
+        if term:
+            break
+    return out
+
+
+def test_registration_and_make_kwargs() -> None:
+    env = gym.make(ENV_ID)
+    assert env.spec.max_episode_steps == envs.DEFAULT_MAX_EPISODE_STEPS == 500
+    assert isinstance(env.unwrapped, Solo12GainTuningEnv)
+    env.close()
+    cfg = EnvConfig(grouping="leg_joint", decision_hz=100.0)
+    env = gym.make(ENV_ID, config=cfg, max_episode_steps=7)
+    assert env.spec.max_episode_steps == 7
+    assert env.action_space.shape == (36,) and env.unwrapped.n_sub == 10
+    env.close()
+    env = gym.make(ENV_ID, config=None, terrain_level=1)
+    assert env.unwrapped.config.terrain_level == 1
+    env.close()
+    with pytest.raises(ToolkitInputError, match="no_such_field"):
+        Solo12GainTuningEnv(no_such_field=1)
+
+
+@pytest.mark.parametrize("checker", [gym_check_env, sb3_check_env], ids=["gymnasium", "sb3"])
+def test_env_checkers_pass_with_warnings_as_errors(checker) -> None:
+    env = gym.make(ENV_ID, render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        checker(env.unwrapped)
+    env.close()
+
+
+def test_deterministic_under_a_seed_and_history_free() -> None:
+    a = Solo12GainTuningEnv(terrain_level=2)
+    b = Solo12GainTuningEnv(terrain_level=2)
+    run_a = rollout(a, seed=11, n=15)
+    rollout(b, seed=3, n=5)  # other history first: the seed alone must decide
+    run_b = rollout(b, seed=11, n=15)
+    assert len(run_a) == len(run_b) == 16
+    for (oa, ra, ta, ga), (ob, rb, tb, gb) in zip(run_a, run_b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb and ta == tb
+        if ga is not None:
+            np.testing.assert_array_equal(ga, gb)
+    # A different seed gives a different terrain, hence a different trajectory.
+    run_c = rollout(b, seed=12, n=15)
+    assert not np.array_equal(run_a[-1][0], run_c[-1][0])
+    a.close()
+    b.close()
+
+
+def test_flat_world_reuse_is_exact() -> None:
+    env = Solo12GainTuningEnv()
+    first = rollout(env, seed=5, n=10)
+    again = rollout(env, seed=5, n=10)
+    for x, y in zip(first, again, strict=True):
+        np.testing.assert_array_equal(x[0], y[0])
+    env.close()
+
+
+@pytest.mark.parametrize(
+    ("grouping", "mode"), [("stance_swing", "delta"), ("leg_joint", "absolute")]
+)
+def test_gains_stay_in_the_set_under_random_actions(grouping: str, mode: str) -> None:
+    # Large deltas hit the box faces quickly; absolute actions sweep the whole box.
+    env = Solo12GainTuningEnv(
+        grouping=grouping, action_mode=mode, max_delta_fraction=0.5, decision_hz=100.0
+    )
+    env.action_space.seed(0)
+    lo, hi = env.action_map.lower, env.action_map.upper
+    env.reset(seed=0)
+    projected = 0
+    for _ in range(1000 // 2 if mode == "absolute" else 1000):
+        _, reward, term, trunc, info = env.step(env.action_space.sample())
+        g = info["gains"]
+        assert info["in_gain_set"] and g.shape == (env.grouping.n_groups, 3)
+        assert np.all(g >= lo - 1e-12) and np.all(g <= hi + 1e-12)
+        for block in env.grouping.blocks:
+            assert env.gain_set.contains(g[block])
+        assert math.isfinite(reward)
+        projected += info["projected"]
+        if term or trunc:
+            env.reset()
+    assert info["episode_metrics"]["gain_violations"] == 0
+    if mode == "delta":
+        assert projected > 0  # the projection was exercised
+    env.close()
+
+
+def test_info_contract_and_running_episode_metrics() -> None:
+    env = gym.make(ENV_ID, max_episode_steps=5)
+    _, info = env.reset(seed=0)
+    assert STEP_INFO_KEYS <= set(info)
+    truncated = False
+    steps = 0
+    while not truncated:
+        _, reward, terminated, truncated, info = env.step(zeros(env))
+        steps += 1
+        assert not terminated
+    assert steps == 5
+    assert STEP_INFO_KEYS <= set(info)
+    assert set(info["reward_terms"]) == set(REWARD_TERMS)
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
+    m = info["episode_metrics"]
+    assert tuple(m) == EPISODE_METRIC_KEYS
+    assert m["steps"] == 5 and not m["fell"] and not m["blowup"]
+    assert m["avg_mech_power_w"] > 0 and m["avg_elec_power_w"] > m["avg_mech_power_w"] * 0.1
+    assert m["id_floor_power_w"] == info["id_floor_power_w"] > 0
+    assert info["power_elec_w"] >= info["power_pos_w"] >= 0
+    assert info["power_mech_w"] >= info["power_pos_w"]
+    assert 0 <= info["gait_phase"] < 1 and info["terrain_level"] == 0
+    assert info["energy_j"] > 0 and info["tracking_error_rad"] > 0
+    env.close()
+
+
+def test_terrain_level_from_options_and_setter() -> None:
+    env = Solo12GainTuningEnv()
+    _, info = env.reset(seed=1, options={"terrain_level": 3})
+    assert info["terrain_level"] == 3 and env.sim.world.terrain.config.level == 3
+    _, info = env.reset(seed=2)  # the level stays for later episodes
+    assert info["terrain_level"] == 3
+    env.unwrapped.set_terrain_level(0)
+    _, info = env.reset(seed=2)
+    assert info["terrain_level"] == 0 and env.sim.world.terrain.heights is None
+    with pytest.raises(ToolkitInputError, match="terrain_level"):
+        env.reset(options={"terrain_level": 9})
+    with pytest.raises(ToolkitInputError, match="bogus"):
+        env.reset(options={"bogus": 1})
+    env.close()
+
+
+def test_fallback_reverts_to_nominal_on_a_push() -> None:
+    push = dict(push_force_n=50.0, push_start_s=0.3, push_interval_s=5.0, push_duration_s=0.1)
+    env = Solo12GainTuningEnv(initial_gains=(2.0, 0.0, 0.2), **push)
+    nominal = env.action_map.project(env.action_map.nominal)
+    env.reset(seed=0)
+    seen = []
+    for _ in range(60):
+        _, _, term, _, info = env.step(zeros(env))
+        seen.append(info["fallback"])
+        if info["fallback"]:
+            np.testing.assert_array_equal(info["gains"], nominal)
+        assert not term
+    assert any(seen) and info["fallback_count"] >= 1
+    assert info["episode_metrics"]["fallbacks"] == info["fallback_count"]
+    # The hold lasts fallback_hold_s (25 decisions), then the fallback ends.
+    first = seen.index(True)
+    assert all(seen[first : first + 25])
+    env.close()
+    # Without the push, the same trot never trips the monitor.
+    env = Solo12GainTuningEnv(initial_gains=(2.0, 0.0, 0.2))
+    env.reset(seed=0)
+    for _ in range(60):
+        _, _, _, _, info = env.step(zeros(env))
+    assert info["fallback_count"] == 0
+    env.close()
+
+
+@pytest.mark.parametrize("fault", ["nan_torque", "nan_state"])
+def test_nan_guard_ends_the_episode_cleanly(fault: str) -> None:
+    env = Solo12GainTuningEnv()
+    env.reset(seed=0)
+    world = env.sim.world
+
+    def hook(t: float, tau: np.ndarray) -> np.ndarray:
+        if t < 0.05:
+            return tau
+        if fault == "nan_torque":
+            return np.full_like(tau, np.nan)
+        world.client.resetBaseVelocity(world.body, [math.nan] * 3, [0.0] * 3)
+        return tau
+
+    env.set_torque_hook(hook)
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = env.step(zeros(env))
+        if terminated:
+            break
+    assert terminated and info["blowup"] and not truncated
+    assert info["episode_metrics"]["blowup"]
+    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+    assert math.isfinite(reward) and info["reward_terms"]["fall"] < 0
+    # Stepping again neither raises nor un-terminates; a reset recovers.
+    _, _, terminated, _, _ = env.step(zeros(env))
+    assert terminated
+    env.set_torque_hook(None)
+    obs, info = env.reset(seed=0)
+    assert not info["blowup"] and np.all(np.isfinite(obs))
+    env.close()
+
+
+@pytest.mark.parametrize("initial", ["nominal", "hand"])
+def test_fixed_gain_trot_does_not_fall_on_flat_ground(initial: str) -> None:
+    # 10 s at 50 Hz with zero delta-actions: the gains stay fixed.
+    env = gym.make(ENV_ID, config=EnvConfig(initial_gains=initial, project_gains=False))
+    env.reset(seed=0)
+    truncated = terminated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(zeros(env))
+    m = info["episode_metrics"]
+    assert truncated and not terminated and m["steps"] == 500
+    assert not m["fell"] and info["fallback_count"] == 0
+    assert m["distance_m"] > 0.3  # it walks forward (the reference covers 2.5 m)
+    assert m["tracking_rmse_rad"] < 0.3
+    np.testing.assert_array_equal(info["gains"], env.unwrapped.action_map.initial(initial))
+    assert info["in_gain_set"] == env.unwrapped.action_map.contains(info["gains"])
+    env.close()
+
+
+def test_out_of_set_baseline_reported_truthfully() -> None:
+    outside = (6.0, 0.0, 0.6)  # above the provisional box's upper corner
+    env = Solo12GainTuningEnv(initial_gains=outside, project_gains=False)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(zeros(env))
+    assert not info["in_gain_set"] and info["episode_metrics"]["gain_violations"] == 1
+    np.testing.assert_array_equal(info["gains"], np.tile(outside, (3, 1)))
+    env.close()
+    env = Solo12GainTuningEnv(initial_gains=outside)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(zeros(env))
+    assert info["in_gain_set"]
+    np.testing.assert_array_equal(info["gains"], env.action_map.upper)
+    env.close()
+
+
+def test_absolute_mode_maps_the_box_corners() -> None:
+    env = Solo12GainTuningEnv(action_mode="absolute")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(-np.ones(9, dtype=np.float32))
+    np.testing.assert_allclose(info["gains"], env.action_map.lower)
+    _, _, _, _, info = env.step(np.ones(9, dtype=np.float32))
+    np.testing.assert_allclose(info["gains"], env.action_map.upper)
+    # The reward charges the change of Kp and Kd (a full box width here).
+    assert info["reward_terms"]["delta_kp"] == pytest.approx(-env.config.w_delta_kp)
+    env.close()
+
+
+def test_rgb_array_render_is_headless_tiny_renderer() -> None:
+    env = gym.make(
+        ENV_ID, render_mode="rgb_array", config=EnvConfig(render_width=64, render_height=48)
+    )
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
+    assert frame.std() > 0  # not a blank image
+    env.close()
+    assert Solo12GainTuningEnv().render() is None
