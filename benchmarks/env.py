@@ -1,11 +1,24 @@
-"""Steps per second of the toolkit's trot simulation against a bare PyBullet loop.
+"""Steps per second of the simulation and the gain-tuning env against bare PyBullet loops.
 
-Both run Solo12 at the robot's control period (1 ms) with torque control on a plane (or the
-same heightfield with ``--terrain rough:L``). The bare loop does the minimum: read the joint
-states, a numpy PD to the standing pose, set the torques, step. ``simulate`` adds the gait
-lookup, the toolkit's DiscretePID, the energy meter and the fall/blow-up checks.
+Everything runs Solo12 at the robot's control period (1 ms) with torque control on the same
+ground (a plane, or the same heightfield with ``--terrain rough:L``), in one run:
 
-Usage: ``python benchmarks/env.py [--seconds 5] [--terrain flat]``
+- *bare standing*: read the joint states, a numpy PD to the standing pose, set the torques,
+  step (the minimum a torque-controlled PyBullet loop does);
+- *bare trot*: the same loop tracking the trot reference (precomputed, so no gait lookup),
+  i.e. the same physics workload as the env (feet striking the ground);
+- ``simulate``: :func:`toolkit.sim.simulate` (gait lookup, the toolkit's DiscretePID, energy
+  meter, fall/blow-up checks), set-up and settling included;
+- *env*: ``toolkit/Solo12GainTuning-v0`` stepping (50 Hz decisions x 20 physics steps; resets
+  excluded), reported in physics steps/s; its cost against the bare trot loop is
+  ``bare rate / env rate`` (the issue's target: at most 1.25, i.e. 25% more);
+- *SubprocVecEnv*: two env workers (stable-baselines3), physics steps/s summed over workers.
+
+Single-process rates are per CPU second of this process (``time.process_time``), so that
+other jobs on a shared machine distort the ratios less; the SubprocVecEnv rate is per wall
+second (its work happens in the worker processes).
+
+Usage: ``python benchmarks/env.py [--seconds 5] [--terrain flat] [--no-vec]``
 """
 
 from __future__ import annotations
@@ -13,55 +26,148 @@ from __future__ import annotations
 import argparse
 import time
 
+import gymnasium as gym
 import numpy as np
 import pybullet as p
 
 from toolkit.pid import PIDGains
 from toolkit.robots import load_robot
 from toolkit.sim import SimWorld, parse_terrain, simulate
+from toolkit.sim.runner import trot_gait
 
 
-def bare_loop(seconds: float, terrain: str) -> float:
-    """Steps/s of read-PD-write-step on a :class:`SimWorld` (same URDF, dt, ground)."""
+def bare_loop(seconds: float, terrain: str, *, trot: bool = False) -> float:
+    """Physics steps/s of read-PD-write-step on a :class:`SimWorld` (same URDF, dt, ground).
+
+    With ``trot`` the PD tracks the trot reference (tabulated beforehand) from the gait's
+    start pose; otherwise it holds the standing pose.
+    """
     robot = load_robot("solo12")
     with SimWorld(robot, parse_terrain(terrain)) as world:
-        world.reset(robot.q_standing)
-        c, body, ids = world.client, world.body, list(world.joint_ids)
-        q_ref = robot.q_standing[7:]
-        limit = robot.torque_limits()
         n = round(seconds / world.dt)
-        start = time.perf_counter()
-        for _ in range(n):
+        limit = robot.torque_limits()
+        if trot:
+            gait = trot_gait(robot)
+            world.reset(gait.configuration(0.0))
+            refs = np.array([gait.joint_reference(k * world.dt) for k in range(n)])
+        else:
+            world.reset(robot.q_standing)
+            refs = np.broadcast_to(robot.q_standing[7:], (n, 12))
+        c, body, ids = world.client, world.body, list(world.joint_ids)
+        start = time.process_time()
+        for k in range(n):
             states = c.getJointStates(body, ids)
             q = np.fromiter((s[0] for s in states), float, 12)
             qd = np.fromiter((s[1] for s in states), float, 12)
-            tau = np.clip(3.0 * (q_ref - q) - 0.3 * qd, -limit, limit)
+            tau = np.clip(3.0 * (refs[k] - q) - 0.3 * qd, -limit, limit)
             c.setJointMotorControlArray(body, ids, p.TORQUE_CONTROL, forces=tau.tolist())
             c.stepSimulation()
-        return n / (time.perf_counter() - start)
+        return n / (time.process_time() - start)
 
 
 def toolkit_loop(seconds: float, terrain: str) -> float:
     """Steps/s of :func:`toolkit.sim.simulate` (settling and set-up included)."""
     robot = load_robot("solo12")
-    start = time.perf_counter()
+    start = time.process_time()
     res = simulate(robot, PIDGains(3.0, 0.0, 0.3), terrain, seconds=seconds, skip_s=0.0)
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     return (res.steps + 300) / elapsed
+
+
+def _env_config(terrain: str):
+    from toolkit.envs import EnvConfig
+
+    return EnvConfig(terrain_level=parse_terrain(terrain).level)
+
+
+def env_loop(seconds: float, terrain: str) -> tuple[float, float]:
+    """``(physics steps/s, seconds per reset)`` of the gain-tuning env under random actions.
+
+    The episode restarts when it ends; reset time is excluded from the rate.
+    """
+    from toolkit.envs import ENV_ID
+
+    env = gym.make(ENV_ID, config=_env_config(terrain), max_episode_steps=10**9)
+    n_sub = env.unwrapped.n_sub
+    decisions = max(1, round(seconds * env.unwrapped.config.decision_hz))
+    env.action_space.seed(0)
+    t0 = time.perf_counter()
+    env.reset(seed=0)
+    reset_s = time.perf_counter() - t0
+    stepping = 0.0
+    for _ in range(decisions):
+        a = 0.1 * env.action_space.sample()
+        t0 = time.process_time()
+        _, _, terminated, truncated, _ = env.step(a)
+        stepping += time.process_time() - t0
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return decisions * n_sub / stepping, reset_s
+
+
+def _make_env(terrain: str, rank: int):
+    def thunk() -> gym.Env:
+        import toolkit.envs  # noqa: F401  (registers the id in the worker)
+
+        env = gym.make("toolkit/Solo12GainTuning-v0", config=_env_config(terrain))
+        env.reset(seed=rank)
+        return env
+
+    return thunk
+
+
+def vec_env_loop(seconds: float, terrain: str, workers: int = 2) -> float:
+    """Physics steps/s of a ``SubprocVecEnv`` with ``workers`` env processes (all summed)."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([_make_env(terrain, i) for i in range(workers)])
+    try:
+        venv.seed(0)
+        venv.reset()
+        n_sub = venv.get_attr("n_sub")[0]
+        hz = venv.get_attr("config")[0].decision_hz
+        decisions = max(1, round(seconds * hz))
+        actions = np.zeros((workers, *venv.action_space.shape), dtype=np.float32)
+        start = time.perf_counter()
+        for _ in range(decisions):
+            venv.step(actions)  # ended episodes reset inside the workers
+        elapsed = time.perf_counter() - start
+    finally:
+        venv.close()
+    return workers * decisions * n_sub / elapsed
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--terrain", default="flat")
+    parser.add_argument("--no-vec", action="store_true", help="skip the SubprocVecEnv run")
     args = parser.parse_args()
     toolkit_loop(0.2, args.terrain)  # warm caches (robot, gait table)
+    env_loop(0.2, args.terrain)
     bare = bare_loop(args.seconds, args.terrain)
+    bare_trot = bare_loop(args.seconds, args.terrain, trot=True)
     ours = toolkit_loop(args.seconds, args.terrain)
-    print(f"terrain {args.terrain}, {args.seconds} s simulated at 1 kHz")
-    print(f"bare PyBullet loop : {bare:8.0f} steps/s")
-    print(f"toolkit simulate   : {ours:8.0f} steps/s")
-    print(f"ratio              : {ours / bare:8.2f}")
+    env_rate, reset_s = env_loop(args.seconds, args.terrain)
+    print(f"terrain {args.terrain}, {args.seconds} s simulated at 1 kHz (physics steps/s)")
+    print(f"bare PyBullet, standing PD : {bare:8.0f}")
+    print(f"bare PyBullet, trot PD     : {bare_trot:8.0f}")
+    print(f"toolkit simulate           : {ours:8.0f}   ratio to bare trot {ours / bare_trot:5.2f}")
+    print(
+        f"gain-tuning env            : {env_rate:8.0f}   "
+        f"({env_rate / 20:.0f} decisions/s, reset {reset_s * 1e3:.0f} ms)"
+    )
+    cost = bare_trot / env_rate
+    verdict = "meets" if cost <= 1.25 else "misses"
+    print(
+        f"env cost vs bare trot      : {cost:8.2f}x  ({100 * (cost - 1):.0f}% more; "
+        f"target <= 1.25x: {verdict})"
+    )
+    print(f"env cost vs bare standing  : {bare / env_rate:8.2f}x")
+    if not args.no_vec:
+        vec = vec_env_loop(args.seconds, args.terrain)
+        print(f"SubprocVecEnv, 2 workers   : {vec:8.0f}   ({vec / env_rate:.2f}x one env)")
 
 
 if __name__ == "__main__":
