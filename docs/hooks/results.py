@@ -1,0 +1,294 @@
+"""The reproduction tables: the paper's claims beside what ``data/results/`` holds.
+
+Results files are written late by ``sacpid evaluate`` (issue 5) and by the sim-versus-model
+validation (issue 4). This module renders whatever exists and says plainly what does not:
+
+* a *controller table* is a mapping ``controller -> {metric: {mean, ci_low, ci_high}}``
+  anywhere in a JSON file (at the top level, or under a key such as ``controllers``, a terrain
+  or a setting); each becomes a table of means with their 95% confidence intervals, and the
+  relative change of every other controller against the ``hand`` and ``nominal`` baselines;
+* the claims table reads the policy rows (``sac`` first) against ``hand`` for the metrics the
+  paper names, and shows "not measured yet" where no file has them;
+* other JSON files are listed with their keys and provenance.
+
+Nothing here invents a number: every value shown is read from a file, with that file named.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+#: The paper's claims against a fixed-gain PID (Section IV), with the metric keys that measure
+#: them in ``sacpid evaluate`` JSON. Lower is better for each.
+CLAIMS: tuple[tuple[str, str, str], ...] = (
+    ("Average power", "avg_mech_power_w", "-20 to -25 %"),
+    ("Trajectory tracking error", "tracking_rmse_rad", "-12 %"),
+    ("Cost of transport", "cot", "-18 %"),
+)
+#: The sample-efficiency claim has no single metric: it needs SAC and DDPG learning curves.
+SAMPLE_EFFICIENCY = "better sample efficiency and convergence than DDPG"
+NOT_MEASURED = "not measured yet"
+BASELINES = ("hand", "nominal")
+#: Metric keys in table order (the ``sacpid simulate`` keys plus the evaluation counters).
+METRIC_ORDER = (
+    "avg_mech_power_w",
+    "avg_elec_power_w",
+    "id_floor_power_w",
+    "cot",
+    "tracking_rmse_rad",
+    "roll_pitch_var",
+    "distance_m",
+    "fell",
+    "falls",
+    "fallbacks",
+    "gain_violations",
+)
+#: Keys read as the protocol when a results file (or its ``provenance``) has them.
+PROTOCOL_KEYS = (
+    "command",
+    "setting",
+    "feedforward",
+    "terrain_levels",
+    "terrain",
+    "episodes",
+    "episodes_per_terrain",
+    "episode_seconds",
+    "eval_seeds",
+    "seed",
+    "seeds",
+    "seed_split",
+    "training_seeds",
+    "policies",
+    "version",
+    "commit",
+    "date",
+)
+#: Tables the claims are read from, when a file has them (else every table with ``hand``).
+MAIN_TABLES = ("controllers", "(top level)")
+
+
+@dataclass(frozen=True)
+class ControllerTable:
+    """One ``controller -> metric -> {mean, ci_low, ci_high}`` mapping found in a file."""
+
+    file: str
+    where: str
+    rows: Mapping[str, Mapping[str, Mapping[str, float]]]
+
+
+@dataclass(frozen=True)
+class ResultFile:
+    """A JSON file of ``data/results/`` with its tables, protocol and provenance."""
+
+    path: str
+    tables: tuple[ControllerTable, ...]
+    protocol: Mapping[str, Any]
+    provenance: Any
+    keys: tuple[str, ...]
+    error: str | None = None
+
+
+def _is_stat(v: Any) -> bool:
+    return isinstance(v, Mapping) and "mean" in v
+
+
+def _is_controller_table(d: Any) -> bool:
+    if not isinstance(d, Mapping) or not d:
+        return False
+    rows = [v for v in d.values() if isinstance(v, Mapping)]
+    return bool(rows) and all(any(_is_stat(x) for x in r.values()) for r in rows)
+
+
+def _find_tables(d: Any, where: str, depth: int = 0) -> Iterator[tuple[str, Mapping]]:
+    if not isinstance(d, Mapping) or depth > 4:
+        return
+    if _is_controller_table(d):
+        yield where or "(top level)", d
+        return
+    for k, v in d.items():
+        if k in ("provenance", "config"):
+            continue
+        yield from _find_tables(v, f"{where}/{k}" if where else str(k), depth + 1)
+
+
+def load_results(results_dir: Path, root: Path | None = None) -> list[ResultFile]:
+    """Every ``*.json`` under ``results_dir`` (recursively, sorted), parsed and classified."""
+    out: list[ResultFile] = []
+    if not results_dir.is_dir():
+        return out
+    for p in sorted(results_dir.rglob("*.json")):
+        rel = str(p.relative_to(root)) if root else p.name
+        try:
+            data = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            out.append(ResultFile(rel, (), {}, None, (), error=f"unreadable: {exc}"))
+            continue
+        if not isinstance(data, Mapping):
+            out.append(ResultFile(rel, (), {}, None, (), error="not a JSON object"))
+            continue
+        tables = tuple(
+            ControllerTable(rel, where, {k: v for k, v in t.items() if isinstance(v, Mapping)})
+            for where, t in _find_tables(data, "")
+        )
+        prov = data.get("provenance")
+        prov = prov if isinstance(prov, Mapping) else {}
+        protocol = {k: data.get(k, prov.get(k)) for k in PROTOCOL_KEYS if k in data or k in prov}
+        out.append(ResultFile(rel, tables, protocol, data.get("provenance"), tuple(data)))
+    return out
+
+
+def _num(x: Any) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return math.nan
+    return v
+
+
+def _fmt(x: Any) -> str:
+    v = _num(x)
+    if math.isnan(v):
+        return "-"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    a = abs(v)
+    if a != 0 and (a < 1e-3 or a >= 1e5):
+        return f"{v:.3e}"
+    return f"{v:.4g}"
+
+
+def _stat(s: Any) -> str:
+    if not _is_stat(s):
+        return "-"
+    lo, hi = s.get("ci_low"), s.get("ci_high")
+    if lo is None or hi is None:
+        return _fmt(s["mean"])
+    return f"{_fmt(s['mean'])} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+def relative_change(value: Any, baseline: Any) -> float:
+    """``(value - baseline) / |baseline|`` of two means; ``nan`` where undefined."""
+    v, b = _num(value), _num(baseline)
+    if not (math.isfinite(v) and math.isfinite(b)) or b == 0:
+        return math.nan
+    return (v - b) / abs(b)
+
+
+def _pct(x: float) -> str:
+    return "-" if math.isnan(x) else f"{100 * x:+.1f} %"
+
+
+def _metrics(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    seen = {m for r in rows.values() for m, s in r.items() if _is_stat(s)}
+    return [m for m in METRIC_ORDER if m in seen] + sorted(seen - set(METRIC_ORDER))
+
+
+def table_markdown(table: ControllerTable) -> str:
+    """Means with 95% CIs per controller, then the relative changes against the baselines."""
+    metrics = _metrics(table.rows)
+    lines = [
+        "| controller | " + " | ".join(f"`{m}`" for m in metrics) + " |",
+        "| --- | " + " | ".join("---" for _ in metrics) + " |",
+    ]
+    for name, row in table.rows.items():
+        lines.append(f"| {name} | " + " | ".join(_stat(row.get(m)) for m in metrics) + " |")
+    for base in BASELINES:
+        if base not in table.rows:
+            continue
+        others = [n for n in table.rows if n != base]
+        if not others:
+            continue
+        lines += ["", f"Relative change of the means against `{base}`:", ""]
+        lines.append("| controller | " + " | ".join(f"`{m}`" for m in metrics) + " |")
+        lines.append("| --- | " + " | ".join("---" for _ in metrics) + " |")
+        b = table.rows[base]
+        for n in others:
+            cells = [
+                _pct(relative_change(_mean(table.rows[n].get(m)), _mean(b.get(m)))) for m in metrics
+            ]
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _mean(s: Any) -> Any:
+    return s.get("mean") if _is_stat(s) else None
+
+
+def _policy_names(rows: Mapping[str, Any]) -> list[str]:
+    names = [n for n in rows if n not in BASELINES]
+    return sorted(names, key=lambda n: (not n.lower().startswith("sac"), n))
+
+
+def claims_markdown(files: list[ResultFile]) -> str:
+    """The paper's claims beside every measured policy-versus-``hand`` change."""
+    lines = [
+        "| claim (paper, vs fixed-gain PID) | paper | ours: policy vs `hand` (file, table) |",
+        "| --- | --- | --- |",
+    ]
+    for label, key, paper in CLAIMS:
+        found = []
+        for f in files:
+            main = [t for t in f.tables if t.where in MAIN_TABLES] or list(f.tables)
+            for t in main:
+                if "hand" not in t.rows:
+                    continue
+                for pol in _policy_names(t.rows):
+                    rel = relative_change(
+                        _mean(t.rows[pol].get(key)), _mean(t.rows["hand"].get(key))
+                    )
+                    if not math.isnan(rel):
+                        found.append(f"{pol}: {_pct(rel)} (`{t.file}`, {t.where})")
+        ours = "<br>".join(found) if found else f"**{NOT_MEASURED}**"
+        lines.append(f"| {label} (`{key}`) | {paper} | {ours} |")
+    curves = [
+        f.path for f in files if any(k in f.keys for k in ("learning_curves", "sample_efficiency"))
+    ]
+    ours = ", ".join(f"`{c}`" for c in curves) if curves else f"**{NOT_MEASURED}**"
+    lines.append(f"| Sample efficiency | {SAMPLE_EFFICIENCY} | {ours} |")
+    return "\n".join(lines)
+
+
+def reproduction_markdown(results_dir: Path, root: Path) -> str:
+    """The generated part of the reproduction page."""
+    files = load_results(results_dir, root)
+    rel_dir = results_dir.relative_to(root) if results_dir.is_relative_to(root) else results_dir
+    out = ["## The claims beside our numbers", "", claims_markdown(files), ""]
+    if not files:
+        out += [
+            '!!! warning "Nothing measured yet"',
+            f"    `{rel_dir}/` holds no results file yet: every number of ours above is "
+            "missing, not zero. The evaluation (`sacpid evaluate`) writes its JSON there; "
+            "this page shows it as soon as it is committed.",
+            "",
+        ]
+        return "\n".join(out)
+    out += ["## Measured results", ""]
+    for f in files:
+        out += [f"### `{f.path}`", ""]
+        if f.error:
+            out += [f'!!! failure "{f.error}"', "", ""]
+            continue
+        if f.protocol:
+            out += ["Protocol recorded in the file:", ""]
+            out += [f"- `{k}`: `{json.dumps(v)}`" for k, v in f.protocol.items()]
+            out.append("")
+        for t in f.tables:
+            out += [f"**{t.where}** (mean [95% CI]):", "", table_markdown(t), ""]
+        if not f.tables:
+            out += [
+                f"No controller table; top-level keys: {', '.join(f'`{k}`' for k in f.keys)}.",
+                "",
+            ]
+        if f.provenance is not None:
+            prov = json.dumps(f.provenance, indent=2, sort_keys=True)
+            out += ['??? info "Provenance"', "    ```json"]
+            out += [f"    {line}" for line in prov.splitlines()]
+            out += ["    ```", ""]
+        else:
+            out += ["*No provenance recorded in this file.*", ""]
+    return "\n".join(out)

@@ -1,0 +1,350 @@
+"""mkdocs hook of the sac-pid-toolkit site: everything generated, so nothing can drift.
+
+At build time this hook
+
+* adds one API page per public module of ``toolkit/`` (found on disk, no import), each a
+  mkdocstrings ``::: toolkit.module`` block, and lists them in the nav and on the API index;
+* adds every ``notebooks/*.ipynb`` as a page (rendered by mkdocs-jupyter) and lists them in the
+  nav under *Notebooks*, so notebooks added later appear without touching ``mkdocs.yml``;
+* renders the figures of ``docs/hooks/figures.py`` into ``figures/NAME.png`` with a provenance
+  file ``figures/NAME.json`` beside each, and replaces ``<!-- sacpid:figure NAME -->`` in a
+  page by the image and its provenance caption;
+* replaces ``<!-- sacpid:cli-reference -->`` by the reference generated from
+  :func:`toolkit.cli.build_parser`, ``<!-- sacpid:reproduction -->`` by the tables read from
+  ``data/results/`` and ``<!-- sacpid:api-index -->`` by the module list;
+* copies ``data/results/**/*.png`` into the site under ``results/`` for the reproduction page.
+
+A figure that fails to render fails the build (an error, not a silently missing image).
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import logging
+import posixpath
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from mkdocs.plugins import event_priority
+from mkdocs.structure.files import File, Files
+
+HOOKS = Path(__file__).resolve().parent
+REPO = HOOKS.parents[1]
+
+
+def _ensure_path() -> None:
+    """Make the sibling modules (figures, cli_ref, results) and the repo importable.
+
+    mkdocs restores ``sys.path`` after loading a hook, so this runs at every event.
+    """
+    for p in (str(REPO), str(HOOKS)):
+        if p not in sys.path:
+            sys.path.insert(0, p)
+
+
+_ensure_path()
+
+log = logging.getLogger("mkdocs.hooks.sacpid_docs")
+
+PACKAGE = REPO / "toolkit"
+NOTEBOOKS = REPO / "notebooks"
+RESULTS = REPO / "data" / "results"
+API_DIR = "reference/api"
+FIG_DIR = "figures"
+MARKER = re.compile(r"<!--\s*sacpid:([a-z-]+)(?:\s+([\w.-]+))?\s*-->")
+
+#: Public modules of the current build, fixed in ``on_files`` so that the nav, the pages and
+#: the index agree even while modules are being added to the working tree.
+_BUILD: dict[str, Any] = {}
+
+#: Rendered figures, kept across ``mkdocs serve`` rebuilds while the toolkit is unchanged.
+_FIGURE_CACHE: dict[tuple[str, str], tuple[bytes, dict[str, Any]]] = {}
+
+
+# ----------------------------------------------------------------------------- discovery
+
+
+def public_modules() -> list[str]:
+    """Dotted names of every public module and package of ``toolkit/``, sorted.
+
+    A module is public unless a component of its name starts with ``_`` (``toolkit._io``,
+    ``toolkit.__main__``); ``toolkit`` itself is included.
+    """
+    names = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(REPO).with_suffix("")
+        parts = list(rel.parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        if any(p.startswith("_") for p in parts):
+            continue
+        if not all(
+            (REPO.joinpath(*parts[:i]) / "__init__.py").exists() for i in range(1, len(parts))
+        ):
+            continue  # a stray file in a folder that is not a package
+        if "__pycache__" in path.parts:
+            continue
+        names.append(".".join(parts))
+    return sorted(set(names))
+
+
+def module_summary(module: str) -> str:
+    """First line of a module's docstring, read with :mod:`ast` (nothing is imported)."""
+    parts = module.split(".")
+    path = REPO.joinpath(*parts)
+    path = path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+    try:
+        doc = ast.get_docstring(ast.parse(path.read_text()))
+    except (OSError, SyntaxError, UnicodeDecodeError):
+        return ""
+    return (doc or "").strip().splitlines()[0] if doc else ""
+
+
+def notebooks() -> list[Path]:
+    """``notebooks/*.ipynb``, sorted by name."""
+    return sorted(NOTEBOOKS.glob("*.ipynb")) if NOTEBOOKS.is_dir() else []
+
+
+def notebook_title(path: Path) -> str:
+    """The first Markdown heading of a notebook, else its file name."""
+    try:
+        nb = json.loads(path.read_text())
+        for cell in nb.get("cells", []):
+            if cell.get("cell_type") == "markdown":
+                src = "".join(cell.get("source", ""))
+                for line in src.splitlines():
+                    if line.startswith("#"):
+                        return line.lstrip("#").strip()
+    except (OSError, json.JSONDecodeError, AttributeError):
+        pass
+    return path.stem
+
+
+def api_page(module: str) -> str:
+    """The ``src_uri`` of a module's API page."""
+    return f"{API_DIR}/{module}.md"
+
+
+def _api_markdown(module: str) -> str:
+    options = ""
+    if module == "toolkit":
+        # The package re-exports the curated API; its members are documented on their pages.
+        options = "\n    options:\n      members: false\n"
+    return f"# `{module}`\n\n::: {module}{options}\n"
+
+
+# ----------------------------------------------------------------------------- events
+
+
+def on_config(config, **kwargs):
+    """Fill the nav's *Notebooks* and *API* sections from what exists on disk."""
+    _ensure_path()
+    nav = config.get("nav")
+    if not nav:
+        return config
+    nb_entries = [{notebook_title(p): f"notebooks/{p.name}"} for p in notebooks()]
+    _BUILD["nav_modules"] = public_modules()
+    api_entries = [{m: api_page(m)} for m in _BUILD["nav_modules"]]
+
+    def walk(items):
+        out = []
+        for item in items:
+            if isinstance(item, dict):
+                ((title, value),) = item.items()
+                if value == "notebooks.md":
+                    item = {title: ["notebooks.md", *nb_entries]}
+                elif value == f"{API_DIR}/index.md":
+                    item = {title: [f"{API_DIR}/index.md", *api_entries]}
+                elif isinstance(value, list):
+                    item = {title: walk(value)}
+            out.append(item)
+        return out
+
+    config["nav"] = walk(nav)
+    return config
+
+
+@event_priority(100)  # before mkdocs-jupyter's on_files, so that it converts the notebooks
+def on_files(files: Files, config, **kwargs) -> Files:
+    """Add the API pages, notebooks, figures and results plots to the site."""
+    _ensure_path()
+    _BUILD["fingerprint"] = _toolkit_fingerprint()  # one per build: pages reuse the figures
+    nav = _BUILD.get("nav_modules")
+    modules = [m for m in public_modules() if nav is None or m in nav]
+    _BUILD["modules"] = modules
+    for module in modules:
+        files.append(File.generated(config, api_page(module), content=_api_markdown(module)))
+    for nb in notebooks():
+        files.append(
+            File(
+                f"notebooks/{nb.name}",
+                src_dir=str(REPO),
+                dest_dir=config["site_dir"],
+                use_directory_urls=config["use_directory_urls"],
+            )
+        )
+    from figures import FIGURES
+
+    for name in FIGURES:
+        png, prov = _figure(name)
+        files.append(File.generated(config, f"{FIG_DIR}/{name}.png", content=png))
+        text = json.dumps(prov, indent=2) + "\n"
+        files.append(File.generated(config, f"{FIG_DIR}/{name}.json", content=text))
+    if RESULTS.is_dir():
+        for png in sorted(RESULTS.rglob("*.png")):
+            rel = png.relative_to(RESULTS).as_posix()
+            files.append(File.generated(config, f"results/{rel}", abs_src_path=str(png)))
+    return files
+
+
+def on_page_markdown(markdown: str, page, config, files, **kwargs) -> str:
+    """Replace the ``<!-- sacpid:... -->`` markers of a page by generated content."""
+    _ensure_path()
+    src = page.file.src_uri
+
+    def repl(m: re.Match) -> str:
+        kind, arg = m.group(1), m.group(2)
+        if kind == "figure":
+            return _figure_markdown(arg, src)
+        if kind == "cli-reference":
+            from cli_ref import cli_markdown
+
+            return cli_markdown()
+        if kind == "reproduction":
+            from results import reproduction_markdown
+
+            return reproduction_markdown(RESULTS, REPO) + _results_plots(src)
+        if kind == "api-index":
+            return _api_index(src)
+        if kind == "notebook-list":
+            return _notebook_list(src)
+        if kind == "command":
+            return _command_note(arg, src)
+        raise ValueError(f"{src}: unknown marker sacpid:{kind}")
+
+    return MARKER.sub(repl, markdown)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _toolkit_fingerprint() -> str:
+    h = hashlib.sha256()
+    for p in sorted(PACKAGE.rglob("*.py")) + sorted((REPO / "data").rglob("*.json")):
+        st = p.stat()
+        h.update(f"{p}:{st.st_mtime_ns}:{st.st_size}".encode())
+    h.update((HOOKS / "figures.py").read_bytes())
+    return h.hexdigest()
+
+
+def _figure(name: str) -> tuple[bytes, dict[str, Any]]:
+    from figures import render
+
+    if "fingerprint" not in _BUILD:
+        _BUILD["fingerprint"] = _toolkit_fingerprint()
+    key = (name, _BUILD["fingerprint"])
+    if key not in _FIGURE_CACHE:
+        png, prov = render(name)
+        log.info("figure %s rendered in %.1f s", name, prov["seconds"])
+        _FIGURE_CACHE[key] = (png, prov)
+    return _FIGURE_CACHE[key]
+
+
+def _rel(target: str, page_src: str) -> str:
+    return posixpath.relpath(target, posixpath.dirname(page_src) or ".")
+
+
+def _figure_markdown(name: str | None, page_src: str) -> str:
+    from figures import FIGURES
+
+    if name not in FIGURES:
+        raise ValueError(f"{page_src}: unknown figure {name!r}; known: {', '.join(FIGURES)}")
+    _, prov = _figure(name)
+    img = _rel(f"{FIG_DIR}/{name}.png", page_src)
+    meta = _rel(f"{FIG_DIR}/{name}.json", page_src)
+    funcs = ", ".join(f"`{f}`" for f in prov.get("functions", [])) or "none (schematic)"
+    bits = [f"computed and drawn by {funcs}"]
+    for key in ("robot", "group", "gains", "terrain", "gain_set"):
+        if prov.get(key) is not None:
+            bits.append(f"{key} `{prov[key]}`")
+    bits.append(f"seed `{prov['seed']}`" if prov.get("seed") is not None else "no random seed")
+    if prov.get("plant_hash"):
+        bits.append(f"plant hash `{prov['plant_hash'][:12]}`")
+    bits.append(f"sac-pid-toolkit {prov['toolkit_version']}")
+    if prov.get("git_commit"):
+        bits.append(f"commit `{prov['git_commit']}`")
+    caption = (
+        f"*Figure: {prov['title']}.* " + "; ".join(bits) + ". Regenerate: "
+        f"`{prov['command']}` ([provenance]({meta}))."
+    )
+    return f'<figure markdown="span">\n![{prov["title"]}]({img})\n</figure>\n\n{caption}\n'
+
+
+def _api_index(page_src: str) -> str:
+    lines = ["| module | what it holds |", "| --- | --- |"]
+    for m in _BUILD.get("modules", public_modules()):
+        summary = module_summary(m).replace("|", "\\|")
+        lines.append(f"| [`{m}`]({_rel(api_page(m), page_src)}) | {summary} |")
+    return "\n".join(lines) + "\n"
+
+
+#: The notebooks the project plans (issue 6); others found on disk are listed too.
+PLANNED_NOTEBOOKS = {
+    "01_gain_stability": "robot to certified set: linearise, margins of the hand-tuned gains, "
+    "a margin map, certify a box, the report",
+    "02_bode_and_margin_report": "Bode, Nyquist, sensitivity, step and margin-map plots inline, "
+    "then the HTML report",
+    "03_train_constrained_sac": "a tiny training run, then how to load the shipped policy",
+    "04_energy_results": "reads data/results/: power, CoT and gain schedules against the "
+    "paper's claims",
+}
+
+
+def _notebook_list(page_src: str) -> str:
+    found = {p.stem: p for p in notebooks()}
+    lines = ["| notebook | what it does |", "| --- | --- |"]
+    for stem in sorted(set(PLANNED_NOTEBOOKS) | set(found)):
+        what = PLANNED_NOTEBOOKS.get(stem, "")
+        if stem in found:
+            link = _rel(f"notebooks/{found[stem].name}", page_src)
+            title = notebook_title(found[stem])
+            cell = f"[`{stem}`]({link})" + (f": {title}" if title != stem else "")
+        else:
+            cell = f"`{stem}` (not in the repository yet)"
+        lines.append(f"| {cell} | {what} |")
+    return "\n".join(lines) + "\n"
+
+
+def _command_note(name: str | None, page_src: str) -> str:
+    """A link to a command's CLI reference, or a warning that this version lacks it."""
+    from cli_ref import subcommands
+
+    from toolkit.cli import build_parser
+
+    names = [n for n, _ in subcommands(build_parser())]
+    cli = _rel("reference/cli.md", page_src)
+    if name in names:
+        return f"*Reference: [`sacpid {name}`]({cli}#sacpid-{name}).*\n"
+    return (
+        f'!!! warning "Not in this version yet"\n'
+        f"    `sacpid {name}` is not a command of this build of the CLI (it has "
+        f"{', '.join(f'`{n}`' for n in names)}). The guide describes it as specified; "
+        f"see the [CLI reference]({cli}) for what exists.\n"
+    )
+
+
+def _results_plots(page_src: str) -> str:
+    if not RESULTS.is_dir():
+        return ""
+    pngs = sorted(RESULTS.rglob("*.png"))
+    if not pngs:
+        return ""
+    out = ["", "## Plots in `data/results/`", ""]
+    for png in pngs:
+        rel = png.relative_to(RESULTS).as_posix()
+        out += [f"![{rel}]({_rel('results/' + rel, page_src)})", "", f"`data/results/{rel}`", ""]
+    return "\n".join(out)
