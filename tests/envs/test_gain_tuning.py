@@ -167,7 +167,8 @@ def test_terrain_level_from_options_and_setter() -> None:
 
 def test_fallback_reverts_to_nominal_on_a_push() -> None:
     push = dict(push_force_n=50.0, push_start_s=0.3, push_interval_s=5.0, push_duration_s=0.1)
-    env = Solo12GainTuningEnv(initial_gains=(2.0, 0.0, 0.2), **push)
+    # The provisional box (gain_set=None) pins the gains this scenario was sized with.
+    env = Solo12GainTuningEnv(gain_set=None, initial_gains=(2.0, 0.0, 0.2), **push)
     nominal = env.action_map.project(env.action_map.nominal)
     env.reset(seed=0)
     seen = []
@@ -184,7 +185,7 @@ def test_fallback_reverts_to_nominal_on_a_push() -> None:
     assert all(seen[first : first + 25])
     env.close()
     # Without the push, the same trot never trips the monitor.
-    env = Solo12GainTuningEnv(initial_gains=(2.0, 0.0, 0.2))
+    env = Solo12GainTuningEnv(gain_set=None, initial_gains=(2.0, 0.0, 0.2))
     env.reset(seed=0)
     for _ in range(60):
         _, _, _, _, info = env.step(zeros(env))
@@ -244,13 +245,13 @@ def test_fixed_gain_trot_does_not_fall_on_flat_ground(initial: str) -> None:
 
 def test_out_of_set_baseline_reported_truthfully() -> None:
     outside = (6.0, 0.0, 0.6)  # above the provisional box's upper corner
-    env = Solo12GainTuningEnv(initial_gains=outside, project_gains=False)
+    env = Solo12GainTuningEnv(gain_set=None, initial_gains=outside, project_gains=False)
     env.reset(seed=0)
     _, _, _, _, info = env.step(zeros(env))
     assert not info["in_gain_set"] and info["episode_metrics"]["gain_violations"] == 1
     np.testing.assert_array_equal(info["gains"], np.tile(outside, (3, 1)))
     env.close()
-    env = Solo12GainTuningEnv(initial_gains=outside)
+    env = Solo12GainTuningEnv(gain_set=None, initial_gains=outside)
     env.reset(seed=0)
     _, _, _, _, info = env.step(zeros(env))
     assert info["in_gain_set"]
@@ -280,3 +281,17 @@ def test_rgb_array_render_is_headless_tiny_renderer() -> None:
     assert frame.std() > 0  # not a blank image
     env.close()
     assert Solo12GainTuningEnv().render() is None
+
+
+def test_static_feedforward_tracks_better_than_the_paper_setting() -> None:
+    rmse = {}
+    for ff in (None, "static"):
+        env = Solo12GainTuningEnv(feedforward=ff)
+        env.reset(seed=0)
+        for _ in range(50):
+            _, _, terminated, _, info = env.step(zeros(env))
+            assert not terminated
+        rmse[ff] = info["episode_metrics"]["tracking_rmse_rad"]
+        env.close()
+    # The energy prototype: 0.137 rad without, about 0.012 rad with the static feedforward.
+    assert rmse["static"] < 0.5 * rmse[None]
