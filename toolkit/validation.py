@@ -1,0 +1,572 @@
+"""Sim-versus-model validation: does the linear discrete analysis predict the PyBullet loop?
+
+For each joint group one joint of one leg (``FL`` by default) is tested with the base welded to
+the world (:class:`toolkit.sim.SimWorld` ``fixed_base=True``, 0.5 m up, the gait's nominal
+pose), the leg in the air and the leg's other joints **locked** (PyBullet velocity motors with
+target 0 and a 100 N m budget: implicit constraints, the locked joints move < 1e-5 rad). The
+tested joint then *is* the analysis' ``swing_locked`` plant ``1 / (J s^2 + b s + k)`` of
+:func:`toolkit.plants.linearize` (``J = M_ii + N^2 J_r``, ``k = dg_i/dq_i``, ``b`` the actuator's
+viscous friction, given to PyBullet as ``jointDamping``); the coupling to the other joints is
+the MIMO check's business (:mod:`toolkit.mimo`), not this one's. The joint's constant gravity
+torque ``g_i(q0)`` is added outside the PID, so ``q0`` is an exact equilibrium and the PID
+(:class:`toolkit.pid.DiscretePID`: 1 kHz, one sample of delay, 200 Hz derivative filter) sees
+the deviation dynamics the analysis linearises.
+
+Three checks per group:
+
+(a) **Step response** of ``step_size`` rad under each of ``step_gains``: overshoot and 10-90%
+    rise time, sim against the linear closed loop ``Kp (z - a) N_p / chi(z)`` built from the
+    same PID polynomials (:func:`toolkit.pid.pid_polynomials`) and the plant.
+(b) **Kp limit** at fixed ``limit_kd``: the analysis predicts ``Kp * 10^(GM/20)``, ``GM`` the
+    gain margin (margin engine, :func:`toolkit.margins.margins`) of the loop seen by ``Kp``
+    alone, ``L_p = N_p (z - a) / (z^d (z - a) D_p + Kd c (z - 1) N_p)``; the exact Schur-Cohn
+    bisection on the closed-loop polynomial is reported beside it. The simulator's limit is
+    found by bisection on the gain with the oscillation test below.
+(c) **Kd limit** (the 1 kHz chatter boundary) at fixed ``limit_kp``, the same way with
+    ``L_d = c (z - 1) N_p / (z^d (z - a) D_p + Kp (z - a) N_p)``.
+
+*Oscillates* (objective definition): after a 1e-4 rad reference step (far from the torque
+limit, so the loop stays linear while it grows), the RMS of the second difference of the
+joint angle over the late window ``[T - W, T]`` is at least that over the early window
+``[W, 2W]`` (``W = 0.1 s``, ``T = 0.4 s``), i.e. the dominant oscillation's envelope does not
+decay, growth rate ``sigma >= 0``; or the torque saturates. The second difference suppresses
+the slow step transient by ``(w dt)^2`` (1e-5 at 3 rad/s) against the near-critical mode
+(hundreds of Hz), so the test switches exactly where a closed-loop pole pair crosses the unit
+circle, which is what the analysis' limit is. The bisection stops at 0.5% relative width.
+
+The simulator's integrator
+--------------------------
+PyBullet integrates by semi-implicit Euler (:mod:`toolkit.sim.world`), not by the ZOH the
+analysis assumes for the continuous robot: half a sample less lag, so the simulator's limits
+lie well *above* the analysis' (measured: Kd +25%, Kp +50%). This is a property of the
+simulator, not an error of the analysis: with ``substeps=8`` PyBullet approaches the ZOH plant
+and the measured limits approach the analysis'. Every check is therefore run at each of
+``substeps`` (1, as the environment runs, and 8), and reported against two predictions:
+
+* ``predicted``: the analysis, ZOH plant (what certifies gains for the robot);
+* ``predicted_sim_integrator``: the same margin engine and PID polynomials on the exact
+  discretisation of PyBullet's integrator at that substep count.
+
+Pass criteria and tolerances (justified, not tuned):
+
+* limits: ``|measured / predicted_sim_integrator - 1| <= 3%`` (0.5% bisection width, the
+  1e-3 inertia agreement of the rotor model, and the window test's finite-time bias, which
+  shifts the switching gain by ``~ln(2)/(0.2 s |d sigma/d g|)``, about 1%); and the analysis
+  must be conservative: ``predicted <= measured`` at ``substeps=1`` (the certified set, built
+  on the analysis, then excludes the simulator's chatter) and, at ``substeps=8``, within the
+  residual integrator bias ``|predicted_sim_integrator / predicted - 1|`` plus 3% of it;
+* step responses: rise time within 0.5 ms (sampling is 1 ms; interpolated crossings) plus 3%,
+  overshoot within 1 percentage point, against the integrator-matched model; against the ZOH
+  analysis the same plus the half-sample lag, reported (not failed) at ``substeps=1``.
+
+Examples
+--------
+>>> from toolkit.robots import load_robot
+>>> plant = validation_plants(load_robot("solo12"))["KFE"]
+>>> plant.joint, plant.operating_point, round(plant.inertia, 6)
+('FL_KFE', 'swing_locked', 0.000907)
+>>> round(predicted_limit(plant, (3.0, 0.0, 0.3), "kd")["limit_from_gm"], 2)
+0.7
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pybullet as p
+from scipy.signal import lfilter
+
+from toolkit.errors import ToolkitInputError
+from toolkit.gait import TrotGait
+from toolkit.margins import TransferFunctionLoops, is_stable, margins
+from toolkit.pid import DiscretePID, PIDConfig, PIDGains, validate_gains
+from toolkit.plants import JointPlant, LinearizationConfig, linearize, zoh_joint_plant
+from toolkit.robots import Robot
+from toolkit.sim.world import SimWorld
+
+__all__ = [
+    "LegRig",
+    "ValidationConfig",
+    "oscillates",
+    "plant_polynomials",
+    "predicted_limit",
+    "predicted_step",
+    "step_metrics",
+    "validate",
+    "validation_plants",
+]
+
+#: Torque budget of the velocity motors that lock the leg's other joints, N m.
+LOCK_FORCE = 100.0
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """What :func:`validate` checks and with which tolerances (module docstring).
+
+    Examples
+    --------
+    >>> ValidationConfig().substeps
+    (1, 8)
+    """
+
+    leg: str = "FL"
+    step_gains: tuple[tuple[float, float, float], ...] = ((3.0, 0.0, 0.3), (3.0, 0.0, 0.03))
+    step_size: float = 0.05
+    step_seconds: float = 0.3
+    limit_kp: float = 3.0
+    limit_kd: float = 0.3
+    substeps: tuple[int, ...] = (1, 8)
+    perturbation: float = 1e-4
+    window_s: float = 0.1
+    horizon_s: float = 0.4
+    bisection_rel_width: float = 0.005
+    limit_tolerance: float = 0.03
+    rise_tolerance_s: float = 5e-4
+    rise_tolerance_rel: float = 0.03
+    overshoot_tolerance_pct: float = 1.0
+    base_height: float = 0.5
+    groups: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        for gains in (*self.step_gains, (self.limit_kp, 0.0, self.limit_kd)):
+            validate_gains(np.asarray(gains, dtype=float), "validation gains")
+            if gains[1] != 0:
+                raise ToolkitInputError(f"validation gains must have ki = 0, got {gains}")
+        if not self.substeps or any(int(n) != n or not 1 <= n <= 64 for n in self.substeps):
+            raise ToolkitInputError(f"substeps must be integers in [1, 64], got {self.substeps}")
+        if not (0 < 2 * self.window_s < self.horizon_s):
+            raise ToolkitInputError("need 0 < 2 window_s < horizon_s")
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready copy."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def validation_plants(robot: Robot, leg: str = "FL") -> dict[str, JointPlant]:
+    """The analysis' ``swing_locked`` plant of ``leg``'s joint of every group.
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> sorted(validation_plants(load_robot("solo12")))
+    ['HAA', 'HFE', 'KFE']
+    """
+    if leg not in robot.legs:
+        raise ToolkitInputError(f"unknown leg {leg!r}; legs: {', '.join(robot.legs)}")
+    families = linearize(robot, LinearizationConfig(gait_samples=0, payload_fractions=()))
+    out = {}
+    for group in robot.group_names:
+        joint = next(robot.joint_names[i] for i in robot.groups[group] if robot.leg_of(i) == leg)
+        out[group] = next(
+            pl
+            for pl in families[group]
+            if pl.joint == joint and pl.operating_point == "swing_locked"
+        )
+    return out
+
+
+def plant_polynomials(
+    plant: JointPlant, integrator: str = "zoh", substeps: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Torque-to-sampled-angle polynomials ``(num (3,), den (3,))`` in ``z`` of one plant.
+
+    ``integrator="zoh"`` is the analysis (:func:`toolkit.plants.zoh_joint_plant`);
+    ``"euler"`` is PyBullet's semi-implicit Euler over ``substeps`` substeps per control
+    period with the torque held: per substep ``h``, ``v+ = v + h (u - b v - k q) / J``,
+    ``q+ = q + h v+``.
+
+    Examples
+    --------
+    >>> pl = JointPlant("g", "j", "op", 1.0, 0.0, 0.0, 0.0, 0.1)
+    >>> [c.round(4).tolist() for c in plant_polynomials(pl, "euler")]
+    [[0.0, 0.01, 0.0], [1.0, -2.0, 1.0]]
+    """
+    j, b, k, dt = plant.inertia, plant.damping, plant.stiffness, plant.dt
+    if integrator == "zoh":
+        return zoh_joint_plant(j, b, k, dt)
+    if integrator != "euler":
+        raise ToolkitInputError(f"integrator must be 'zoh' or 'euler', got {integrator!r}")
+    h = dt / int(substeps)
+    a_s = np.array([[1 - h * h * k / j, h * (1 - h * b / j)], [-h * k / j, 1 - h * b / j]])
+    b_s = np.array([h * h / j, h / j])
+    a, bb = np.eye(2), np.zeros(2)
+    for _ in range(int(substeps)):
+        a, bb = a_s @ a, a_s @ bb + b_s
+    # q-row transfer function of (a, bb, [1, 0]): num = [0, c1, c0], den = char(a)
+    den = np.array([1.0, -np.trace(a), np.linalg.det(a)])
+    num = np.array([0.0, bb[0], a[0, 1] * bb[1] - a[1, 1] * bb[0]])
+    return num, den
+
+
+def _loop_parts(plant: JointPlant, integrator: str, substeps: int, config: PIDConfig):
+    num, den = plant_polynomials(plant, integrator, substeps)
+    a = config.filter_pole
+    c = (1.0 - a) / config.dt
+    zd = np.zeros(config.delay_samples + 1)
+    zd[0] = 1.0
+    base = np.polymul(np.polymul(zd, [1.0, -a]), den)  # z^d (z - a) D_p
+    p_part = np.polymul([1.0, -a], num)  # (z - a) N_p   (times Kp)
+    d_part = c * np.polymul([1.0, -1.0], num)  # c (z - 1) N_p (times Kd)
+    return base, p_part, d_part
+
+
+def _padd(*polys: np.ndarray) -> np.ndarray:
+    n = max(len(q) for q in polys)
+    return sum(np.concatenate([np.zeros(n - len(q)), q]) for q in polys)
+
+
+def predicted_limit(
+    plant: JointPlant,
+    gains: tuple[float, float, float],
+    which: str,
+    *,
+    integrator: str = "zoh",
+    substeps: int = 1,
+    config: PIDConfig | None = None,
+) -> dict[str, float]:
+    """Largest ``kp`` (``which="kp"``, ``kd`` fixed) or ``kd`` keeping the loop stable.
+
+    Returns ``gm_db`` (gain margin of the loop seen by that gain alone, margin engine),
+    ``limit_from_gm = gain * 10^(gm_db / 20)`` and ``limit_schur_cohn`` (bisection, exact
+    Schur-Cohn test of the closed-loop polynomial, 1e-9 relative).
+
+    Examples
+    --------
+    >>> pl = validation_plants(__import__("toolkit").load_robot("solo12"))["KFE"]
+    >>> r = predicted_limit(pl, (3.0, 0.0, 0.3), "kp")
+    >>> bool(abs(r["limit_from_gm"] / r["limit_schur_cohn"] - 1) < 1e-6)
+    True
+    """
+    config = config or PIDConfig(dt=plant.dt)
+    kp, ki, kd = (float(g) for g in gains)
+    if ki != 0:
+        raise ToolkitInputError("predicted_limit needs ki = 0")
+    base, p_part, d_part = _loop_parts(plant, integrator, substeps, config)
+    if which == "kp":
+        gain, num, den = kp, p_part, _padd(base, kd * d_part)
+    elif which == "kd":
+        gain, num, den = kd, d_part, _padd(base, kp * p_part)
+    else:
+        raise ToolkitInputError(f"which must be 'kp' or 'kd', got {which!r}")
+    if gain <= 0:
+        raise ToolkitInputError(f"the {which} raised must start > 0, got {gain}")
+    m = margins(TransferFunctionLoops(gain * num, den, config.dt))
+    gm = float(m.gain_margin_db)
+
+    def stable(g: float) -> bool:
+        return bool(is_stable(_padd(den, g * num), config.dt))
+
+    if not stable(gain):
+        raise ToolkitInputError(f"the loop is unstable at {which} = {gain}")
+    lo, hi = gain, 2.0 * gain
+    while stable(hi):
+        lo, hi = hi, 2.0 * hi
+        if hi > 1e6 * gain:
+            return {"gm_db": gm, "limit_from_gm": math.inf, "limit_schur_cohn": math.inf}
+    while hi / lo - 1 > 1e-10:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    limit_gm = gain * 10 ** (gm / 20) if math.isfinite(gm) and gm > 0 else math.nan
+    return {"gm_db": gm, "limit_from_gm": limit_gm, "limit_schur_cohn": math.sqrt(lo * hi)}
+
+
+def predicted_step(
+    plant: JointPlant,
+    gains: tuple[float, float, float],
+    step: float,
+    n: int,
+    *,
+    integrator: str = "zoh",
+    substeps: int = 1,
+    config: PIDConfig | None = None,
+) -> np.ndarray:
+    """Linear closed-loop response of the sampled angle to a reference step, ``n`` samples.
+
+    Examples
+    --------
+    >>> pl = JointPlant("g", "j", "op", 1e-3, 0.0, 0.1, 0.0, 1e-3)   # J, k, b
+    >>> y = predicted_step(pl, (3.0, 0.0, 0.3), 0.05, 3000)
+    >>> round(float(y[-1]), 4), float(y[1])   # type 1: no offset; the delay holds y[1] at 0
+    (0.05, 0.0)
+    """
+    config = config or PIDConfig(dt=plant.dt)
+    kp, _, kd = (float(g) for g in gains)
+    base, p_part, d_part = _loop_parts(plant, integrator, substeps, config)
+    chi = _padd(base, kp * p_part, kd * d_part)
+    num = np.concatenate([np.zeros(len(chi) - len(p_part)), kp * p_part])
+    return lfilter(num, chi, np.full(int(n), float(step)))
+
+
+def step_metrics(y: np.ndarray, dt: float, final: float | None = None) -> dict[str, float]:
+    """Overshoot (% of the final value) and 10-90% rise time (s, interpolated) of a step.
+
+    Examples
+    --------
+    >>> m = step_metrics(np.array([0.0, 0.5, 1.0, 1.2, 1.0, 1.0]), 1.0, final=1.0)
+    >>> round(m["overshoot_pct"], 6), round(m["rise_time_s"], 6)
+    (20.0, 1.6)
+    """
+    y = np.asarray(y, dtype=float)
+    yf = float(np.mean(y[-max(1, len(y) // 10) :])) if final is None else float(final)
+
+    def crossing(level: float) -> float:
+        k = int(np.argmax(y >= level * yf)) if yf > 0 else 0
+        if k == 0:
+            return 0.0
+        y0, y1 = y[k - 1], y[k]
+        return float((k - 1 + (level * yf - y0) / (y1 - y0)) * dt)
+
+    return {
+        "overshoot_pct": max(0.0, (float(y.max()) - yf) / abs(yf) * 100.0),
+        "rise_time_s": crossing(0.9) - crossing(0.1),
+        "final": yf,
+    }
+
+
+def oscillates(
+    y: np.ndarray, dt: float, window_s: float, saturated: bool = False
+) -> tuple[bool, float]:
+    """The objective oscillation test of the module docstring: ``(oscillates, sigma)``.
+
+    ``sigma`` (1/s) is the growth rate of the RMS of the second difference between the early
+    window ``[W, 2W]`` and the late window ``[T - W, T]``.
+
+    Examples
+    --------
+    >>> t = np.arange(400) * 1e-3
+    >>> oscillates(np.exp(-5 * t) * np.sin(900 * t), 1e-3, 0.1)[0]
+    False
+    >>> oscillates(np.exp(+1 * t) * np.sin(900 * t), 1e-3, 0.1)[0]
+    True
+    """
+    y = np.asarray(y, dtype=float)
+    w = round(window_s / dt)
+    d2 = np.diff(y, 2)
+    early = float(np.sqrt(np.mean(d2[w : 2 * w] ** 2)))
+    late = float(np.sqrt(np.mean(d2[-w:] ** 2)))
+    if not math.isfinite(late) or early == 0:
+        return True, math.inf
+    sigma = math.log(max(late, 1e-300) / early) / ((len(d2) - w - w) * dt) if late else -math.inf
+    return bool(saturated or sigma >= 0.0), sigma
+
+
+@dataclass
+class LegRig:
+    """A fixed-base PyBullet world with one joint under the PID and its leg's others locked.
+
+    Parameters
+    ----------
+    robot : Robot
+    joint : str
+        The tested joint.
+    substeps : int
+        PyBullet substeps per control period.
+    base_height : float
+        Height of the welded base, m (the leg hangs free).
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> with LegRig(load_robot("solo12"), "FL_KFE") as rig:
+    ...     y, _ = rig.run((3.0, 0.0, 0.3), 0.05, 300)
+    >>> round(float(y[-1]), 3)
+    0.047
+    """
+
+    robot: Robot
+    joint: str
+    substeps: int = 1
+    base_height: float = 0.5
+    world: SimWorld = field(init=False)
+
+    def __post_init__(self) -> None:
+        robot = self.robot
+        self.index = robot.joint_names.index(self.joint)
+        self.q0 = TrotGait(robot).nominal_configuration.copy()
+        self.q0[2] = self.base_height
+        self.world = SimWorld(robot, fixed_base=True, substeps=self.substeps)
+        c, body = self.world.client, self.world.body
+        self.jid = self.world.joint_ids[self.index]
+        others = [x for i, x in enumerate(self.world.joint_ids) if i != self.index]
+        c.setJointMotorControlArray(
+            body, others, p.VELOCITY_CONTROL, targetVelocities=[0.0] * len(others),
+            forces=[LOCK_FORCE] * len(others),
+        )  # fmt: skip
+        act = robot.actuator_of(self.index)
+        c.changeDynamics(body, self.jid, jointDamping=act.viscous_friction)
+        model = robot.fixed_base_model()
+        q_joints = np.array([self.q0[robot.q_index(i)] for i in range(len(robot.joint_names))])
+        v = model.joints[model.getJointId(self.joint)].idx_v
+        self.gravity_torque = float(pin.computeGeneralizedGravity(model, model.createData(),
+                                                                  q_joints)[v])  # fmt: skip
+        self.limit = float(act.torque_limit)
+        self.y0 = float(q_joints[self.index])
+
+    def run(
+        self, gains: tuple[float, float, float], step: float, n: int
+    ) -> tuple[np.ndarray, bool]:
+        """Reset to ``q0`` at rest, step the reference by ``step`` rad, run ``n`` periods.
+
+        Returns the joint's deviation from ``q0`` at every sample and whether the PID torque
+        saturated.
+        """
+        w = self.world
+        w.reset(self.q0)
+        pid = DiscretePID(PIDGains(*gains), 1, self.limit, PIDConfig(dt=w.dt))
+        pid.reset(np.array([self.y0]))
+        ref = np.array([self.y0 + step])
+        ys = np.empty(int(n))
+        saturated = False
+        set_torque, get_state = w.client.setJointMotorControl2, w.client.getJointState
+        for k in range(int(n)):
+            y = get_state(w.body, self.jid)[0]
+            ys[k] = y - self.y0
+            if not math.isfinite(y):
+                ys[k:] = np.nan
+                return ys, True
+            tau = float(pid.step(ref, np.array([y]))[0])
+            saturated = saturated or bool(pid.saturated[0])
+            set_torque(w.body, self.jid, p.TORQUE_CONTROL, force=tau + self.gravity_torque)
+            w.step()
+        return ys, saturated
+
+    def measured_limit(
+        self, gains: tuple[float, float, float], which: str, guess: float, cfg: ValidationConfig
+    ) -> dict[str, float]:
+        """Bisect the gain ``which`` until the loop oscillates (module docstring)."""
+        n = round(cfg.horizon_s / self.world.dt)
+        i = {"kp": 0, "kd": 2}[which]
+
+        def osc(g: float) -> tuple[bool, float]:
+            gg = list(gains)
+            gg[i] = g
+            y, sat = self.run(tuple(gg), cfg.perturbation, n)
+            return oscillates(y, self.world.dt, cfg.window_s, sat)
+
+        lo, hi = float(gains[i]), max(1.5 * guess, 1.01 * float(gains[i]))
+        if osc(lo)[0]:
+            raise ToolkitInputError(f"the simulated loop already oscillates at {which} = {lo}")
+        while not osc(hi)[0]:
+            lo, hi = hi, 2.0 * hi
+        while hi / lo - 1 > cfg.bisection_rel_width:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if not osc(mid)[0] else (lo, mid)
+        return {"measured": math.sqrt(lo * hi), "stable_at": lo, "oscillates_at": hi,
+                "sigma_at_stable": osc(lo)[1], "sigma_at_oscillating": osc(hi)[1]}  # fmt: skip
+
+    def close(self) -> None:
+        """Release the PyBullet world."""
+        self.world.close()
+
+    def __enter__(self) -> LegRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _rel(measured: float, predicted: float) -> float:
+    return measured / predicted - 1.0 if predicted else math.nan
+
+
+def validate(robot: Robot, config: ValidationConfig | None = None) -> dict[str, Any]:
+    """Run every check of the module docstring; a JSON-ready dict per group, and ``passed``.
+
+    See :mod:`toolkit.commands.validate` for the command that writes it with provenance.
+    """
+    cfg = config or ValidationConfig()
+    plants = validation_plants(robot, cfg.leg)
+    groups = cfg.groups or tuple(plants)
+    out: dict[str, Any] = {}
+    limit_gains = (cfg.limit_kp, 0.0, cfg.limit_kd)
+    for group in groups:
+        if group not in plants:
+            raise ToolkitInputError(f"unknown group {group!r}; groups: {', '.join(plants)}")
+        plant = plants[group]
+        res: dict[str, Any] = {"joint": plant.joint, "plant": plant.to_record(), "runs": []}
+        analysis = {w: predicted_limit(plant, limit_gains, w) for w in ("kp", "kd")}
+        res["predicted"] = analysis
+        for sub in cfg.substeps:
+            with LegRig(robot, plant.joint, sub, cfg.base_height) as rig:
+                run: dict[str, Any] = {"substeps": sub, "steps": [], "limits": {}}
+                n = round(cfg.step_seconds / rig.world.dt)
+                for gains in cfg.step_gains:
+                    run["steps"].append(_step_check(rig, plant, gains, n, sub, cfg))
+                for which in ("kp", "kd"):
+                    pred = analysis[which]["limit_schur_cohn"]
+                    pred_int = predicted_limit(
+                        plant, limit_gains, which, integrator="euler", substeps=sub
+                    )["limit_schur_cohn"]
+                    meas = rig.measured_limit(limit_gains, which, pred_int, cfg)
+                    m = meas["measured"]
+                    bias = abs(pred_int / pred - 1.0)
+                    ok_int = abs(_rel(m, pred_int)) <= cfg.limit_tolerance
+                    if sub == 1:
+                        ok_analysis = pred <= m
+                        rule = "predicted <= measured (analysis conservative)"
+                    else:
+                        tol = bias + cfg.limit_tolerance
+                        ok_analysis = abs(_rel(m, pred)) <= tol
+                        rule = f"|measured/predicted - 1| <= {tol:.4f} (integrator bias + tol)"
+                    run["limits"][which] = {
+                        "fixed": {"kp": cfg.limit_kp, "kd": cfg.limit_kd},
+                        "predicted": pred,
+                        "predicted_gm_db": analysis[which]["gm_db"],
+                        "predicted_sim_integrator": pred_int,
+                        **meas,
+                        "rel_error": _rel(m, pred),
+                        "rel_error_sim_integrator": _rel(m, pred_int),
+                        "tolerance_sim_integrator": cfg.limit_tolerance,
+                        "integrator_bias": bias,
+                        "analysis_rule": rule,
+                        "passed": bool(ok_int and ok_analysis),
+                    }
+                res["runs"].append(run)
+        res["passed"] = all(
+            c["passed"] for r in res["runs"] for c in (*r["steps"], *r["limits"].values())
+        )
+        out[group] = res
+    return {"groups": out, "passed": all(g["passed"] for g in out.values())}
+
+
+def _step_check(rig: LegRig, plant: JointPlant, gains, n: int, sub: int, cfg: ValidationConfig):
+    y_sim, sat = rig.run(gains, cfg.step_size, n)
+    dt = rig.world.dt
+    y_zoh = predicted_step(plant, gains, cfg.step_size, n)
+    y_int = predicted_step(plant, gains, cfg.step_size, n, integrator="euler", substeps=sub)
+    final = float(predicted_step(plant, gains, cfg.step_size, 20000)[-1])
+    m_sim = step_metrics(y_sim, dt, final)
+    m_zoh = step_metrics(y_zoh, dt, final)
+    m_int = step_metrics(y_int, dt, final)
+
+    def close(a: dict[str, float], b: dict[str, float]) -> bool:
+        rise_tol = cfg.rise_tolerance_s + cfg.rise_tolerance_rel * b["rise_time_s"]
+        return (
+            abs(a["rise_time_s"] - b["rise_time_s"]) <= rise_tol
+            and abs(a["overshoot_pct"] - b["overshoot_pct"]) <= cfg.overshoot_tolerance_pct
+        )
+
+    return {
+        "gains": list(gains),
+        "step_rad": cfg.step_size,
+        "saturated": sat,
+        "measured": m_sim,
+        "predicted": m_zoh,
+        "predicted_sim_integrator": m_int,
+        "rel_error_rise_time": _rel(m_sim["rise_time_s"], m_zoh["rise_time_s"]),
+        "abs_error_overshoot_pct": m_sim["overshoot_pct"] - m_zoh["overshoot_pct"],
+        "max_abs_deviation_rad": float(np.max(np.abs(y_sim - y_zoh))),
+        "max_abs_deviation_sim_integrator_rad": float(np.max(np.abs(y_sim - y_int))),
+        "within_tolerance_of_analysis": close(m_sim, m_zoh),
+        "tolerance": {
+            "rise_time_s": cfg.rise_tolerance_s,
+            "rise_time_rel": cfg.rise_tolerance_rel,
+            "overshoot_pct": cfg.overshoot_tolerance_pct,
+        },
+        "passed": bool(not sat and close(m_sim, m_int) and (sub == 1 or close(m_sim, m_zoh))),
+    }
