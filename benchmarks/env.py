@@ -80,10 +80,11 @@ def _env_config(terrain: str):
     return EnvConfig(terrain_level=parse_terrain(terrain).level)
 
 
-def env_loop(seconds: float, terrain: str) -> tuple[float, float]:
-    """``(physics steps/s, seconds per reset)`` of the gain-tuning env under random actions.
+def env_loop(seconds: float, terrain: str) -> tuple[float, float, float]:
+    """``(physics steps per CPU s, per wall s, seconds per reset)`` of the gain-tuning env
+    under small random actions.
 
-    The episode restarts when it ends; reset time is excluded from the rate.
+    The episode restarts when it ends; reset time is excluded from the rates.
     """
     from toolkit.envs import ENV_ID
 
@@ -94,16 +95,17 @@ def env_loop(seconds: float, terrain: str) -> tuple[float, float]:
     t0 = time.perf_counter()
     env.reset(seed=0)
     reset_s = time.perf_counter() - t0
-    stepping = 0.0
+    cpu = wall = 0.0
     for _ in range(decisions):
         a = 0.1 * env.action_space.sample()
-        t0 = time.process_time()
+        t0, c0 = time.perf_counter(), time.process_time()
         _, _, terminated, truncated, _ = env.step(a)
-        stepping += time.process_time() - t0
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - t0
         if terminated or truncated:
             env.reset()
     env.close()
-    return decisions * n_sub / stepping, reset_s
+    return decisions * n_sub / cpu, decisions * n_sub / wall, reset_s
 
 
 def _make_env(terrain: str, rank: int):
@@ -149,7 +151,7 @@ def main() -> None:
     bare = bare_loop(args.seconds, args.terrain)
     bare_trot = bare_loop(args.seconds, args.terrain, trot=True)
     ours = toolkit_loop(args.seconds, args.terrain)
-    env_rate, reset_s = env_loop(args.seconds, args.terrain)
+    env_rate, env_wall, reset_s = env_loop(args.seconds, args.terrain)
     print(f"terrain {args.terrain}, {args.seconds} s simulated at 1 kHz (physics steps/s)")
     print(f"bare PyBullet, standing PD : {bare:8.0f}")
     print(f"bare PyBullet, trot PD     : {bare_trot:8.0f}")
@@ -167,7 +169,10 @@ def main() -> None:
     print(f"env cost vs bare standing  : {bare / env_rate:8.2f}x")
     if not args.no_vec:
         vec = vec_env_loop(args.seconds, args.terrain)
-        print(f"SubprocVecEnv, 2 workers   : {vec:8.0f}   ({vec / env_rate:.2f}x one env)")
+        print(
+            f"SubprocVecEnv, 2 workers   : {vec:8.0f} per wall s   "
+            f"({vec / env_wall:.2f}x one env's {env_wall:.0f} per wall s)"
+        )
 
 
 if __name__ == "__main__":
