@@ -90,3 +90,12 @@ def test_id_floor_power_positive(solo12) -> None:
 def test_bad_horizon(solo12) -> None:
     with pytest.raises(ToolkitInputError, match="seconds"):
         simulate(solo12, HAND, "flat", seconds=-1.0)
+
+
+def test_on_step_callback_sees_every_gait_step(solo12) -> None:
+    seen = []
+    res = simulate(
+        solo12, HAND, "flat", seconds=0.1, skip_s=0.05, on_step=lambda sim, rec: seen.append(rec.t)
+    )
+    assert len(seen) == 150 and res.steps == 100
+    assert seen[0] == pytest.approx(0.0) and seen[-1] == pytest.approx(0.149)

@@ -46,6 +46,10 @@ from toolkit.sim.world import SimWorld
 #: (disturbances, fault injection).
 TorqueHook = Callable[[float, np.ndarray], np.ndarray]
 
+#: ``on_step(sim, record)``: called by :func:`simulate` after every gait step (rendering,
+#: logging); it must not change the simulation.
+StepCallback = Callable[["TrotSimulation", "StepRecord"], None]
+
 
 @dataclass(frozen=True)
 class StepRecord:
@@ -289,6 +293,7 @@ def simulate(
     skip_s: float = 1.0,
     torque_hook: TorqueHook | None = None,
     settle_s: float = 0.3,
+    on_step: StepCallback | None = None,
 ) -> SimResult:
     """Trot for ``skip_s + seconds`` and measure the last ``seconds``.
 
@@ -300,6 +305,9 @@ def simulate(
         Measured horizon, s (after ``settle_s`` of standing and ``skip_s`` of unmeasured gait).
     skip_s : float
         Gait time discarded before measuring (start-up transient), s.
+    on_step : callable or None
+        ``on_step(sim, record)`` after every gait step, skipped ones included (e.g. to render
+        frames); it must not change the simulation.
 
     Returns
     -------
@@ -326,6 +334,8 @@ def simulate(
             rec = sim.step()
             k += 1
             done = rec.done
+            if on_step is not None:
+                on_step(sim, rec)
             if k <= n_skip or rec.blowup:
                 continue
             meter.update(rec.tau, rec.qdot, sim.dt, float(rec.base_position[0]))
