@@ -20,7 +20,8 @@ import gymnasium as gym
 
 from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
 from toolkit.envs.config import EnvConfig, load_env_config
-from toolkit.envs.gain_tuning import EPISODE_METRIC_KEYS, Solo12GainTuningEnv
+from toolkit.envs.gain_tuning import Solo12GainTuningEnv
+from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats
 from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
 from toolkit.envs.reward import REWARD_TERMS, PaperReward
 
@@ -29,7 +30,9 @@ __all__ = [
     "ENV_ID",
     "EPISODE_METRIC_KEYS",
     "REWARD_TERMS",
+    "DecisionStats",
     "EnvConfig",
+    "EpisodeStats",
     "Fallback",
     "GainActionMap",
     "GainGrouping",

@@ -9,8 +9,7 @@
   (PID and physics at 1 kHz, gait reference, optional feedforward, fall/blow-up flags);
 - the action map (:class:`~toolkit.envs.actions.GainActionMap`: grouping, delta/absolute
   mapping, projection into the gain set);
-- the energy model (per-joint Joule coefficients of the actuators, as
-  :class:`toolkit.sim.EnergyMeter`);
+- the energy model and episode aggregates (:class:`~toolkit.envs.metrics.EpisodeStats`);
 - the reward (:class:`~toolkit.envs.reward.PaperReward`) and the stability index and monitor
   (:mod:`toolkit.envs.monitor`).
 
@@ -49,22 +48,16 @@ from gymnasium import spaces
 
 from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
 from toolkit.envs.config import EnvConfig
+from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats
 from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
 from toolkit.envs.reward import REWARD_TERMS, PaperReward
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotConfig, TrotGait
 from toolkit.pid import PIDGains
 from toolkit.robots import load_robot
-from toolkit.sim.energy import cost_of_transport
 from toolkit.sim.feedforward import id_floor_power
 from toolkit.sim.runner import TrotSimulation, trot_gait
 from toolkit.sim.terrain import TerrainConfig
-
-#: Keys of ``info["episode_metrics"]``: ``sacpid simulate``'s JSON keys and four more.
-EPISODE_METRIC_KEYS = (
-    "avg_mech_power_w", "avg_elec_power_w", "cot", "tracking_rmse_rad", "roll_pitch_var",
-    "distance_m", "fell", "id_floor_power_w", "fallbacks", "gain_violations", "steps", "blowup",
-)  # fmt: skip
 
 # Normalisation of the observation (divide by these).
 _Q_SCALE = 0.5  # rad, joint angle about the standing pose
@@ -155,15 +148,11 @@ class Solo12GainTuningEnv(gym.Env):
         self.terrain_level = cfg.terrain_level
         self.torque_hook: TorqueHook | None = None
         n = len(self.robot.joint_names)
-        self._n_joints = n
         self._q_stand = np.asarray(self.gait.nominal_configuration, dtype=float)[
             [self.robot.q_index(j) for j in range(n)]
         ]
         self._tau_limit = self.robot.torque_limits()
-        self._joule = np.array(
-            [float(self.robot.actuator_of(i).joule_power(np.array(1.0))) for i in range(n)]
-        )
-        self._mass = float(self.robot.total_mass)
+        self.stats = EpisodeStats(self.robot, self.id_floor_power_w)
         size = 3 * n + 1
         size += 2 * cfg.obs_gait_phase + 4 * cfg.obs_base
         size += self.action_map.action_size * cfg.obs_gains
@@ -185,7 +174,8 @@ class Solo12GainTuningEnv(gym.Env):
         self._done = False
         self._push_rng = np.random.default_rng(0)
         self._push_dirs: list[np.ndarray] = []
-        self._reset_episode_stats()
+        self._last_tau = np.zeros(n)
+        self._x_last = 0.0
 
     # ------------------------------------------------------------------ public controls
     def set_terrain_level(self, level: int) -> None:
@@ -255,18 +245,17 @@ class Solo12GainTuningEnv(gym.Env):
             rec = sim.reset()
         finally:
             self._settling = False
-        self._reset_episode_stats()
+        self.stats.reset(x0=float(rec.base_position[0]))
+        self._x_last = self.stats.x0
         self.stability.reset()
         self.fallback.reset()
         self._done = bool(rec.done)
         self._last_tau = np.asarray(rec.tau, dtype=float)
-        self._x0 = float(rec.base_position[0]) if np.isfinite(rec.base_position[0]) else 0.0
-        self._x_last = self._x0
         obs = self._observation(0.0)
         info = self._info(
-            requested=self._gains, powers=(0.0, 0.0, 0.0), tracking=0.0,
-            terms=dict.fromkeys(REWARD_TERMS, 0.0), blowup=False,
-            fell=False, projected=False,
+            requested=self._gains, decision=DecisionStats(0.0, 0.0, 0.0, 0.0, 0.0),
+            terms=dict.fromkeys(REWARD_TERMS, 0.0), blowup=False, fell=False, projected=False,
+            stability=1.0,
         )  # fmt: skip
         return obs, info
 
@@ -285,31 +274,16 @@ class Solo12GainTuningEnv(gym.Env):
         self._apply_joint_gains(force=True)
         self._install_hook()
         k, fell, blowup, tripped = self._run_physics()
-        self.fallback_tripped_now = tripped
-        # Energy and tracking of the decision.
+        rp = self._buf_rp[:k]
+        dec = self.stats.add_decision(
+            self._buf_tau[:k], self._buf_qdot[:k], self._buf_err2[:k], rp, self._x_last, self.dt
+        )
         if k:
-            tau, qdot = self._buf_tau[:k], self._buf_qdot[:k]
-            power = tau * qdot
-            t_dec = k * self.dt
-            e_mech = float(np.abs(power).sum()) * self.dt
-            e_pos = float(np.maximum(power, 0.0).sum()) * self.dt
-            e_joule = float(((tau * tau) @ self._joule).sum()) * self.dt
-            powers = (e_mech / t_dec, e_pos / t_dec, (e_pos + e_joule) / t_dec)
-            err2 = float(self._buf_err2[:k].sum())
-            tracking = math.sqrt(err2 / (k * self._n_joints))
-            rp, h = self._buf_rp[:k], self._buf_h[:k]
-            self._acc_time += t_dec
-            self._acc_mech += e_mech
-            self._acc_pos += e_pos
-            self._acc_joule += e_joule
-            self._acc_err2 += err2
-            self._acc_n += k
-            self._acc_rp += rp.sum(axis=0)
-            self._acc_rp2 += (rp * rp).sum(axis=0)
-            height_dev = abs(float(h.mean()) - self._ref_height_ground())
+            height_dev = abs(float(self._buf_h[:k].mean()) - float(self._ref_height or 0.0))
             stability = self.stability.update(rp[:, 0], rp[:, 1], height_dev)
         else:
-            e_mech, powers, tracking, stability = 0.0, (0.0, 0.0, 0.0), 0.0, 0.0
+            stability = 0.0
+        tracking = dec.tracking_rad
         if (
             cfg.fallback
             and k
@@ -325,21 +299,18 @@ class Solo12GainTuningEnv(gym.Env):
             self.fallback.tick()
         terminated = bool(fell or blowup)
         self._done = self._done or terminated
-        self._steps += 1
-        self._violations += int(not amap.contains(applied))
-        self._fell, self._blowup = self._fell or fell, self._blowup or blowup
+        self.stats.end_decision(violation=not amap.contains(applied), fell=fell, blowup=blowup)
         d_gain = amap.change(prev, applied)
         reward, terms = self.reward_fn(
-            power_w=powers[0], energy_j=self._acc_mech, decision_energy_j=e_mech,
-            stability=stability, d_kp=float(d_gain[0]), d_kd=float(d_gain[2]),
-            tracking_rad=tracking, ended_badly=terminated,
+            power_w=dec.power_mech_w, energy_j=self.stats.mech_j,
+            decision_energy_j=dec.energy_mech_j, stability=stability, d_kp=float(d_gain[0]),
+            d_kd=float(d_gain[2]), tracking_rad=tracking, ended_badly=terminated,
         )  # fmt: skip
-        obs = self._observation(powers[0])
+        obs = self._observation(dec.power_mech_w)
         info = self._info(
-            requested=requested, powers=powers, tracking=tracking, terms=terms, blowup=blowup,
-            fell=fell, projected=projected,
+            requested=requested, decision=dec, terms=terms, blowup=blowup, fell=fell,
+            projected=projected, stability=stability,
         )  # fmt: skip
-        info["stability_index"] = float(stability)
         return obs, reward, terminated, False, info
 
     def render(self) -> np.ndarray | None:
@@ -372,9 +343,6 @@ class Solo12GainTuningEnv(gym.Env):
         sim, self.sim, self._sim_key = self.sim, None, None
         if sim is not None:
             sim.close()
-
-    def _ref_height_ground(self) -> float:
-        return float(self._ref_height or 0.0)
 
     def _install_hook(self) -> None:
         sim = self.sim
@@ -420,7 +388,7 @@ class Solo12GainTuningEnv(gym.Env):
         sim = self.sim
         assert sim is not None
         if self._done:
-            return 0, self._fell, self._blowup, False
+            return 0, self.stats.fell, self.stats.blowup, False
         cfg, mon = self.config, self.monitor
         watch = cfg.fallback and not self.fallback.active
         switching = self.grouping.contact_dependent
@@ -497,58 +465,21 @@ class Solo12GainTuningEnv(gym.Env):
         obs = np.nan_to_num(obs, nan=0.0, posinf=cfg.obs_clip, neginf=-cfg.obs_clip)
         return np.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
 
-    def _reset_episode_stats(self) -> None:
-        self._acc_time = self._acc_mech = self._acc_pos = self._acc_joule = 0.0
-        self._acc_err2 = 0.0
-        self._acc_n = 0
-        self._acc_rp = np.zeros(2)
-        self._acc_rp2 = np.zeros(2)
-        self._steps = self._violations = 0
-        self._fell = self._blowup = False
-        self._x0 = self._x_last = 0.0
-        self._last_tau = np.zeros(len(self.robot.joint_names))
-        self.fallback_tripped_now = False
-
     def episode_metrics(self) -> dict[str, Any]:
-        """Running aggregates of the episode (:data:`EPISODE_METRIC_KEYS`).
-
-        Averages cover the decisions taken since reset (no start-up skip, unlike
-        ``sacpid simulate``); ``steps`` counts decisions. ``cot`` is ``inf`` before the base
-        has moved.
-        """
-        t, n = self._acc_time, self._acc_n
-        distance = self._x_last - self._x0 if math.isfinite(self._x_last) else 0.0
-        if n:
-            mean, mean2 = self._acc_rp / n, self._acc_rp2 / n
-            rp_var = float(np.sum(np.maximum(mean2 - mean * mean, 0.0)))
-            cot = cost_of_transport(self._acc_pos + self._acc_joule, self._mass, distance)
-        else:
-            rp_var, cot = 0.0, math.inf
-        return {
-            "avg_mech_power_w": self._acc_mech / t if t else 0.0,
-            "avg_elec_power_w": (self._acc_pos + self._acc_joule) / t if t else 0.0,
-            "cot": cot if not math.isnan(cot) else math.inf,
-            "tracking_rmse_rad": math.sqrt(self._acc_err2 / (n * self._n_joints)) if n else 0.0,
-            "roll_pitch_var": rp_var,
-            "distance_m": float(distance),
-            "fell": bool(self._fell),
-            "id_floor_power_w": self.id_floor_power_w,
-            "fallbacks": int(self.fallback.count),
-            "gain_violations": int(self._violations),
-            "steps": int(self._steps),
-            "blowup": bool(self._blowup),
-        }
+        """Running aggregates of the episode (:data:`EPISODE_METRIC_KEYS`, see
+        :meth:`EpisodeStats.metrics`)."""
+        return self.stats.metrics(fallbacks=self.fallback.count)
 
     def _info(
         self,
         *,
         requested: np.ndarray,
-        powers: tuple[float, float, float],
-        tracking: float,
+        decision: DecisionStats,
         terms: dict[str, float],
         blowup: bool,
         fell: bool,
         projected: bool,
+        stability: float,
     ) -> dict[str, Any]:
         sim = self.sim
         assert sim is not None
@@ -558,12 +489,13 @@ class Solo12GainTuningEnv(gym.Env):
             "requested_gains": np.array(requested, dtype=float),
             "projected": bool(projected),
             "in_gain_set": bool(self.action_map.contains(gains)),
-            "power_mech_w": float(powers[0]),
-            "power_pos_w": float(powers[1]),
-            "power_elec_w": float(powers[2]),
-            "energy_j": float(self._acc_pos + self._acc_joule),
-            "energy_mech_j": float(self._acc_mech),
-            "tracking_error_rad": float(tracking),
+            "power_mech_w": decision.power_mech_w,
+            "power_pos_w": decision.power_pos_w,
+            "power_elec_w": decision.power_elec_w,
+            "energy_j": float(self.stats.elec_j),
+            "energy_mech_j": float(self.stats.mech_j),
+            "tracking_error_rad": decision.tracking_rad,
+            "stability_index": float(stability),
             "fallback": bool(self.fallback.active),
             "fallback_count": int(self.fallback.count),
             "blowup": bool(blowup),

@@ -1,0 +1,174 @@
+"""The env's energy model and episode aggregates, one decision (a block of physics steps) at a
+time.
+
+Per physics step, with torques ``tau`` and joint velocities ``qdot`` (as
+:class:`toolkit.sim.EnergyMeter`): mechanical power ``sum |tau qdot|``, positive mechanical
+power ``sum max(tau qdot, 0)``, electrical power = positive power + copper losses
+``R (tau / (N kt))^2`` per actuator. :class:`EpisodeStats` integrates them over each decision
+(vectorised over its steps) and over the episode, with the tracking error, the roll-pitch
+statistics and the distance walked, and reports the ``sacpid simulate`` metrics.
+
+Examples
+--------
+>>> from toolkit.robots import load_robot
+>>> stats = EpisodeStats(load_robot("solo12"), id_floor_power_w=1.7)
+>>> stats.reset(x0=0.0)
+>>> d = stats.add_decision(np.ones((20, 12)), np.full((20, 12), 0.5), np.zeros(20),
+...                        np.zeros((20, 2)), x=0.01, dt=0.001)
+>>> d.power_mech_w, round(d.power_elec_w - d.power_pos_w, 3)
+(6.0, 71.111)
+>>> stats.end_decision(violation=False, fell=False, blowup=False)
+>>> m = stats.metrics(fallbacks=0)
+>>> m["steps"], m["distance_m"], m["avg_mech_power_w"]
+(1, 0.01, 6.0)
+"""
+
+from __future__ import annotations
+
+__all__ = ["EPISODE_METRIC_KEYS", "DecisionStats", "EpisodeStats"]
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from toolkit.robots import Robot
+from toolkit.sim.energy import cost_of_transport
+
+#: Keys of ``info["episode_metrics"]``: ``sacpid simulate``'s JSON keys and four more.
+EPISODE_METRIC_KEYS = (
+    "avg_mech_power_w", "avg_elec_power_w", "cot", "tracking_rmse_rad", "roll_pitch_var",
+    "distance_m", "fell", "id_floor_power_w", "fallbacks", "gain_violations", "steps", "blowup",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class DecisionStats:
+    """Means over one decision's physics steps (W, rad) and its mechanical energy (J)."""
+
+    power_mech_w: float
+    power_pos_w: float
+    power_elec_w: float
+    energy_mech_j: float
+    tracking_rad: float
+
+
+class EpisodeStats:
+    """Energy model and running episode aggregates.
+
+    Parameters
+    ----------
+    robot : Robot
+        Its actuators give the copper-loss coefficients, its mass the cost of transport.
+    id_floor_power_w : float
+        Inverse-dynamics floor of the reference gait, reported beside the powers.
+    """
+
+    def __init__(self, robot: Robot, id_floor_power_w: float) -> None:
+        n = len(robot.joint_names)
+        self.n_joints = n
+        self.joule = np.array(
+            [float(robot.actuator_of(i).joule_power(np.array(1.0))) for i in range(n)]
+        )
+        self.mass = float(robot.total_mass)
+        self.id_floor_power_w = float(id_floor_power_w)
+        self.reset()
+
+    def reset(self, x0: float = 0.0) -> None:
+        """Start a new episode with the base at ``x = x0``."""
+        self.time = self.mech_j = self.pos_j = self.joule_j = self.err2 = 0.0
+        self.samples = 0
+        self.rp = np.zeros(2)
+        self.rp2 = np.zeros(2)
+        self.steps = self.violations = 0
+        self.fell = self.blowup = False
+        self.x0 = self.x = float(x0) if math.isfinite(x0) else 0.0
+
+    @property
+    def elec_j(self) -> float:
+        """Electrical energy of the episode so far, J."""
+        return self.pos_j + self.joule_j
+
+    def add_decision(
+        self,
+        tau: np.ndarray,
+        qdot: np.ndarray,
+        err2: np.ndarray,
+        rp: np.ndarray,
+        x: float,
+        dt: float,
+    ) -> DecisionStats:
+        """Account for ``k`` physics steps of one decision.
+
+        Parameters
+        ----------
+        tau, qdot : ndarray, shape (k, n_joints)
+            Applied torques and the joint velocities they acted at.
+        err2 : ndarray, shape (k,)
+            Squared joint tracking error summed over joints, per step.
+        rp : ndarray, shape (k, 2)
+            Base roll and pitch per step, rad.
+        x : float
+            Base position along ``x`` after the decision, m.
+        dt : float
+            Physics time step, s.
+        """
+        k = len(err2)
+        if math.isfinite(x):
+            self.x = float(x)
+        if k == 0:
+            return DecisionStats(0.0, 0.0, 0.0, 0.0, 0.0)
+        power = tau * qdot
+        mech = float(np.abs(power).sum()) * dt
+        pos = float(np.maximum(power, 0.0).sum()) * dt
+        joule = float(((tau * tau) @ self.joule).sum()) * dt
+        e2 = float(err2.sum())
+        self.time += k * dt
+        self.mech_j += mech
+        self.pos_j += pos
+        self.joule_j += joule
+        self.err2 += e2
+        self.samples += k
+        self.rp += rp.sum(axis=0)
+        self.rp2 += (rp * rp).sum(axis=0)
+        t = k * dt
+        tracking = math.sqrt(e2 / (k * self.n_joints))
+        return DecisionStats(mech / t, pos / t, (pos + joule) / t, mech, tracking)
+
+    def end_decision(self, *, violation: bool, fell: bool, blowup: bool) -> None:
+        """Count a decision, whether its gains lay outside the set, and the end flags."""
+        self.steps += 1
+        self.violations += int(violation)
+        self.fell = self.fell or bool(fell)
+        self.blowup = self.blowup or bool(blowup)
+
+    def metrics(self, fallbacks: int) -> dict[str, Any]:
+        """Running aggregates (:data:`EPISODE_METRIC_KEYS`).
+
+        Averages cover the physics steps since reset (no start-up skip, unlike
+        ``sacpid simulate``); ``steps`` counts decisions; ``cot`` is ``inf`` before the base
+        has moved; nothing is NaN.
+        """
+        t, n = self.time, self.samples
+        distance = self.x - self.x0
+        if n:
+            mean, mean2 = self.rp / n, self.rp2 / n
+            rp_var = float(np.sum(np.maximum(mean2 - mean * mean, 0.0)))
+            cot = cost_of_transport(self.elec_j, self.mass, distance)
+        else:
+            rp_var, cot = 0.0, math.inf
+        return {
+            "avg_mech_power_w": self.mech_j / t if t else 0.0,
+            "avg_elec_power_w": self.elec_j / t if t else 0.0,
+            "cot": math.inf if math.isnan(cot) else cot,
+            "tracking_rmse_rad": math.sqrt(self.err2 / (n * self.n_joints)) if n else 0.0,
+            "roll_pitch_var": rp_var,
+            "distance_m": float(distance),
+            "fell": bool(self.fell),
+            "id_floor_power_w": self.id_floor_power_w,
+            "fallbacks": int(fallbacks),
+            "gain_violations": int(self.violations),
+            "steps": int(self.steps),
+            "blowup": bool(self.blowup),
+        }
