@@ -104,6 +104,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     from toolkit import __version__
     from toolkit._io import atomic_write_text
+    from toolkit.commands.simulate import _c_stdout_to_stderr
     from toolkit.errors import ToolkitInputError
     from toolkit.robots import load_robot
     from toolkit.validation import ValidationConfig, validate
@@ -121,7 +122,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
         groups=tuple(args.group) if args.group else None,
     )
     started = _dt.datetime.now(_dt.UTC)
-    result = validate(robot, config)
+    with _c_stdout_to_stderr():
+        result = validate(robot, config)
     rows = summary_rows(result)
     argv = sys.argv[1:] if sys.argv[1:] and sys.argv[1] == "validate" else None
     command = "sacpid " + shlex.join(argv) if argv else f"sacpid validate --out {args.out}"

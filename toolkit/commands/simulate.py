@@ -1,0 +1,287 @@
+"""``sacpid simulate``: one fixed-gain trot in PyBullet, its power, tracking and stability.
+
+Gains: ``hand`` (Kp 3, Ki 0, Kd 0.3 on every joint), ``nominal`` (the certified nominal gains
+of each group, from ``data/gainsets/ROBOT.json`` or ``--gainset``) or ``KP,KI,KD`` for every
+joint. Per-group gains are spread to the joints with :meth:`toolkit.robots.Robot.group_of`.
+The run is :func:`toolkit.sim.simulate` (``--seconds`` measured after 0.3 s of standing and
+1 s of unmeasured gait). ``--gif`` renders PyBullet's TinyRenderer (headless) at about 20 fps
+over the whole gait and writes the animation atomically.
+
+Examples
+--------
+>>> parse_gains("3,0,0.3")
+(3.0, 0.0, 0.3)
+>>> parse_gains("3,0")
+Traceback (most recent call last):
+...
+toolkit.errors.ToolkitInputError: --gains must be 'hand', 'nominal' or KP,KI,KD; got '3,0'
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = ["JSON_KEYS", "GifRecorder", "cmd_simulate", "joint_gains", "parse_gains", "register"]
+
+#: The keys of ``--json``, in order.
+JSON_KEYS = (
+    "avg_mech_power_w",
+    "avg_elec_power_w",
+    "cot",
+    "tracking_rmse_rad",
+    "roll_pitch_var",
+    "distance_m",
+    "fell",
+    "id_floor_power_w",
+)
+
+_LABELS = {
+    "avg_mech_power_w": ("average mechanical power", "W"),
+    "avg_elec_power_w": ("average electrical power", "W"),
+    "cot": ("cost of transport", ""),
+    "tracking_rmse_rad": ("joint tracking RMSE", "rad"),
+    "roll_pitch_var": ("roll-pitch variance", "rad^2"),
+    "distance_m": ("distance walked", "m"),
+    "fell": ("fell", ""),
+    "id_floor_power_w": ("inverse-dynamics floor", "W"),
+}
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add the ``simulate`` subcommand to an ``argparse`` subparsers object.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(); sub = p.add_subparsers(); _ = register(sub)
+    >>> a = p.parse_args(["simulate", "--gains", "nominal"])
+    >>> a.gains, a.terrain, a.seconds
+    ('nominal', 'flat', 10.0)
+    """
+    p = subparsers.add_parser(
+        "simulate",
+        help="trot in PyBullet under fixed PID gains: power, CoT, tracking, stability",
+        description="One fixed-gain trot of the robot in PyBullet at 1 kHz under the toolkit's "
+        "PID; prints average mechanical and electrical power, cost of transport, tracking "
+        "RMSE, roll-pitch variance, distance, whether it fell, and the inverse-dynamics floor.",
+    )
+    p.add_argument("--robot", default="solo12", help="robot name (default solo12)")
+    p.add_argument("--gains", default="hand", help="hand | nominal | KP,KI,KD (default hand)")
+    p.add_argument("--gainset", help="gain-set file for --gains nominal "
+                   "(default data/gainsets/ROBOT.json)")  # fmt: skip
+    p.add_argument("--terrain", default="flat", help="flat | rough:LEVEL (default flat)")
+    p.add_argument("--seconds", type=float, default=10.0, help="measured time, s (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="terrain seed (default 0)")
+    p.add_argument("--feedforward", choices=("static", "id"), help="add a model feedforward")
+    p.add_argument("--gif", help="write an animation (TinyRenderer, ~20 fps) to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=cmd_simulate)
+    return p
+
+
+def parse_gains(text: str) -> str | tuple[float, float, float]:
+    """``"hand"``, ``"nominal"`` or a checked ``(kp, ki, kd)`` from ``"KP,KI,KD"``.
+
+    Examples
+    --------
+    >>> parse_gains("hand")
+    'hand'
+    >>> parse_gains("3,nan,0.3")
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: --gains ki must be finite, got nan
+    >>> parse_gains("3,0,-0.3")
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: --gains kd must be >= 0, got -0.3
+    """
+    s = str(text).strip().lower()
+    if s in ("hand", "nominal"):
+        return s
+    parts = [x.strip() for x in s.split(",")]
+    bad = ToolkitInputError(f"--gains must be 'hand', 'nominal' or KP,KI,KD; got {text!r}")
+    if len(parts) != 3:
+        raise bad
+    try:
+        values = tuple(float(x) for x in parts)
+    except ValueError:
+        raise bad from None
+    for name, v in zip(("kp", "ki", "kd"), values, strict=True):
+        if not math.isfinite(v):
+            raise ToolkitInputError(f"--gains {name} must be finite, got {v}")
+        if v < 0:
+            raise ToolkitInputError(f"--gains {name} must be >= 0, got {v:g}")
+    return values  # type: ignore[return-value]
+
+
+def joint_gains(robot, per_group: dict[str, Any]):
+    """Per-joint :class:`toolkit.pid.PIDGains` from ``{group: (kp, ki, kd)}``.
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> g = joint_gains(load_robot("solo12"), {"HAA": (1, 0, 0.1), "HFE": (2, 0, 0.2),
+    ...                                        "KFE": (3, 0, 0.3)})
+    >>> g.kp[:3].tolist(), g.kd[-1]
+    ([1.0, 2.0, 3.0], np.float64(0.3))
+    """
+    from toolkit.pid import PIDGains
+
+    missing = [g for g in robot.group_names if g not in per_group]
+    if missing:
+        raise ToolkitInputError(f"gains lack group(s) {missing}")
+    rows = np.array(
+        [np.asarray(per_group[robot.group_of(j)], dtype=float) for j in robot.joint_names]
+    )
+    if rows.shape != (len(robot.joint_names), 3):
+        raise ToolkitInputError(f"per-group gains must be (kp, ki, kd) triples, got {rows.shape}")
+    return PIDGains(rows[:, 0], rows[:, 1], rows[:, 2])
+
+
+def _resolve_gains(args: argparse.Namespace, robot):
+    from toolkit.pid import PIDGains
+
+    choice = parse_gains(args.gains)
+    if choice == "hand":
+        from toolkit.cli import HAND_TUNED_GAINS
+
+        return PIDGains(*HAND_TUNED_GAINS), "hand (3, 0, 0.3)"
+    if choice == "nominal":
+        path = Path(args.gainset or f"data/gainsets/{robot.name}.json")
+        if not path.is_file():
+            raise ToolkitInputError(
+                f"--gains nominal needs the gain-set file {path}, which does not exist "
+                "(run sacpid certify, or pass --gainset FILE)"
+            )
+        from toolkit.gainset import load_gain_set
+
+        gain_set = load_gain_set(path)
+        if gain_set.robot != robot.name:
+            raise ToolkitInputError(f"{path} is for robot {gain_set.robot!r}, not {robot.name!r}")
+        nominal = {g: np.asarray(gain_set.nominal[g], dtype=float) for g in gain_set.groups}
+        return joint_gains(robot, nominal), f"nominal from {path}"
+    return PIDGains(*choice), "kp,ki,kd = " + ",".join(f"{v:g}" for v in choice)
+
+
+class GifRecorder:
+    """Collects TinyRenderer frames during a run (an ``on_step`` callback) and writes a GIF.
+
+    Parameters
+    ----------
+    fps : float
+        Frames per second of simulated time (and of the animation).
+    width, height : int
+        Frame size, pixels.
+    """
+
+    def __init__(self, fps: float = 20.0, width: int = 320, height: int = 240) -> None:
+        self.fps, self.width, self.height = float(fps), int(width), int(height)
+        self.frames: list[np.ndarray] = []
+        self._next_t = 0.0
+
+    def __call__(self, sim, record) -> None:
+        """Render a frame when the gait clock reaches the next frame time."""
+        if record.t + 1e-9 < self._next_t or record.done:
+            return
+        self._next_t += 1.0 / self.fps
+        import pybullet as p
+
+        c = sim.world.client
+        target = [float(record.base_position[0]), float(record.base_position[1]), 0.15]
+        view = c.computeViewMatrixFromYawPitchRoll(target, 0.9, 50.0, -25.0, 0.0, 2)
+        proj = c.computeProjectionMatrixFOV(55.0, self.width / self.height, 0.02, 10.0)
+        _, _, rgba, _, _ = c.getCameraImage(
+            self.width, self.height, view, proj, renderer=p.ER_TINY_RENDERER
+        )
+        img = np.reshape(np.asarray(rgba, dtype=np.uint8), (self.height, self.width, 4))
+        self.frames.append(img[:, :, :3].copy())
+
+    def write(self, path: str | Path) -> Path:
+        """Write the frames as an animated GIF, atomically."""
+        from PIL import Image
+
+        from toolkit._io import atomic_write_bytes
+
+        if not self.frames:
+            raise ToolkitInputError("no frames were rendered (the run ended at once)")
+        images = [Image.fromarray(f) for f in self.frames]
+        buf = io.BytesIO()
+        images[0].save(
+            buf, format="GIF", save_all=True, append_images=images[1:],
+            duration=round(1000 / self.fps), loop=0,
+        )  # fmt: skip
+        return atomic_write_bytes(path, buf.getvalue())
+
+
+@contextlib.contextmanager
+def _c_stdout_to_stderr():
+    """Send C-level writes to fd 1 (PyBullet prints ``argv[0]=`` on connect) to stderr, so
+    that stdout carries only the command's own output (one JSON document with ``--json``)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
+        fd = 1
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        os.dup2(2, fd)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Handler of ``sacpid simulate``; returns the exit status."""
+    from toolkit.robots import load_robot
+    from toolkit.sim import parse_terrain, simulate
+
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise ToolkitInputError(f"--seconds must be finite and > 0, got {args.seconds}")
+    terrain = parse_terrain(args.terrain)
+    robot = load_robot(args.robot)
+    gains, described = _resolve_gains(args, robot)
+    if args.gif and Path(args.gif).suffix.lower() != ".gif":
+        raise ToolkitInputError(f"--gif must name a .gif file, got {args.gif!r}")
+    recorder = GifRecorder() if args.gif else None
+    with _c_stdout_to_stderr():
+        res = simulate(
+            robot, gains, terrain, seconds=args.seconds, seed=args.seed,
+            feedforward=args.feedforward, on_step=recorder,
+        )  # fmt: skip
+    values = res.as_dict()
+    out = {k: _jsonable(values[k]) for k in JSON_KEYS}
+    if recorder is not None:
+        recorder.write(args.gif)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"{robot.name}, gains {described}, terrain {args.terrain}, seed {args.seed}, "
+          f"{args.seconds:g} s measured (ran {res.duration_s:g} s)")  # fmt: skip
+    for key in JSON_KEYS:
+        label, unit = _LABELS[key]
+        v = values[key]
+        text = ("yes" if v else "no") if key == "fell" else f"{v:.4g}"
+        print(f"  {label:26} {text} {unit}".rstrip())
+    if recorder is not None:
+        print(f"wrote {args.gif} ({len(recorder.frames)} frames)")
+    return 0
