@@ -222,9 +222,11 @@ class Solo12GainTuningEnv(gym.Env):
         joint = self.grouping.joint_gains(self._gains, self._contacts)
         pid_gains = PIDGains(joint[:, 0], joint[:, 1], joint[:, 2])
         key = (self.terrain_level, terrain_seed if self.terrain_level > 0 else None)
-        if self.sim is None or key != self._sim_key or key[1] is not None:
+        fresh = self.sim is None or key != self._sim_key or key[1] is not None
+        if fresh or self.stats.blowup:
             # A fresh world for every new ground (PyBullet reuses a flat world exactly; a
-            # heightfield world only approximately, so rough episodes always rebuild).
+            # heightfield world only approximately, so rough episodes always rebuild), and
+            # after a blow-up (the solver's caches may hold NaN).
             self._close_sim()
             terrain = TerrainConfig(level=self.terrain_level, max_level=cfg.max_terrain_level)
             self.sim = TrotSimulation(
