@@ -225,22 +225,27 @@ def test_nan_guard_ends_the_episode_cleanly(fault: str) -> None:
     env.close()
 
 
-@pytest.mark.parametrize("initial", ["nominal", "hand"])
-def test_fixed_gain_trot_does_not_fall_on_flat_ground(initial: str) -> None:
-    # 10 s at 50 Hz with zero delta-actions: the gains stay fixed.
-    env = gym.make(ENV_ID, config=EnvConfig(initial_gains=initial, project_gains=False))
-    env.reset(seed=0)
-    truncated = terminated = False
-    while not (terminated or truncated):
-        _, _, terminated, truncated, info = env.step(zeros(env))
-    m = info["episode_metrics"]
-    assert truncated and not terminated and m["steps"] == 500
-    assert not m["fell"] and info["fallback_count"] == 0
-    assert m["distance_m"] > 0.3  # it walks forward (the reference covers 2.5 m)
-    assert m["tracking_rmse_rad"] < 0.3
-    np.testing.assert_array_equal(info["gains"], env.unwrapped.action_map.initial(initial))
-    assert info["in_gain_set"] == env.unwrapped.action_map.contains(info["gains"])
+def test_fixed_gain_trot_does_not_fall_on_flat_ground() -> None:
+    # 10 s at 50 Hz with zero delta-actions: the gains stay fixed. The hand-tuned gains run
+    # too when they differ from the nominal ones (the provisional box centres on them).
+    env = gym.make(ENV_ID, config=EnvConfig(project_gains=False))
+    amap = env.unwrapped.action_map
+    choices = ["nominal"] + ([] if np.array_equal(amap.hand, amap.nominal) else ["hand"])
     env.close()
+    for initial in choices:
+        env = gym.make(ENV_ID, config=EnvConfig(initial_gains=initial, project_gains=False))
+        env.reset(seed=0)
+        truncated = terminated = False
+        while not (terminated or truncated):
+            _, _, terminated, truncated, info = env.step(zeros(env))
+        m = info["episode_metrics"]
+        assert truncated and not terminated and m["steps"] == 500, initial
+        assert not m["fell"] and info["fallback_count"] == 0, initial
+        assert m["distance_m"] > 0.3, initial  # it walks forward (the reference: 2.5 m)
+        assert m["tracking_rmse_rad"] < 0.3, initial
+        np.testing.assert_array_equal(info["gains"], env.unwrapped.action_map.initial(initial))
+        assert info["in_gain_set"] == env.unwrapped.action_map.contains(info["gains"])
+        env.close()
 
 
 def test_out_of_set_baseline_reported_truthfully() -> None:
