@@ -23,6 +23,7 @@ import ast
 import hashlib
 import json
 import logging
+import os
 import posixpath
 import re
 import sys
@@ -49,6 +50,12 @@ def _ensure_path() -> None:
 _ensure_path()
 
 log = logging.getLogger("mkdocs.hooks.sacpid_docs")
+
+# One BLAS thread (before numpy is first imported, by the figures): the analysis works on tiny
+# matrices, where OpenBLAS threads only contend; on a loaded 2-core machine scipy's expm of a
+# 3x3 matrix ran 100x slower with them.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 PACKAGE = REPO / "toolkit"
 NOTEBOOKS = REPO / "notebooks"

@@ -1,0 +1,118 @@
+"""Every ``notebooks/*.ipynb`` runs top to bottom, and is committed with its outputs stripped.
+
+Notebooks are found on disk, so one added later is picked up without editing this file. Each
+runs in a fresh kernel of this interpreter (the venv's Python, through a kernel spec written to
+a temporary directory, whatever kernels the machine has installed), with the repository root
+as working directory and ``SACPID_NOTEBOOK_OUT`` pointing to a temporary directory for what
+it writes. A slow notebook is still run: the budget is a deadline for the whole notebook
+(``metadata.sacpid.timeout_s`` in the notebook overrides the default), enforced per cell as
+the time left.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+from jupyter_client.kernelspec import KernelSpecManager
+from jupyter_client.manager import KernelManager
+from nbclient import NotebookClient
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+#: Default deadline for one whole notebook, s (kernel start included).
+DEFAULT_TIMEOUT_S = 300.0
+KERNEL = "sacpid-test-venv"
+
+
+def _ids(paths: list[Path]) -> list[str]:
+    return [p.stem for p in paths]
+
+
+@pytest.fixture(scope="module")
+def kernel_spec_manager(tmp_path_factory) -> KernelSpecManager:
+    """A kernel spec that runs ipykernel with this very interpreter (the venv's)."""
+    kernels = tmp_path_factory.mktemp("kernels")
+    spec = kernels / KERNEL
+    spec.mkdir()
+    (spec / "kernel.json").write_text(
+        json.dumps(
+            {
+                "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+                "display_name": "sac-pid-toolkit test kernel",
+                "language": "python",
+            }
+        )
+    )
+    return KernelSpecManager(kernel_dirs=[str(kernels)])
+
+
+def test_notebooks_are_found():
+    """The runner sees the notebooks this project ships (it globs, so later ones join)."""
+    assert "02_bode_and_margin_report" in _ids(NOTEBOOKS)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_outputs_stripped(path: Path):
+    """Committed notebooks carry no outputs, execution counts or widget state."""
+    nb = json.loads(path.read_text())
+    dirty = [
+        i
+        for i, cell in enumerate(nb["cells"])
+        if cell["cell_type"] == "code" and (cell.get("outputs") or cell.get("execution_count"))
+    ]
+    assert not dirty, f"{path.name}: cells {dirty} have outputs; strip them before committing"
+    assert "widgets" not in nb.get("metadata", {}), f"{path.name}: widget state in metadata"
+
+
+def execute(path: Path, ksm: KernelSpecManager) -> tuple[nbformat.NotebookNode, float]:
+    """Run a notebook top to bottom under its deadline; returns it with the seconds taken."""
+    nb = nbformat.read(path, as_version=4)
+    budget = float(nb.metadata.get("sacpid", {}).get("timeout_s", DEFAULT_TIMEOUT_S))
+    km = KernelManager(kernel_name=KERNEL, kernel_spec_manager=ksm)
+    client = NotebookClient(
+        nb,
+        km=km,
+        timeout=int(budget),
+        kernel_name=KERNEL,
+        allow_errors=False,
+        resources={"metadata": {"path": str(ROOT)}},
+    )
+    start = time.monotonic()
+    with client.setup_kernel(cwd=str(ROOT)):
+        for index, cell in enumerate(nb.cells):
+            left = budget - (time.monotonic() - start)
+            if left <= 0:
+                pytest.fail(f"{path.name}: over its {budget:g} s budget before cell {index}")
+            client.timeout = max(1, int(left))
+            client.execute_cell(cell, index)
+    return nb, time.monotonic() - start
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_notebook_runs(path: Path, kernel_spec_manager, tmp_path, monkeypatch):
+    """Each notebook runs top to bottom without an error, inside its time budget."""
+    monkeypatch.setenv("SACPID_NOTEBOOK_OUT", str(tmp_path))
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    # One BLAS thread: the analysis works on tiny matrices, where OpenBLAS threads only
+    # contend (scipy's expm of a 3x3 was 100x slower with them on the shared 2-core machine).
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.setenv(var, "1")
+    nb, seconds = execute(path, kernel_spec_manager)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.execution_count for c in code), f"{path.name}: some cells did not run"
+    errors = [o for c in code for o in c.outputs if o.output_type == "error"]
+    assert not errors, f"{path.name}: {errors[0].ename}: {errors[0].evalue}"
+    print(f"{path.name}: {seconds:.1f} s")
+    if path.stem == "02_bode_and_margin_report":
+        images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
+        assert len(images) >= 5, f"expected the 5 plots inline, got {len(images)} images"
+        report = tmp_path / "solo12_notebook.html"
+        assert report.exists(), "the notebook did not write its HTML report"
+        html = report.read_text()
+        for group in ("HAA", "HFE", "KFE"):
+            assert f'id="{group}-bode"' in html and f'id="{group}-margins-table"' in html
