@@ -300,3 +300,36 @@ def test_static_feedforward_tracks_better_than_the_paper_setting() -> None:
         env.close()
     # The energy prototype: 0.137 rad without, about 0.012 rad with the static feedforward.
     assert rmse["static"] < 0.5 * rmse[None]
+
+
+def test_stance_swing_gains_follow_the_contacts_at_1khz() -> None:
+    env = Solo12GainTuningEnv(grouping="stance_swing", action_mode="absolute")
+    env.reset(seed=0)
+    stance_high = np.concatenate([np.ones(9), -np.ones(9)]).astype(np.float32)
+    upper_kp, lower_kp = env.action_map.upper[0, 0], env.action_map.lower[0, 0]
+    for _ in range(12):  # 0.24 s: more than half a gait period, both pairs swing
+        env.step(stance_high)
+        contacts = env.gait.contacts(env.sim.t - env.dt)  # the last physics step's contacts
+        legs = env.grouping.leg_of_joint
+        expected = np.where(contacts[legs], upper_kp, lower_kp)
+        np.testing.assert_allclose(env.sim.pid.kp, expected)
+    env.close()
+
+
+def test_observation_layout() -> None:
+    env = Solo12GainTuningEnv(action_mode="absolute")
+    obs, _ = env.reset(seed=0)
+    n = 12
+    assert obs.dtype == np.float32 and obs.shape == (3 * n + 1 + 2 + 4 + 9,)
+    np.testing.assert_allclose(obs[3 * n], 0.0)  # no power before the first decision
+    np.testing.assert_allclose(np.hypot(obs[37], obs[38]), 1.0, rtol=1e-6)  # sin, cos
+    obs, *_ = env.step(np.ones(9, dtype=np.float32))
+    assert obs[3 * n] > 0  # mean mechanical power of the decision, normalised
+    gains_part = obs[-9:].reshape(3, 3)
+    widths = env.action_map.width
+    np.testing.assert_allclose(gains_part[widths > 0], 1.0)  # at the upper corner
+    assert np.all(gains_part[widths == 0] == 0.0)
+    bare = Solo12GainTuningEnv(obs_gait_phase=False, obs_base=False, obs_gains=False)
+    assert bare.observation_space.shape == (3 * n + 1,)
+    env.close()
+    bare.close()
