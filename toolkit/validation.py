@@ -38,7 +38,7 @@ The simulator's integrator
 --------------------------
 PyBullet integrates by semi-implicit Euler (:mod:`toolkit.sim.world`), not by the ZOH the
 analysis assumes for the continuous robot: half a sample less lag, so the simulator's limits
-lie well *above* the analysis' (measured: Kd +25%, Kp +50%). This is a property of the
+lie well *above* the analysis' (measured: Kd +28%, Kp +50-60%). This is a property of the
 simulator, not an error of the analysis: with ``substeps=8`` PyBullet approaches the ZOH plant
 and the measured limits approach the analysis'. Every check is therefore run at each of
 ``substeps`` (1, as the environment runs, and 8), and reported against two predictions:

@@ -117,3 +117,19 @@ def test_gif_is_written(tmp_path, capsys) -> None:
         frame = np.asarray(im.convert("RGB"))
         assert frame.std() > 10  # a rendered scene, not a blank image
     assert not list(tmp_path.glob(".trot.gif.*"))  # no temporary left behind
+
+
+def test_baseline_writes_runs_summary_and_provenance(tmp_path, capsys) -> None:
+    out = tmp_path / "baseline.json"
+    args = ["simulate", "--baseline", str(out), "--baseline-seeds", "0", "1", "--seconds", "0.3"]
+    assert main([*args, "--gainset", str(tmp_path / "absent.json"), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    doc = json.loads(out.read_text())
+    assert printed["out"] == str(out)
+    prov = doc["provenance"]
+    assert prov["seeds"] == [0, 1] and prov["terrains"] == ["flat", "rough:2"]
+    assert {"command", "toolkit_version", "date"} <= set(prov) and "not found" in prov["nominal"]
+    assert len(doc["runs"]) == 4 and {r["seed"] for r in doc["runs"]} == {0, 1}
+    for row in doc["summary"]:
+        assert row["gains"] == "hand" and row["falls"] == 0 and row["walked_forward"]
+        assert row["avg_mech_power_w"]["min"] <= row["avg_mech_power_w"]["mean"]

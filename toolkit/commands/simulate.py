@@ -7,6 +7,11 @@ The run is :func:`toolkit.sim.simulate` (``--seconds`` measured after 0.3 s of s
 1 s of unmeasured gait). ``--gif`` renders PyBullet's TinyRenderer (headless) at about 20 fps
 over the whole gait and writes the animation atomically.
 
+``--baseline FILE`` instead runs the fixed-gain baseline of the issue: the hand-tuned gains (and
+the certified nominal gains when the gain-set file exists) on flat ground and on ``rough:2``
+for every seed of ``--baseline-seeds``, ``--seconds`` each, and writes every run, a summary per
+gains and terrain, and provenance (command, seeds, toolkit version, date) atomically to FILE.
+
 Examples
 --------
 >>> parse_gains("3,0,0.3")
@@ -33,7 +38,19 @@ import numpy as np
 
 from toolkit.errors import ToolkitInputError
 
-__all__ = ["JSON_KEYS", "GifRecorder", "cmd_simulate", "joint_gains", "parse_gains", "register"]
+__all__ = [
+    "BASELINE_TERRAINS",
+    "JSON_KEYS",
+    "GifRecorder",
+    "cmd_simulate",
+    "fixed_gain_baseline",
+    "joint_gains",
+    "parse_gains",
+    "register",
+]
+
+#: Terrains of the fixed-gain baseline.
+BASELINE_TERRAINS = ("flat", "rough:2")
 
 #: The keys of ``--json``, in order.
 JSON_KEYS = (
@@ -86,6 +103,14 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--feedforward", choices=("static", "id"), help="add a model feedforward")
     p.add_argument("--gif", help="write an animation (TinyRenderer, ~20 fps) to this file")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument(
+        "--baseline",
+        metavar="FILE",
+        help="run the fixed-gain baseline (hand and "
+        "nominal gains, flat and rough:2, --baseline-seeds) and write FILE",
+    )
+    p.add_argument("--baseline-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
+                   help="seeds of --baseline (default 0 1 2 3 4)")  # fmt: skip
     p.set_defaults(handler=cmd_simulate)
     return p
 
@@ -250,6 +275,106 @@ def _jsonable(value: Any) -> Any:
     return v if math.isfinite(v) else None
 
 
+def fixed_gain_baseline(
+    robot, gains: dict[str, Any], terrains=BASELINE_TERRAINS, seeds=(0, 1, 2), seconds=10.0
+) -> dict[str, Any]:
+    """Every ``(gains, terrain, seed)`` run and a summary per gains and terrain.
+
+    Examples
+    --------
+    >>> from toolkit.pid import PIDGains
+    >>> from toolkit.robots import load_robot
+    >>> b = fixed_gain_baseline(load_robot("solo12"), {"hand": PIDGains(3.0, 0.0, 0.3)},
+    ...                         ("flat",), (0,), seconds=0.1)
+    >>> b["summary"][0]["falls"], len(b["runs"])
+    (0, 1)
+    """
+    from toolkit.sim import simulate
+
+    runs, summary = [], []
+    for name, g in gains.items():
+        for terrain in terrains:
+            rows = []
+            for seed in seeds:
+                with _c_stdout_to_stderr():
+                    res = simulate(robot, g, terrain, seconds=seconds, seed=int(seed))
+                d = res.as_dict()
+                row = {"gains": name, "terrain": terrain, "seed": int(seed),
+                       **{k: _jsonable(d[k]) for k in JSON_KEYS},
+                       "duration_s": res.duration_s, "blowups": res.blowups,
+                       "base_height_m": _jsonable(res.base_height_m)}  # fmt: skip
+                rows.append(row)
+            runs += rows
+
+            def stats(key: str, rows=rows) -> dict[str, float]:
+                v = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
+                return {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+
+            summary.append({
+                "gains": name, "terrain": terrain, "seeds": [int(x) for x in seeds],
+                "falls": sum(bool(r["fell"]) for r in rows),
+                "blowups": sum(r["blowups"] for r in rows),
+                "walked_forward": all(r["distance_m"] > 0 for r in rows),
+                **{k: stats(k) for k in ("avg_mech_power_w", "avg_elec_power_w", "cot",
+                                         "tracking_rmse_rad", "distance_m", "roll_pitch_var")},
+                "id_floor_power_w": rows[0]["id_floor_power_w"],
+            })  # fmt: skip
+    return {"runs": runs, "summary": summary}
+
+
+def _cmd_baseline(args: argparse.Namespace, robot) -> int:
+    import datetime as _dt
+    import shlex
+
+    from toolkit import __version__
+    from toolkit._io import atomic_write_text
+    from toolkit.cli import HAND_TUNED_GAINS
+    from toolkit.pid import PIDGains
+
+    gains: dict[str, Any] = {"hand": PIDGains(*HAND_TUNED_GAINS)}
+    path = Path(args.gainset or f"data/gainsets/{robot.name}.json")
+    note = f"nominal gains: {path} not found, not run"
+    if path.is_file():
+        args.gains = "nominal"
+        gains["nominal"], note = _resolve_gains(args, robot)
+    started = _dt.datetime.now(_dt.UTC)
+    result = fixed_gain_baseline(robot, gains, BASELINE_TERRAINS, args.baseline_seeds,
+                                 args.seconds)  # fmt: skip
+    argv = sys.argv[1:] if sys.argv[1:] and sys.argv[1] == "simulate" else None
+    command = (
+        "sacpid " + shlex.join(argv) if argv else f"sacpid simulate --baseline {args.baseline}"
+    )
+    doc = {
+        "provenance": {
+            "command": command,
+            "robot": robot.name,
+            "seconds": args.seconds,
+            "seeds": list(args.baseline_seeds),
+            "terrains": list(BASELINE_TERRAINS),
+            "gains_per_joint": {k: v.as_array().tolist() for k, v in gains.items()},
+            "nominal": note,
+            "toolkit_version": __version__,
+            "date": started.isoformat(timespec="seconds"),
+        },
+        **result,
+    }
+    out = atomic_write_text(args.baseline, json.dumps(doc, indent=1) + "\n")
+    if args.json:
+        print(json.dumps({"out": str(out), "summary": result["summary"]}))
+        return 0
+    floor = result["summary"][0]["id_floor_power_w"]
+    print(f"{'gains':8} {'terrain':8} falls  mech W  elec W    CoT   RMSE  distance m (min..max)")
+    for r in result["summary"]:
+        d, mean = r["distance_m"], {k: v["mean"] for k, v in r.items() if isinstance(v, dict)}
+        print(
+            f"{r['gains']:8} {r['terrain']:8} {r['falls']:>5} {mean['avg_mech_power_w']:7.3f} "
+            f"{mean['avg_elec_power_w']:7.2f} {mean['cot']:6.2f} {mean['tracking_rmse_rad']:6.3f}"
+            f"  {d['mean']:.3f} ({d['min']:.3f}..{d['max']:.3f})"
+        )
+    print(f"inverse-dynamics floor {floor:.3f} W; wrote {out}; {note}")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Handler of ``sacpid simulate``; returns the exit status."""
     from toolkit.robots import load_robot
@@ -259,6 +384,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise ToolkitInputError(f"--seconds must be finite and > 0, got {args.seconds}")
     terrain = parse_terrain(args.terrain)
     robot = load_robot(args.robot)
+    if args.baseline:
+        return _cmd_baseline(args, robot)
     gains, described = _resolve_gains(args, robot)
     if args.gif and Path(args.gif).suffix.lower() != ".gif":
         raise ToolkitInputError(f"--gif must name a .gif file, got {args.gif!r}")

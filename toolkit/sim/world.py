@@ -13,8 +13,8 @@ PyBullet integrates by semi-implicit (symplectic) Euler: ``v+ = v + dt a``, ``q+
 Seen from a torque held over the step, that is *not* the zero-order-hold discretisation the
 analysis uses (:func:`toolkit.plants.zoh_joint_plant`): ``q/tau = dt^2 z / (J (z - 1)^2)``
 instead of ``dt^2 (z + 1) / (2 J (z - 1)^2)``, half a sample *less* phase lag, so a loop in
-the simulator tolerates higher gains than the real, continuous robot (about +25% in Kd and
-+50% in Kp at Solo12's stability limits, see :mod:`toolkit.validation`). ``substeps=n`` splits
+the simulator tolerates higher gains than the real, continuous robot (about +28% in Kd and
++50-60% in Kp at Solo12's stability limits, see :mod:`toolkit.validation`). ``substeps=n`` splits
 every step into ``n`` PyBullet substeps with the torque held, which converges to the ZOH plant
 (the residual lead is half a substep) at ``n`` times the cost.
 
