@@ -1,56 +1,147 @@
-"""Margin-optimal fixed PID gains and certified gain boxes per joint group (CasADi + IPOPT).
+"""Stage 4: margin-optimal fixed PID gains and certified gain boxes (CasADi + IPOPT).
 
 :func:`design_fixed_gains` is the Astrom-Hagglund robust design (MIGO): maximise the integral
-gain ``Ki`` (equivalently, minimise the IAE bound ``1/Ki`` for a load step) subject, at every
-frequency of a grid and for *every* plant of the family, to ``|1 + L| >= 1/Ms`` (the Ms
-circle) and ``|T| <= 1/(2 sin(PM/2))`` (which guarantees the phase margin), plus the bandwidth
-(``|L(j w_b)| >= 1``) and the first-sample torque bound. ``L`` is written in CasADi from the
-exact discrete law of :mod:`toolkit.pid` and the ZOH plant polynomials. The result of a
-multi-start is verified with the margin engine against the whole spec; a violation tightens
-the design circles and retries, then falls back to the best verified random candidate.
+gain ``Ki`` (equivalently, minimise the IAE bound ``1/Ki`` for a load step) subject to the
+whole :class:`~toolkit.spec.MarginSpec` on *every* plant of the family. A vectorised grid over
+the torque-feasible gains finds verified starting points; IPOPT then maximises ``Ki`` under
+the Ms circle ``|1 + L| >= 1/Ms`` on a frequency grid (``L`` written in CasADi from the exact
+discrete law of :mod:`toolkit.pid` and the ZOH plant polynomials), the bandwidth and the
+torque bound; the margin engine verifies each result against the full spec.
 
-:func:`certify_gain_box` grows the largest axis-aligned ``(Kp, Ki, Kd)`` box around the
-nominal gains (per-direction bisection, then a common scale bisected on dense samples:
-corners, edge and face points and random interior points), then verifies it with ``samples``
-dense points x all plants through the margin engine and an adversarial CasADi search for the
-point of the box (and frequency) nearest ``-1``, i.e. the largest ``|S|``. Because ``|1+L|``
-stays away from 0 over a connected box, no closed-loop pole crosses the unit circle inside it,
-so stability at the sampled points extends to the whole box (Nyquist continuity). Anything
-failing shrinks the box and repeats.
+:func:`certify_gain_box` grows an axis-aligned ``(Kp, Ki, Kd)`` box from the nominal gains,
+face by face (each added slab checked on its grid and random points), then verifies it with
+``samples`` dense points x all plants through the margin engine and an adversarial CasADi
+search for the point of the box (and frequency) nearest ``-1``, i.e. the largest ``|S|``.
+Because ``|1 + L|`` stays away from 0 over a connected box, no closed-loop pole crosses the
+unit circle inside it, so stability at the sampled points extends to the whole box (Nyquist
+continuity). Anything failing shrinks the box towards the nominal gains and repeats.
 
-:class:`GainSet` is the certified result for a robot; :func:`certify` builds it,
-:func:`save_gain_set` writes it atomically and :func:`load_gain_set` validates it again.
+:func:`certify` runs both for every joint group of a robot and returns the
+:class:`~toolkit.gainset.GainSet` (JSON I/O in :mod:`toolkit.gainset`).
 """
 
 from __future__ import annotations
 
+import datetime
 import itertools
 import math
 import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from toolkit.errors import ToolkitInputError
+from toolkit.gainset import HAND_TUNED, GainSet
 from toolkit.loops import family_margins
 from toolkit.margins import Margins
 from toolkit.pid import PIDConfig, pid_frequency_response
-from toolkit.plants import PlantFamily, joint_plant_arrays
+from toolkit.plants import PlantFamilies, PlantFamily, joint_plant_arrays, linearize
+from toolkit.robots import Robot
 from toolkit.spec import MarginSpec, SpecCheck, spec_violations, step_peak_torque
 
 __all__ = [
-    "HAND_TUNED",
-    "SCHEMA_VERSION",
     "FamilyChecker",
+    "box_points",
+    "certify",
     "certify_gain_box",
     "design_fixed_gains",
 ]
 
-SCHEMA_VERSION = 1
-#: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3.
-HAND_TUNED = (3.0, 0.0, 0.3)
 _GAIN_NAMES = ("kp", "ki", "kd")
+
+
+def certify(
+    robot: Robot,
+    spec: MarginSpec | None = None,
+    families: PlantFamilies | None = None,
+    *,
+    groups: Sequence[str] | None = None,
+    samples: int = 2000,
+    seed: int = 0,
+    adversarial_starts: int = 8,
+    command: str | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> GainSet:
+    """Stage 4: margin-optimal gains and a certified box per joint group -> :class:`GainSet`.
+
+    Parameters
+    ----------
+    robot : Robot
+    spec : MarginSpec, optional
+        Default :class:`MarginSpec` (GM 6 dB, PM 45 deg, Ms 2, DM 2 ms, 10 rad/s, torque).
+    families : PlantFamilies, optional
+        Default ``linearize(robot)``; its hash is stored in the gain set.
+    groups : sequence of str, optional
+        Certify only these groups (default: all).
+    samples : int
+        Dense verification samples per box (grid of 125 plus random points).
+    seed : int
+        Seed of the random samples.
+    adversarial_starts : int
+        Starts of the adversarial IPOPT search for the largest ``|S|`` in each box.
+    command : str, optional
+        The command line recorded in the provenance.
+    progress : callable, optional
+        Called with a message as each group starts (the CLI prints it).
+
+    Raises
+    ------
+    ToolkitInputError
+        An unknown group, or a spec no gains meet (names the group and the best Ms).
+
+    Examples
+    --------
+    >>> from toolkit.plants import LinearizationConfig, linearize
+    >>> from toolkit.robots import load_robot
+    >>> robot = load_robot("solo12")
+    >>> fams = linearize(robot, LinearizationConfig(gait_samples=1, payload_fractions=()))
+    >>> gs = certify(robot, families=fams, groups=["KFE"], samples=150, adversarial_starts=1)
+    >>> gs.groups, gs.contains({"KFE": gs.nominal["KFE"]})
+    (('KFE',), True)
+    """
+    t0 = time.perf_counter()
+    spec = spec or MarginSpec()
+    families = families if families is not None else linearize(robot)
+    chosen = tuple(groups) if groups else tuple(families)
+    for g in chosen:
+        if g not in families:
+            raise ToolkitInputError(
+                f"unknown group {g!r} for {robot.name}; known: {', '.join(families)}"
+            )
+    bounds, nominal, evidence = {}, {}, {}
+    for g in chosen:
+        if progress is not None:
+            progress(f"certifying {g} ({len(families[g])} plants)")
+        limit = spec.limit_for(float(robot.actuators[g].torque_limit))
+        g0 = design_fixed_gains(families[g], spec, torque_limit=limit)
+        lo, hi, ev = certify_gain_box(
+            families[g], spec, g0, torque_limit=limit, samples=samples, seed=seed,
+            adversarial_starts=adversarial_starts,
+        )  # fmt: skip
+        bounds[g], nominal[g], evidence[g] = (lo, hi), g0, ev
+    from toolkit import __version__
+
+    return GainSet(
+        robot=robot.name,
+        groups=chosen,
+        bounds=bounds,
+        nominal=nominal,
+        hand_tuned={g: np.array(HAND_TUNED) for g in chosen},
+        spec=spec,
+        plant_hash=families.hash(),
+        evidence=evidence,
+        provenance={
+            "toolkit_version": __version__,
+            "command": command or "toolkit.certify.certify",
+            "seed": seed,
+            "samples": samples,
+            "adversarial_starts": adversarial_starts,
+            "created_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "seconds": round(time.perf_counter() - t0, 1),
+        },
+    )
 
 
 class FamilyChecker:
@@ -152,11 +243,24 @@ def design_fixed_gains(
     config: PIDConfig | None = None,
     *,
     torque_limit: float | None = None,
-    starts: int = 6,
-    seed: int = 0,
+    starts: int = 4,
     grid_points: int = 40,
+    grid: tuple[int, int, int] = (14, 6, 14),
 ) -> np.ndarray:
     """Margin-optimal fixed ``(Kp, Ki, Kd)`` for a family: maximise ``Ki`` within the spec.
+
+    The Astrom-Hagglund robust design (MIGO): the integral gain is the load-disturbance
+    rejection (the IAE of a load step is ``1 / Ki`` for a well-damped loop), maximised subject
+    to the whole spec on every plant. Steps:
+
+    1. a vectorised grid over the torque-feasible gain cube, checked by the margin engine
+       (this also finds the feasible region when ``Ki`` must be 0);
+    2. IPOPT from the ``starts`` best verified grid points: maximise ``Ki`` subject to the Ms
+       circle on a frequency grid for every plant, the bandwidth and the torque bound;
+    3. each IPOPT result is verified by the margin engine against the full spec; one that
+       fails is walked back towards its verified start (bisection on the segment).
+
+    The best verified point wins (largest ``Ki``, then smallest worst-case ``Ms``).
 
     Parameters
     ----------
@@ -166,10 +270,11 @@ def design_fixed_gains(
     torque_limit : float, optional
         Actuator limit (default: ``spec.torque_limit``, else 2.7 N m).
     starts : int
-        IPOPT multi-starts (the hand-tuned gains and random points).
-    seed : int
+        IPOPT starts from the best grid points.
     grid_points : int
-        Log-spaced design frequencies up to Nyquist.
+        Log-spaced design frequencies up to Nyquist for the IPOPT constraints.
+    grid : (int, int, int)
+        Grid points along Kp, Ki, Kd.
 
     Returns
     -------
@@ -185,7 +290,7 @@ def design_fixed_gains(
     --------
     >>> from toolkit.plants import JointPlant
     >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 2e-3, 0.0, 1e-3),), 1e-3)
-    >>> g = design_fixed_gains(fam, MarginSpec(), starts=2)
+    >>> g = design_fixed_gains(fam, MarginSpec(), starts=2, grid=(6, 3, 6))
     >>> bool(FamilyChecker(fam, MarginSpec(), 2.7).passes(g)[0])
     True
     """
@@ -193,54 +298,67 @@ def design_fixed_gains(
     checker = FamilyChecker(family, spec, limit, config)
     cfg = checker.config
     scale = _gain_scale(family, limit, spec)
+    # 1. Grid: Kp up to the torque bound, Ki log-spaced (plus 0), Kd up to 0.05 Kp_max s.
+    kp = np.linspace(0.02, 1.0, grid[0]) * scale[0]
+    ki = np.concatenate([[0.0], np.geomspace(1e-3, 0.2, max(grid[1] - 1, 1)) * scale[1]])
+    kd = np.linspace(0.01, 1.0, grid[2]) * scale[2]
+    pool = np.array(list(itertools.product(kp, ki[: grid[1]], kd)))
+    pool = np.vstack([pool, np.array(HAND_TUNED)])
+    chk, m, _ = checker.check(pool)
+    ok = chk.passed.all(axis=-1)
+    if not ok.any():
+        ms = np.where(m.stable.all(axis=-1), m.ms.max(axis=-1), np.inf)
+        counts = chk.counts()
+        worst = max(counts, key=counts.get)
+        best = float(np.nanmin(ms))
+        raise ToolkitInputError(
+            f"no gains meet the spec for group {family.group}: best Ms {best:.3g} > "
+            f"{spec.max_ms:g} (most violated: {worst})"
+            if best > spec.max_ms
+            else f"no gains meet the spec for group {family.group}: best Ms {best:.3g}, "
+            f"but {worst} fails for every candidate tried (most violated: {worst})"
+        )
+    feasible = pool[ok]
+    worst_ms = m.ms[ok].max(axis=-1)
+    order = np.lexsort((worst_ms, -feasible[:, 1]))  # largest Ki, then smallest Ms
+    verified = [(feasible[i], worst_ms[i]) for i in order[: max(starts, 1)]]
+    # 2. IPOPT from the best verified grid points; 3. verify and walk back if needed.
     omega = np.logspace(0.0, math.log10(0.999 * math.pi / cfg.dt), grid_points)
     terms = _loop_terms(checker, omega)
     t_bw = _loop_terms(checker, np.array([max(spec.min_bandwidth_rad_s, 1e-3)]))
-    rng = np.random.default_rng(seed)
-    x0s = [np.array(HAND_TUNED) / scale + [0.05, 0.0, 0.0]]
-    x0s += [rng.uniform([0.1, 0.0, 0.05], [0.8, 0.2, 1.5]) for _ in range(max(starts - 1, 0))]
-    candidates: list[np.ndarray] = []
-    for tighten in (1.0, 0.93, 0.85):
-        solver = _migo_solver(terms, t_bw, scale, spec, cfg.dt, limit, tighten)
-        for x0 in x0s:
-            try:
-                sol = solver(x0=x0, lbx=0.0, ubx=[1.0, 0.2, 2.0], lbg=-np.inf, ubg=0.0)
-            except RuntimeError:
-                continue
-            candidates.append(np.clip(np.asarray(sol["x"]).ravel(), 0, None) * scale)
-        cand = np.array(candidates)
-        ok = checker.passes(cand)
-        if ok.any():
-            best = cand[ok][np.argmax(cand[ok, 1])]
-            return best
-    # Fallback: random candidates within the torque bound, verified by the engine.
-    rand = rng.uniform(0, 1, (1500, 3)) * scale * [1.0, 0.4, 1.0]
-    pool = np.vstack([cand, rand, np.array(HAND_TUNED)])
-    chk, m, _ = checker.check(pool)
+    solver = _migo_solver(terms, t_bw, scale, spec, cfg.dt, limit)
+    for x_start, _ in list(verified)[:starts]:
+        try:
+            sol = solver(x0=x_start / scale, lbx=0.0, ubx=[1.0, 0.2, 2.0], lbg=-np.inf, ubg=0.0)
+        except RuntimeError:
+            continue
+        x_opt = np.clip(np.asarray(sol["x"]).ravel(), 0, None) * scale
+        best = _walk_back(checker, x_start, x_opt)
+        if best is not None:
+            verified.append(best)
+    gains, _ = max(verified, key=lambda v: (round(float(v[0][1]), 9), -float(v[1])))
+    return np.asarray(gains, dtype=float)
+
+
+def _walk_back(checker: FamilyChecker, start: np.ndarray, target: np.ndarray, steps: int = 8):
+    """The verified point nearest ``target`` on the segment from the verified ``start``."""
+    ts = np.linspace(0.0, 1.0, 9)[1:]
+    pts = start + ts[:, None] * (target - start)
+    chk, m, _ = checker.check(pts)
     ok = chk.passed.all(axis=-1)
-    if ok.any():
-        return pool[ok][np.argmax(pool[ok, 1])]
-    ms = np.where(m.stable.all(axis=-1), m.ms.max(axis=-1), np.inf)
-    counts = chk.counts()
-    worst = max(counts, key=counts.get)
-    raise ToolkitInputError(
-        f"no gains meet the spec for group {family.group}: best Ms {np.nanmin(ms):.3g} > "
-        f"{spec.max_ms:g} (most violated: {worst})"
-        if np.nanmin(ms) > spec.max_ms
-        else f"no gains meet the spec for group {family.group}: best Ms {np.nanmin(ms):.3g}, "
-        f"but {worst} fails for every candidate tried"
-    )
+    if not ok.any():
+        return None
+    i = int(np.max(np.nonzero(ok)[0]))
+    return pts[i], float(m.ms[i].max())
 
 
-def _migo_solver(terms, t_bw, scale, spec, dt, limit, tighten):
+def _migo_solver(terms, t_bw, scale, spec, dt, limit):
+    """IPOPT: maximise ``Ki`` s.t. ``|1 + L| >= 1/Ms`` on the grid, bandwidth and torque."""
     x = ca.SX.sym("x", 3)
     g = x * ca.DM(scale)
     re = ca.DM(terms.real.T) @ g
     im = ca.DM(terms.imag.T) @ g
-    one_l2 = (1 + re) ** 2 + im**2
-    l2 = re**2 + im**2
-    ms, mt = spec.max_ms * tighten, spec.max_mt * tighten
-    cons = [1.0 / ms**2 - one_l2, l2 - mt**2 * one_l2]
+    cons = [1.0 / spec.max_ms**2 - ((1 + re) ** 2 + im**2)]
     if spec.min_bandwidth_rad_s > 0:
         rb, ib = ca.DM(t_bw.real.T) @ g, ca.DM(t_bw.imag.T) @ g
         cons.append(1.0 - (rb**2 + ib**2))
@@ -253,7 +371,7 @@ def _migo_solver(terms, t_bw, scale, spec, dt, limit, tighten):
 # ------------------------------------------------------------------ certified box
 
 
-def _box_points(lo: np.ndarray, hi: np.ndarray, n_random: int, rng, levels: int = 3):
+def box_points(lo: np.ndarray, hi: np.ndarray, n_random: int, rng, levels: int = 3):
     """Grid (``levels`` per axis: corners, edges, faces, centre) plus random interior points."""
     axes = [np.linspace(lo[i], hi[i], levels) for i in range(3)]
     grid = np.array(list(itertools.product(*axes)))
@@ -302,54 +420,19 @@ def certify_gain_box(
         )
     rng = np.random.default_rng(seed)
     scale = _gain_scale(family, limit, spec)
-    ext = np.zeros((2, 3))  # extents down / up per axis
-    probe = np.linspace(0.0, 1.0, 9)[1:]
-    for side, i in itertools.product((0, 1), range(3)):
-        tmax = g0[i] if side == 0 else max(2.0 * g0[i], 0.2 * scale[i])
-        if tmax <= 0:
-            continue
-        sign = -1.0 if side == 0 else 1.0
-
-        def seg_ok(t, i=i, sign=sign):
-            pts = np.repeat(g0[None], probe.size, 0)
-            pts[:, i] += sign * t * probe
-            return bool(checker.passes(pts).all())
-
-        if seg_ok(tmax):
-            ext[side, i] = tmax
-            continue
-        a, b = 0.0, tmax
-        for _ in range(10):
-            mid = 0.5 * (a + b)
-            a, b = (mid, b) if seg_ok(mid) else (a, mid)
-        ext[side, i] = a
-
-    def box(lam):
-        return g0 - lam * ext[0], g0 + lam * ext[1]
-
-    def quick_ok(lam):
-        lo, hi = box(lam)
-        return bool(checker.passes(_box_points(lo, hi, 64, rng)).all())
-
-    lam = 1.0
-    if not quick_ok(lam):
-        a, b = 0.0, 1.0
-        for _ in range(8):
-            mid = 0.5 * (a + b)
-            a, b = (mid, b) if quick_ok(mid) else (a, mid)
-        lam = a
-    rounds = 0
+    lo, hi = _grow_box(checker, g0, scale, rng)
+    lam, rounds = 1.0, 0
     while True:
         rounds += 1
-        lo, hi = box(lam)
-        pts = _box_points(lo, hi, samples - 125, rng, levels=5)
+        pts = box_points(lo, hi, samples - 125, rng, levels=5)
         chk, m, peak = checker.check(pts)
         adv = _adversarial(checker, lo, hi, pts, m, adversarial_starts)
         adv_ok = bool(checker.passes(adv["points"]).all()) if len(adv["points"]) else True
         passed = bool(chk.passed.all()) and adv_ok and adv["min_abs_1_plus_l"] >= 1 / spec.max_ms
         if passed or rounds >= 8:
             break
-        lam *= 0.8
+        lam *= 0.8  # shrink towards the nominal gains, which verified
+        lo, hi = g0 - 0.8 * (g0 - lo), g0 + 0.8 * (hi - g0)
     evidence = _evidence(family, pts, chk, m, peak, adv, lo, hi)
     evidence.update(
         passed=passed,
@@ -361,6 +444,46 @@ def certify_gain_box(
     if not passed:
         raise ToolkitInputError(f"could not certify a gain box for group {family.group}")
     return lo, hi, evidence
+
+
+def _grow_box(checker, g0, scale, rng, steps=(0.01, 0.03, 0.1, 0.3, 1.0), bisections=5):
+    """Grow the six faces of a box from the point ``g0`` in turn, as far as the spec holds.
+
+    Faces advance round-robin with a per-round cap (in units of the gain scale) that widens
+    each round, so that no one axis takes all the room. A face move is accepted when the slab
+    it adds passes on its corners, edges, faces and random interior points.
+    """
+    lo, hi = g0.copy(), g0.copy()
+    top = np.array([1.0, 0.2, 1.0]) * scale  # beyond the torque bound nothing passes anyway
+    for cap in steps:
+        # Kp and Kd faces first: Ki is the design objective, already at its verified maximum.
+        for side, i in ((0, 0), (1, 0), (0, 2), (1, 2), (0, 1), (1, 1)):
+            cur = lo[i] if side == 0 else hi[i]
+            if side == 0:
+                limit = max(cur - cap * scale[i], 0.0)
+            else:
+                limit = max(min(cur + cap * scale[i], top[i]), cur)
+            if limit == cur:
+                continue
+
+            def slab_ok(v, i=i, side=side, cur=cur):
+                slo, shi = lo.copy(), hi.copy()
+                slo[i], shi[i] = (v, cur) if side == 0 else (cur, v)
+                return bool(checker.passes(box_points(slo, shi, 24, rng)).all())
+
+            if slab_ok(limit):
+                best = limit
+            else:
+                good, bad = cur, limit
+                for _ in range(bisections):
+                    mid = 0.5 * (good + bad)
+                    good, bad = (mid, bad) if slab_ok(mid) else (good, mid)
+                best = good
+            if side == 0:
+                lo[i] = best
+            else:
+                hi[i] = best
+    return lo, hi
 
 
 def _adversarial(checker, lo, hi, pts, m, starts):

@@ -22,6 +22,7 @@ the PID law (:mod:`toolkit.pid`), which assembles the loop.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from collections.abc import Iterator, Mapping
@@ -404,8 +405,18 @@ def joint_plant_arrays(family: PlantFamily) -> tuple[np.ndarray, np.ndarray]:
     >>> joint_plant_arrays(fam)[1].tolist()
     [[1.0, -2.0, 1.0]]
     """
+    return _joint_plant_arrays(family)
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_plant_arrays(family: PlantFamily) -> tuple[np.ndarray, np.ndarray]:
+    # Cached: the margin engine asks for the same family's polynomials on every call, and the
+    # ZOH of ~100 plants costs far more than the margins of a few candidates.
     pairs = [zoh_joint_plant(p.inertia, p.damping, p.stiffness, family.dt) for p in family]
-    return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    num, den = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    num.setflags(write=False)
+    den.setflags(write=False)
+    return num, den
 
 
 def _contact_jacobian(robot: Robot, data: pin.Data, q: np.ndarray, contacts: np.ndarray):

@@ -1,0 +1,369 @@
+"""The certified gain set: per joint group, a box of ``(Kp, Ki, Kd)`` and its nominal gains.
+
+A :class:`GainSet` is the artefact of stage 4 (:func:`toolkit.certify.certify`) and the
+constraint of stage 5: the env projects every gain a policy proposes into it
+(:meth:`GainSet.clip`) and checks membership (:meth:`GainSet.contains`). It is written as
+JSON by :func:`save_gain_set` (atomically) and read back by :func:`load_gain_set`, which
+rejects a wrong schema, bounds that no longer contain the nominal gains, a box that does not
+verify against the spec (``verify=True``), and a plant-family hash that does not match the
+robot's linearisation (``check_plants=True``).
+
+Examples
+--------
+>>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"), lower=(2, 0, 0.2),
+...                          upper=(4, 0, 0.4))
+>>> gs.contains({"HAA": (3, 0, 0.3), "HFE": (3, 0, 0.3), "KFE": (3, 0, 0.3)})
+True
+>>> gs.clip(np.array([[5.0, 1.0, 0.3]] * 3))[0].tolist()
+[4.0, 0.0, 0.3]
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit._io import atomic_write_text
+from toolkit.errors import ToolkitInputError
+from toolkit.spec import MarginSpec
+
+__all__ = [
+    "HAND_TUNED",
+    "SCHEMA_VERSION",
+    "GainSet",
+    "load_gain_set",
+    "save_gain_set",
+]
+
+SCHEMA_VERSION = 1
+#: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3.
+HAND_TUNED = (3.0, 0.0, 0.3)
+#: Bounds are compared with this slack, so that a value printed to JSON and read back stays in.
+_TOL = 1e-9
+
+
+def _triple(value: Any, what: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,):
+        raise ToolkitInputError(f"{what} must be (Kp, Ki, Kd), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ToolkitInputError(f"{what} must be finite, got {arr.tolist()}")
+    if np.any(arr < 0):
+        raise ToolkitInputError(f"{what} must be >= 0, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class GainSet:
+    """Certified ``(Kp, Ki, Kd)`` boxes per joint group of one robot.
+
+    Parameters
+    ----------
+    robot : str
+        Robot name (``toolkit.robots.load_robot``).
+    groups : tuple of str
+        Joint groups in order; array forms of gains are ``(len(groups), 3)`` in this order.
+    bounds : mapping
+        ``group -> (lower, upper)``, each ``(Kp, Ki, Kd)``.
+    nominal : mapping
+        ``group -> (Kp, Ki, Kd)``: the margin-optimal fixed gains, inside the box.
+    hand_tuned : mapping
+        ``group -> (Kp, Ki, Kd)``: the hand-tuned reference gains (not necessarily inside).
+    spec : MarginSpec
+        The spec every point of every box meets, for every plant.
+    plant_hash : str
+        :meth:`toolkit.plants.PlantFamilies.hash` of the family it was certified on.
+    evidence : mapping
+        Per group: samples, evaluations, worst margins found and where, adversarial search.
+    provenance : mapping
+        Toolkit version, command, seed, date, seconds.
+    certified : bool
+        ``False`` for a :meth:`provisional` box that was never verified.
+    """
+
+    robot: str
+    groups: tuple[str, ...]
+    bounds: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    nominal: Mapping[str, np.ndarray]
+    hand_tuned: Mapping[str, np.ndarray]
+    spec: MarginSpec = field(default_factory=MarginSpec)
+    plant_hash: str = ""
+    evidence: Mapping[str, Any] = field(default_factory=dict)
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+    certified: bool = True
+
+    def __post_init__(self) -> None:
+        groups = tuple(str(g) for g in self.groups)
+        if not groups or len(set(groups)) != len(groups):
+            raise ToolkitInputError(f"gain set groups must be unique and non-empty: {groups}")
+        object.__setattr__(self, "groups", groups)
+        bounds, nominal, hand = {}, {}, {}
+        for g in groups:
+            for name, table in (("bounds", self.bounds), ("nominal", self.nominal)):
+                if g not in table:
+                    raise ToolkitInputError(f"gain set {name} lacks group {g!r}")
+            lo = _triple(self.bounds[g][0], f"lower bound of {g}")
+            hi = _triple(self.bounds[g][1], f"upper bound of {g}")
+            if np.any(lo > hi):
+                raise ToolkitInputError(f"lower bound of {g} exceeds its upper bound")
+            bounds[g] = (lo, hi)
+            nominal[g] = _triple(self.nominal[g], f"nominal gains of {g}")
+            if np.any(nominal[g] < lo - _TOL) or np.any(nominal[g] > hi + _TOL):
+                raise ToolkitInputError(
+                    f"nominal gains of {g} {nominal[g].tolist()} lie outside its bounds "
+                    f"[{lo.tolist()}, {hi.tolist()}]"
+                )
+            hand[g] = _triple(self.hand_tuned.get(g, HAND_TUNED), f"hand-tuned gains of {g}")
+        object.__setattr__(self, "bounds", bounds)
+        object.__setattr__(self, "nominal", nominal)
+        object.__setattr__(self, "hand_tuned", hand)
+
+    # ------------------------------------------------------------------ array views
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds, ``(len(groups), 3)``."""
+        return np.array([self.bounds[g][0] for g in self.groups])
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds, ``(len(groups), 3)``."""
+        return np.array([self.bounds[g][1] for g in self.groups])
+
+    @property
+    def nominal_array(self) -> np.ndarray:
+        """Nominal gains, ``(len(groups), 3)``."""
+        return np.array([self.nominal[g] for g in self.groups])
+
+    @property
+    def hand_tuned_array(self) -> np.ndarray:
+        """Hand-tuned gains, ``(len(groups), 3)``."""
+        return np.array([self.hand_tuned[g] for g in self.groups])
+
+    def as_array(self, gains: Mapping[str, Sequence[float]] | np.ndarray) -> np.ndarray:
+        """Gains as a ``(len(groups), 3)`` float array (from a mapping or an array).
+
+        >>> GainSet.provisional("solo12", ("A",)).as_array({"A": (1, 0, 0.1)}).tolist()
+        [[1.0, 0.0, 0.1]]
+        """
+        if isinstance(gains, Mapping):
+            missing = [g for g in self.groups if g not in gains]
+            if missing:
+                raise ToolkitInputError(f"gains lack group(s) {', '.join(missing)}")
+            arr = np.array([np.asarray(gains[g], dtype=float) for g in self.groups])
+        else:
+            arr = np.asarray(gains, dtype=float)
+        if arr.shape != (len(self.groups), 3):
+            raise ToolkitInputError(
+                f"gains must have shape ({len(self.groups)}, 3) for groups {self.groups}, "
+                f"got {arr.shape}"
+            )
+        return arr
+
+    # ------------------------------------------------------------------ what the env uses
+    def contains(self, gains: Mapping[str, Sequence[float]] | np.ndarray) -> bool:
+        """Whether every group's gains lie in its box (NaN is never inside).
+
+        >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
+        >>> gs.contains([[1.5, 0, 0.5]]), gs.contains([[2.5, 0, 0.5]])
+        (True, False)
+        """
+        arr = self.as_array(gains)
+        return bool(np.all(arr >= self.lower - _TOL) and np.all(arr <= self.upper + _TOL))
+
+    def clip(self, gains: Mapping[str, Sequence[float]] | np.ndarray) -> np.ndarray:
+        """Project gains onto the boxes (the nearest point, per axis); NaN becomes nominal.
+
+        >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
+        >>> gs.clip([[3.0, float("nan"), -1.0]]).tolist()
+        [[2.0, 0.0, 0.0]]
+        """
+        arr = self.as_array(gains)
+        arr = np.where(np.isfinite(arr), arr, self.nominal_array)
+        return np.clip(arr, self.lower, self.upper)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def provisional(
+        cls,
+        robot: str,
+        groups: Sequence[str],
+        center: Sequence[float] = HAND_TUNED,
+        lower: Sequence[float] | None = None,
+        upper: Sequence[float] | None = None,
+    ) -> GainSet:
+        """An *uncertified* box (default: ``center`` -/+ 50% in Kp and Kd, Ki fixed).
+
+        For development before a certified file exists; ``certified`` is ``False``.
+        """
+        c = np.asarray(center, dtype=float)
+        lo = np.asarray(lower, dtype=float) if lower is not None else c * [0.5, 1.0, 0.5]
+        hi = np.asarray(upper, dtype=float) if upper is not None else c * [1.5, 1.0, 1.5]
+        nominal = np.clip(c, lo, hi)
+        return cls(
+            robot=robot,
+            groups=tuple(groups),
+            bounds={g: (lo, hi) for g in groups},
+            nominal={g: nominal for g in groups},
+            hand_tuned={g: c for g in groups},
+            certified=False,
+            provenance={"command": "GainSet.provisional"},
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (schema :data:`SCHEMA_VERSION`)."""
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "robot": self.robot,
+            "certified": self.certified,
+            "groups": list(self.groups),
+            "spec": self.spec.to_dict(),
+            "plant_hash": self.plant_hash,
+            "bounds": {
+                g: {"lower": self.bounds[g][0].tolist(), "upper": self.bounds[g][1].tolist()}
+                for g in self.groups
+            },
+            "nominal": {g: self.nominal[g].tolist() for g in self.groups},
+            "hand_tuned": {g: self.hand_tuned[g].tolist() for g in self.groups},
+            "evidence": _jsonable(dict(self.evidence)),
+            "provenance": _jsonable(dict(self.provenance)),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "gain set") -> GainSet:
+        """Build from the JSON form, naming what is wrong in a malformed document."""
+        if not isinstance(data, Mapping):
+            raise ToolkitInputError(f"{source}: expected a JSON object")
+        version = data.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise ToolkitInputError(
+                f"{source}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})"
+            )
+        required = ("robot", "groups", "spec", "plant_hash", "bounds", "nominal")
+        missing = [k for k in required if k not in data]
+        if missing:
+            raise ToolkitInputError(f"{source}: missing key(s) {', '.join(missing)}")
+        try:
+            bounds = {g: (b["lower"], b["upper"]) for g, b in dict(data["bounds"]).items()}
+            return cls(
+                robot=str(data["robot"]),
+                groups=tuple(data["groups"]),
+                bounds=bounds,
+                nominal=dict(data["nominal"]),
+                hand_tuned=dict(data.get("hand_tuned", {})),
+                spec=MarginSpec.from_mapping(data["spec"], f"{source}: spec"),
+                plant_hash=str(data["plant_hash"]),
+                evidence=dict(data.get("evidence", {})),
+                provenance=dict(data.get("provenance", {})),
+                certified=bool(data.get("certified", True)),
+            )
+        except ToolkitInputError as exc:
+            msg = str(exc)
+            raise ToolkitInputError(msg if msg.startswith(source) else f"{source}: {msg}") from None
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ToolkitInputError(f"{source}: malformed gain set ({exc!r})") from None
+
+
+def save_gain_set(gain_set: GainSet, path: str | Path) -> Path:
+    """Write ``gain_set`` as JSON, atomically (no half-written file on failure)."""
+    text = json.dumps(gain_set.to_dict(), indent=2, allow_nan=False) + "\n"
+    return atomic_write_text(path, text)
+
+
+def load_gain_set(
+    path: str | Path, *, check_plants: bool = True, verify: bool = False, samples: int = 400
+) -> GainSet:
+    """Read and validate a gain-set file.
+
+    Parameters
+    ----------
+    path : path-like
+    check_plants : bool
+        Re-linearise the robot and require the stored plant-family hash to match.
+    verify : bool
+        Re-check the spec on the box corners, face centres and ``samples`` random points of
+        every group over the whole plant family (catches hand-edited bounds).
+    samples : int
+        Random points per group when ``verify``.
+
+    Raises
+    ------
+    ToolkitInputError
+        Unreadable or malformed file, wrong schema, unknown robot, hash mismatch, or a box
+        that fails the spec.
+    """
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ToolkitInputError(f"gain-set file not found: {p}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ToolkitInputError(f"cannot read gain-set file {p}: {exc}") from None
+    gs = GainSet.from_dict(data, source=str(p))
+    if check_plants or verify:
+        families = _families(gs.robot)
+        if check_plants and families.hash() != gs.plant_hash:
+            raise ToolkitInputError(
+                f"{p}: plant-family hash {gs.plant_hash[:12]}... does not match robot "
+                f"{gs.robot!r} ({families.hash()[:12]}...); re-run sacpid certify"
+            )
+        if verify:
+            _verify_boxes(gs, families, samples, str(p))
+    return gs
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+@functools.lru_cache(maxsize=4)
+def _families(robot_name: str):
+    from toolkit.plants import linearize
+    from toolkit.robots import load_robot
+
+    return linearize(load_robot(robot_name))
+
+
+def _verify_boxes(gs: GainSet, families, samples: int, source: str) -> None:
+    from toolkit.certify import FamilyChecker, box_points
+    from toolkit.robots import load_robot
+
+    robot = load_robot(gs.robot)
+    rng = np.random.default_rng(0)
+    for g in gs.groups:
+        if g not in families:
+            raise ToolkitInputError(f"{source}: group {g!r} is not a joint group of {gs.robot}")
+        lo, hi = gs.bounds[g]
+        limit = gs.spec.limit_for(float(robot.actuators[g].torque_limit))
+        checker = FamilyChecker(families[g], gs.spec, limit)
+        pts = np.vstack([box_points(lo, hi, samples, rng), gs.nominal[g][None]])
+        chk, _, _ = checker.check(pts)
+        bad = ~chk.passed.all(axis=-1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            failing = chk.failing((i, int(np.argmin(chk.passed[i]))))
+            raise ToolkitInputError(
+                f"{source}: the box of group {g} does not verify: gains "
+                f"{np.round(pts[i], 6).tolist()} fail {', '.join(failing)}"
+            )
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types; non-finite floats become ``None``."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
