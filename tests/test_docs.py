@@ -1,0 +1,257 @@
+"""The docs site builds strictly, has its key pages, and its generated parts match the code.
+
+``mkdocs build --strict`` turns every warning into a failure: a broken link or anchor, a
+missing mkdocstrings reference, a docstring the numpy parser cannot read. The build runs once
+per session (about a minute on the 2-core machine: most of it is the figures); the other tests
+read the site it wrote. The generators of ``docs/hooks`` are also tested on their own with
+small inputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HOOKS = ROOT / "docs" / "hooks"
+sys.path.insert(0, str(HOOKS))
+
+import cli_ref  # noqa: E402
+import results  # noqa: E402
+import sacpid_docs  # noqa: E402
+from griffe_doctests import fence_doctests  # noqa: E402
+
+#: Budget for the strict build in the test (the target is under 90 s on an idle machine).
+BUILD_TIMEOUT_S = 600
+
+CONCEPTS = (
+    "joint-models",
+    "discrete-pid",
+    "margins",
+    "certified-gain-sets",
+    "sac-formulation",
+    "energy-metrics",
+)
+HOW_TO = (
+    "analyse-gains",
+    "add-robot",
+    "margin-spec",
+    "generate-report",
+    "train-resume",
+    "evaluate-baselines",
+)
+
+
+def page(site: Path, uri: str) -> str:
+    """The HTML of a page by its source path without ``.md`` (``concepts/margins``)."""
+    path = site / uri / "index.html" if uri else site / "index.html"
+    assert path.exists(), f"page {uri or 'index'} missing from the site"
+    return path.read_text()
+
+
+#: What the code held when the build started (colleagues may add modules while it runs).
+EXPECTED: dict[str, list[str]] = {}
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> Path:
+    """The site built strictly into a temporary directory."""
+    from toolkit.cli import build_parser
+
+    EXPECTED["modules"] = sacpid_docs.public_modules()
+    EXPECTED["commands"] = [n for n, _ in cli_ref.subcommands(build_parser())]
+    out = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "OMP_NUM_THREADS": "1"}
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    start = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=BUILD_TIMEOUT_S,
+    )
+    seconds = time.monotonic() - start
+    tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-30:])
+    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{tail}"
+    print(f"docs built in {seconds:.1f} s")
+    return out
+
+
+# ----------------------------------------------------------------------------- the build
+
+
+def test_strict_config():
+    """Strict mode is on and link, anchor and nav problems are warnings (so failures)."""
+    from mkdocs.config import load_config
+
+    cfg = load_config(str(ROOT / "mkdocs.yml"))
+    assert cfg["strict"] is True
+    assert cfg["theme"].name == "material"
+    validation = cfg["validation"]
+    assert validation["links"]["unrecognized_links"] >= 30  # logging.WARNING
+    assert validation["links"]["anchors"] >= 30
+    assert validation["nav"]["omitted_files"] >= 30
+
+
+def test_key_pages(site: Path):
+    """Getting started, every concept and how-to page, the references and reproduction."""
+    assert "make demo" in page(site, "getting-started")
+    for uri in [f"concepts/{c}" for c in CONCEPTS] + [f"how-to/{h}" for h in HOW_TO]:
+        assert "<h1" in page(site, uri)
+    for uri in ("", "reference/cli", "reference/api", "reproduction", "notebooks"):
+        assert "<h1" in page(site, uri)
+
+
+def test_concepts_have_formula_and_figure(site: Path):
+    """Each concept page renders maths (arithmatex) and embeds a figure with provenance."""
+    for concept in CONCEPTS:
+        html = page(site, f"concepts/{concept}")
+        assert 'class="arithmatex"' in html, f"{concept}: no formula"
+        assert "../../figures/" in html and ".png" in html, f"{concept}: no figure"
+        assert "Regenerate:" in html and "provenance" in html, f"{concept}: no provenance"
+
+
+def test_figures_with_provenance(site: Path):
+    """Every registered figure is a PNG with a provenance file naming how to regenerate it."""
+    from figures import FIGURES
+
+    embedded = "".join(p.read_text() for p in site.rglob("*.html"))
+    for name in FIGURES:
+        png = (site / "figures" / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000, name
+        prov = json.loads((site / "figures" / f"{name}.json").read_text())
+        assert prov["figure"] == name
+        assert prov["command"] == f"python docs/hooks/figures.py --only {name} --out DIR"
+        assert prov["toolkit_version"]
+        assert "seed" in prov and isinstance(prov["functions"], list)
+        assert f"figures/{name}.png" in embedded, f"figure {name} is not used on any page"
+
+
+def test_api_page_per_public_module(site: Path):
+    """One API page per public module of toolkit/, rendered by mkdocstrings."""
+    modules = EXPECTED["modules"]
+    assert {"toolkit.margins", "toolkit.plants", "toolkit.cli", "toolkit.sim.energy"} <= set(
+        modules
+    )
+    assert not [m for m in modules if any(p.startswith("_") for p in m.split("."))]
+    index = page(site, "reference/api")
+    for module in modules:
+        html = page(site, f"reference/api/{module}")
+        assert f'id="{module}"' in html, f"{module}: mkdocstrings rendered nothing"
+        assert f"{module}/" in index, f"{module} missing from the API index"
+
+
+def test_cli_reference_matches_parser(site: Path):
+    """Every subcommand and every option of ``build_parser()`` is on the CLI page."""
+    from toolkit.cli import build_parser
+
+    html = page(site, "reference/cli")
+    subs = list(cli_ref.subcommands(build_parser()))
+    assert {"margins", "linearize", "report", "demo"} <= {n for n, _ in subs}
+    for name, sub in subs:
+        if name not in EXPECTED["commands"]:
+            continue  # registered while the site was being built
+        assert f'id="sacpid-{name}"' in html, name
+        for action in sub._actions:
+            for opt in action.option_strings:
+                assert opt in html, f"sacpid {name} {opt} missing from the CLI reference"
+
+
+def test_notebook_pages(site: Path):
+    """Every notebook of notebooks/ is a page (mkdocs-jupyter) and is in the list."""
+    listing = page(site, "notebooks")
+    for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        html = page(site, f"notebooks/{nb.stem}")
+        assert "jp-Notebook" in html or "jupyter-wrapper" in html, nb.name
+        assert f"{nb.stem}/" in listing
+
+
+def test_reproduction_page(site: Path):
+    """The claims are on the page; every results file is shown, or 'not measured yet'."""
+    html = page(site, "reproduction")
+    assert "-20 to -25 %" in html and "-12 %" in html and "-18 %" in html
+    files = sorted((ROOT / "data" / "results").rglob("*.json"))
+    if not files:
+        assert results.NOT_MEASURED in html
+    for f in files:
+        assert f.relative_to(ROOT).as_posix() in html
+
+
+# ----------------------------------------------------------------------------- generators
+
+
+def _eval_doc(sac_power: float) -> dict:
+    def stat(mean):
+        return {"mean": mean, "ci_low": mean * 0.9, "ci_high": mean * 1.1, "n": 20}
+
+    return {
+        "controllers": {
+            "hand": {"avg_mech_power_w": stat(4.0), "tracking_rmse_rad": stat(0.1)},
+            "nominal": {"avg_mech_power_w": stat(3.6), "tracking_rmse_rad": stat(0.09)},
+            "sac": {"avg_mech_power_w": stat(sac_power), "tracking_rmse_rad": stat(0.088)},
+        },
+        "per_terrain": {"sac": {"0": {"avg_mech_power_w": stat(sac_power)}}},
+        "relative_change": {"sac": {"vs_hand": {"avg_mech_power_w": -25.0}}},
+        "provenance": {"command": "sacpid evaluate ...", "eval_seeds": [10000, 10019]},
+    }
+
+
+def test_results_rendering(tmp_path: Path):
+    """Measured claims come from the file; unmeasured ones say so; bad files are named."""
+    res = tmp_path / "data" / "results"
+    res.mkdir(parents=True)
+    (res / "eval.json").write_text(json.dumps(_eval_doc(3.0)))
+    (res / "broken.json").write_text("{not json")
+    md = results.reproduction_markdown(res, tmp_path)
+    claims = md.split("## Measured results")[0]
+    assert "sac: -25.0 %" in claims  # (3.0 - 4.0) / 4.0
+    assert "sac: -12.0 %" in claims  # (0.088 - 0.1) / 0.1
+    # The per-terrain table has no baseline: it must not produce claim rows.
+    assert claims.count("sac:") == 2
+    cot_row = next(line for line in claims.splitlines() if line.startswith("| Cost of transport"))
+    assert results.NOT_MEASURED in cot_row
+    assert "`data/results/broken.json`" in md and "unreadable" in md
+    assert "3 [2.7, 3.3]" in md  # mean [95% CI] of sac's power
+    assert "`eval_seeds`: `[10000, 10019]`" in md
+    assert "-10.0 %" in md  # nominal against hand
+
+
+def test_results_rendering_empty(tmp_path: Path):
+    """With no results directory every claim is 'not measured yet', nothing is invented."""
+    md = results.reproduction_markdown(tmp_path / "data" / "results", tmp_path)
+    claim_rows = [line for line in md.splitlines() if line.startswith("| ") and "%" in line]
+    assert claim_rows and all(results.NOT_MEASURED in line for line in claim_rows)
+    assert "Nothing measured yet" in md
+
+
+def test_cli_markdown_from_a_parser():
+    """Options, defaults, choices and required flags come straight from argparse."""
+    parser = argparse.ArgumentParser(prog="tool", description="A tool.")
+    sub = parser.add_subparsers()
+    p = sub.add_parser("run", help="run it", description="Runs it | fast.")
+    p.add_argument("--mode", choices=("a", "b"), default="a", help="the mode (%(default)s)")
+    p.add_argument("--out", required=True, help="where")
+    p.add_argument("--json", action="store_true", help="as JSON")
+    md = cli_ref.cli_markdown(parser)
+    assert "## `tool run` {#tool-run}" in md
+    assert "| `--mode` `{a,b}` | `a` | the mode (a) (one of: a, b) |" in md
+    assert "| `--out` `OUT` | required | where |" in md
+    assert "| `--json` | off | as JSON |" in md
+    assert "Runs it \\| fast." in md
+
+
+def test_fence_doctests():
+    """Bare doctests are fenced; those under an Examples section are left to numpydoc."""
+    text = 'Summary.\n\n>>> f()["a"]\n1\n\nExamples\n--------\n>>> g()\n2'
+    out = fence_doctests(text).splitlines()
+    assert out[:6] == ["Summary.", "", "```pycon", '>>> f()["a"]', "1", "```"]
+    assert out[-3:] == ["--------", ">>> g()", "2"]
