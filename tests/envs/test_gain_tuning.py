@@ -333,3 +333,25 @@ def test_observation_layout() -> None:
     assert bare.observation_space.shape == (3 * n + 1,)
     env.close()
     bare.close()
+
+
+def test_episode_metrics_agree_with_simulate() -> None:
+    # The env steps the same TrotSimulation as `sacpid simulate`: with fixed gains and no
+    # start-up skip the two measure the same run.
+    from toolkit.pid import PIDGains
+    from toolkit.sim import simulate
+
+    env = Solo12GainTuningEnv(gain_set=None, initial_gains="hand")
+    env.reset(seed=0)
+    for _ in range(50):
+        _, _, _, _, info = env.step(zeros(env))
+    m = info["episode_metrics"]
+    env.close()
+    ref = simulate(env.robot, PIDGains(3.0, 0.0, 0.3), "flat", seconds=1.0, skip_s=0.0)
+    assert m["steps"] == 50 and ref.steps == 1000
+    for key in ("avg_mech_power_w", "avg_elec_power_w", "tracking_rmse_rad", "roll_pitch_var"):
+        assert m[key] == pytest.approx(getattr(ref, key), rel=1e-9), key
+    # simulate counts the distance from the first gait step, the env from the settled pose.
+    assert m["distance_m"] == pytest.approx(ref.distance_m, abs=1e-3)
+    assert m["cot"] == pytest.approx(ref.cot, rel=1e-2)
+    assert m["id_floor_power_w"] == pytest.approx(ref.id_floor_power_w)
