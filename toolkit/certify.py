@@ -534,8 +534,11 @@ def _adversarial(checker, lo, hi, pts, m, starts):
 
 
 def _evidence(fam, pts, chk, m, peak, adv, lo, hi) -> dict[str, Any]:
-    def where(arr, fn):
-        flat = int(fn(np.nan_to_num(arr, nan=np.inf if fn is np.argmin else -np.inf)))
+    def where(arr, fn, key=None):
+        # ``key`` ranks (e.g. |GM|: a gain-reduction margin is as close to instability as an
+        # increase margin of the same size); ``value`` is reported signed.
+        rank = arr if key is None else key(arr)
+        flat = int(fn(np.nan_to_num(rank, nan=np.inf if fn is np.argmin else -np.inf)))
         c, p = divmod(flat, len(fam))
         return {"value": float(arr.ravel()[flat]), "gains": pts[c].tolist(), "plant": fam.labels[p]}
 
@@ -546,7 +549,7 @@ def _evidence(fam, pts, chk, m, peak, adv, lo, hi) -> dict[str, Any]:
         "candidate_plant_evaluations": int(pts.shape[0] * len(fam)),
         "failures": chk.counts(),
         "worst": {
-            "gain_margin_db": where(m.gain_margin_db, np.argmin),
+            "gain_margin_db": where(m.gain_margin_db, np.argmin, np.abs),
             "phase_margin_deg": where(m.phase_margin_deg, np.argmin),
             "delay_margin_s": where(m.delay_margin_s, np.argmin),
             "ms": where(m.ms, np.argmax),
