@@ -10,7 +10,8 @@ To regenerate them outside mkdocs::
 
 which writes the PNG and its provenance JSON per figure (atomically). The provenance records
 the toolkit functions that computed and drew it, the configuration, the seed (where one is
-used), the toolkit version, the robot's plant-family hash and the git commit.
+used), the toolkit version, the robot's plant-family hash and the git commit (``-dirty`` when
+the working tree had uncommitted changes).
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ def _plant_prov() -> dict[str, Any]:
 def _git_commit() -> str | None:
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short=12", "HEAD"],
+            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
             cwd=REPO,
             capture_output=True,
             text=True,

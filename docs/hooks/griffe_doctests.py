@@ -1,10 +1,19 @@
-"""Griffe extension of the docs build: fence bare doctests so Markdown leaves them alone.
+"""Griffe extension of the docs build: docstrings written for Sphinx read well as Markdown.
 
-Numpy-style docstrings put doctests under an ``Examples`` section, which the numpy parser
-renders as code. A doctest written straight into a description (``>>> f()[0]["x"]``) would be
-read as Markdown instead: brackets become reference links, which fail the strict build, and
-the prompt lines run together. This extension wraps each such block (from a ``>>>`` line to
-the next blank line) in a ``pycon`` fence, outside ``Examples`` sections only.
+Two rewrites, applied to every docstring once the object tree is built:
+
+* **Bare doctests.**
+Numpy-style docstrings put doctests under an ``Examples`` section, which
+  the numpy parser renders as code. A doctest written straight into a description
+  (``>>> f()[0]["x"]``) would be read as Markdown instead: brackets become reference links,
+  which fail the strict build, and the prompt lines run together. Each such block (from a
+  ``>>>`` line to the next blank line) is wrapped in a ``pycon`` fence, outside ``Examples``
+  sections only.
+* **Sphinx roles.** ``:func:`toolkit.pid.PIDConfig``` and the like would show literally. They
+  become *optional* autorefs: a link where the target is documented on the site, plain code
+  otherwise (an external name such as ``os.replace`` never fails the build). ``~`` keeps the
+  last component as the title, as in Sphinx; an unqualified name is looked up in the
+  docstring's own module.
 """
 
 from __future__ import annotations
@@ -15,6 +24,27 @@ from typing import Any
 import griffe
 
 _HEADER = re.compile(r"^\s*-{3,}\s*$")
+_ROLE = re.compile(r":(?:py:)?(func|class|meth|mod|data|attr|exc|obj|const):`([^`]+)`")
+
+
+def sphinx_roles(text: str, module: str = "") -> str:
+    """Replace Sphinx cross-reference roles by optional autorefs (see the module docstring)."""
+
+    def repl(m: re.Match) -> str:
+        target = m.group(2).strip()
+        short = target.startswith("~")
+        target = target.lstrip("~").rstrip("()")
+        if "<" in target and target.endswith(">"):  # :func:`title <target>`
+            title, target = target[:-1].split("<", 1)
+            title, target = title.strip(), target.strip()
+        else:
+            title = target.rsplit(".", 1)[-1] if short else target
+        if target.startswith("."):
+            target = target.lstrip(".")
+        ident = f"{module}.{target}" if "." not in target and module else target
+        return f'<autoref identifier="{ident}" optional>`{title}`</autoref>'
+
+    return _ROLE.sub(repl, text)
 
 
 def fence_doctests(text: str) -> str:
@@ -48,9 +78,16 @@ def fence_doctests(text: str) -> str:
 
 
 class DoctestFences(griffe.Extension):
-    """Apply :func:`fence_doctests` to every docstring once the object tree is built."""
+    """Apply :func:`fence_doctests` and :func:`sphinx_roles` to every docstring."""
 
     def on_object(self, *, obj: Any, **kwargs: Any) -> None:
         doc = getattr(obj, "docstring", None)
-        if doc is not None and ">>>" in doc.value:
-            doc.value = fence_doctests(doc.value)
+        if doc is None:
+            return
+        text = doc.value
+        if ">>>" in text:
+            text = fence_doctests(text)
+        if ":`" in text:
+            module = getattr(getattr(obj, "module", None), "path", "")
+            text = sphinx_roles(text, module)
+        doc.value = text

@@ -274,8 +274,8 @@ def _figure_markdown(name: str | None, page_src: str) -> str:
     img = _rel(f"{FIG_DIR}/{name}.png", page_src)
     meta = _rel(f"{FIG_DIR}/{name}.json", page_src)
     funcs = ", ".join(f"`{f}`" for f in prov.get("functions", [])) or "none (schematic)"
-    bits = [f"computed and drawn by {funcs}"]
-    for key in ("robot", "group", "gains", "terrain", "gain_set"):
+    bits = [f"Computed and drawn by {funcs}"]
+    for key in ("robot", "group", "gains", "config", "terrain", "gain_set"):
         if prov.get(key) is not None:
             bits.append(f"{key} `{prov[key]}`")
     bits.append(f"seed `{prov['seed']}`" if prov.get("seed") is not None else "no random seed")
