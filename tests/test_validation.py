@@ -9,6 +9,9 @@ Tolerances (see the module docstring of toolkit.validation for the derivation):
   half a sample less lag): predicted <= measured, and by a known margin (Kd +28%, Kp +50-60%).
 * At 8 substeps PyBullet is within half a substep of the ZOH plant: the measured limits lie
   within the residual integrator bias (computed, 3.7-5.9%) plus 3% of the analysis.
+* With the leg's other joints free, PyBullet's rotor model (link inertias) makes the knee 22%
+  lighter than the armature model: the simulator is checked against its own mass matrix (3%),
+  and the analysis' error there is asserted as the known, documented -19%.
 """
 
 from __future__ import annotations
@@ -128,6 +131,15 @@ def test_knee_validation_against_pybullet(solo12_robot) -> None:
         lim = eight[which]
         assert abs(lim["rel_error"]) <= lim["integrator_bias"] + 0.03
         assert abs(lim["rel_error"]) < 0.1
+    # Free leg (other joints free): PyBullet matches its own mass matrix, whose free knee is
+    # 22% lighter than the armature model's (rotor link-inertia approximation, sim.world), so
+    # near ZOH (8 substeps) the simulator chatters ~19% below the analysis' Kd.
+    for sub, run in by_sub.items():
+        free = run["free_leg"]["kd"]
+        assert abs(free["rel_error_sim_integrator"]) <= 0.03, sub
+        assert 0.74 < free["inertia_sim"] / free["inertia_model"] < 0.82
+    assert by_sub[8]["free_leg"]["kd"]["rel_error"] == pytest.approx(-0.19, abs=0.03)
+    assert not by_sub[8]["free_leg"]["kd"]["analysis_conservative"]
     # The hand gains lie far inside every limit.
     assert one["kd"]["predicted"] > 2 * HAND[2] and one["kp"]["predicted"] > 30 * HAND[0]
 

@@ -25,6 +25,13 @@ Three checks per group:
 (c) **Kd limit** (the 1 kHz chatter boundary) at fixed ``limit_kp``, the same way with
     ``L_d = c (z - 1) N_p / (z^d (z - a) D_p + Kp (z - a) N_p)``.
 
+(d) **Kd limit with the leg's other joints free** (holding only their gravity torques), where
+    the tested joint sees ``1 / [M^-1]_ii``: this exposes the one place where PyBullet's rotor
+    model differs from the armature model (:mod:`toolkit.sim.world`: the HFE-KFE coupling gains
+    ``N^2 J_r``, so the free knee is 22% lighter in PyBullet). It passes when the simulator
+    matches the prediction made with PyBullet's own mass matrix and integrator; the error
+    against the analysis (Pinocchio with armature) is reported, not failed.
+
 *Oscillates* (objective definition): after a 1e-4 rad reference step (far from the torque
 limit, so the loop stays linear while it grows), the RMS of the second difference of the
 joint angle over the late window ``[T - W, T]`` is at least that over the early window
@@ -71,6 +78,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -131,6 +139,7 @@ class ValidationConfig:
     overshoot_tolerance_pct: float = 1.0
     base_height: float = 0.5
     groups: tuple[str, ...] | None = None
+    free_leg: bool = True
 
     def __post_init__(self) -> None:
         for gains in (*self.step_gains, (self.limit_kp, 0.0, self.limit_kd)):
@@ -368,6 +377,9 @@ class LegRig:
         PyBullet substeps per control period.
     base_height : float
         Height of the welded base, m (the leg hangs free).
+    lock_others : bool
+        Lock the other joints (default); ``False`` leaves them free, holding only their
+        constant gravity torques, so the tested joint sees ``1 / [M^-1]_ii``.
 
     Examples
     --------
@@ -382,6 +394,7 @@ class LegRig:
     joint: str
     substeps: int = 1
     base_height: float = 0.5
+    lock_others: bool = True
     world: SimWorld = field(init=False)
 
     def __post_init__(self) -> None:
@@ -393,17 +406,31 @@ class LegRig:
         c, body = self.world.client, self.world.body
         self.jid = self.world.joint_ids[self.index]
         others = [x for i, x in enumerate(self.world.joint_ids) if i != self.index]
+        self._others = others
         c.setJointMotorControlArray(
             body, others, p.VELOCITY_CONTROL, targetVelocities=[0.0] * len(others),
-            forces=[LOCK_FORCE] * len(others),
+            forces=[LOCK_FORCE if self.lock_others else 0.0] * len(others),
         )  # fmt: skip
         act = robot.actuator_of(self.index)
         c.changeDynamics(body, self.jid, jointDamping=act.viscous_friction)
         model = robot.fixed_base_model()
         q_joints = np.array([self.q0[robot.q_index(i)] for i in range(len(robot.joint_names))])
         v = model.joints[model.getJointId(self.joint)].idx_v
-        self.gravity_torque = float(pin.computeGeneralizedGravity(model, model.createData(),
-                                                                  q_joints)[v])  # fmt: skip
+        gravity = pin.computeGeneralizedGravity(model, model.createData(), q_joints)
+        self.gravity_torque = float(gravity[v])
+        # PyBullet's joint order = robot.joint_names order for the fixed-base model's v.
+        self._other_gravity = [float(gravity[i]) for i in range(len(gravity)) if i != v]
+        m_pin = pin.crba(model, model.createData(), q_joints)
+        m_pin = np.triu(m_pin) + np.triu(m_pin, 1).T
+        m_sim = np.array(c.calculateMassMatrix(body, q_joints.tolist()))
+        #: Inertia the tested joint sees: ``M_ii`` locked, ``1 / [M^-1]_ii`` free; from
+        #: Pinocchio with armature (the analysis' model) and from PyBullet's own mass matrix.
+        self.inertia_model = float(
+            m_pin[v, v] if self.lock_others else 1 / np.linalg.inv(m_pin)[v, v]
+        )
+        self.inertia_sim = float(
+            m_sim[v, v] if self.lock_others else 1 / np.linalg.inv(m_sim)[v, v]
+        )
         self.limit = float(act.torque_limit)
         self.y0 = float(q_joints[self.index])
 
@@ -432,6 +459,10 @@ class LegRig:
             tau = float(pid.step(ref, np.array([y]))[0])
             saturated = saturated or bool(pid.saturated[0])
             set_torque(w.body, self.jid, p.TORQUE_CONTROL, force=tau + self.gravity_torque)
+            if not self.lock_others:
+                w.client.setJointMotorControlArray(
+                    w.body, self._others, p.TORQUE_CONTROL, forces=self._other_gravity
+                )
             w.step()
         return ys, saturated
 
@@ -526,12 +557,48 @@ def validate(robot: Robot, config: ValidationConfig | None = None) -> dict[str, 
                         "analysis_rule": rule,
                         "passed": bool(ok_int and ok_analysis),
                     }
+                if cfg.free_leg:
+                    run["free_leg"] = {"kd": _free_leg_check(robot, plant, sub, cfg)}
                 res["runs"].append(run)
         res["passed"] = all(
-            c["passed"] for r in res["runs"] for c in (*r["steps"], *r["limits"].values())
+            c["passed"]
+            for r in res["runs"]
+            for c in (*r["steps"], *r["limits"].values(), *r.get("free_leg", {}).values())
         )
         out[group] = res
     return {"groups": out, "passed": all(g["passed"] for g in out.values())}
+
+
+def _free_leg_check(robot: Robot, plant: JointPlant, sub: int, cfg: ValidationConfig):
+    """Kd (chatter) limit with the leg's other joints free: the rotor model's off-diagonal."""
+    gains = (cfg.limit_kp, 0.0, cfg.limit_kd)
+    with LegRig(robot, plant.joint, sub, cfg.base_height, lock_others=False) as rig:
+        model = dataclasses.replace(plant, operating_point="fixed_base_free",
+                                    inertia=rig.inertia_model)  # fmt: skip
+        sim = dataclasses.replace(model, inertia=rig.inertia_sim)
+        pred = predicted_limit(model, gains, "kd")
+        pred_model_int = predicted_limit(model, gains, "kd", integrator="euler", substeps=sub)
+        pred_sim = predicted_limit(sim, gains, "kd", integrator="euler", substeps=sub)
+        meas = rig.measured_limit(gains, "kd", pred_sim["limit_schur_cohn"], cfg)
+    m, p_sim = meas["measured"], pred_sim["limit_schur_cohn"]
+    return {
+        "fixed": {"kp": cfg.limit_kp, "kd": cfg.limit_kd},
+        "inertia_model": model.inertia,
+        "inertia_sim": sim.inertia,
+        "predicted": pred["limit_schur_cohn"],
+        "predicted_gm_db": pred["gm_db"],
+        "predicted_model_sim_integrator": pred_model_int["limit_schur_cohn"],
+        "predicted_sim_integrator": p_sim,
+        **meas,
+        "rel_error": _rel(m, pred["limit_schur_cohn"]),
+        "rel_error_model_sim_integrator": _rel(m, pred_model_int["limit_schur_cohn"]),
+        "rel_error_sim_integrator": _rel(m, p_sim),
+        "tolerance_sim_integrator": cfg.limit_tolerance,
+        "analysis_conservative": bool(pred["limit_schur_cohn"] <= m),
+        "analysis_rule": "reported only: PyBullet's free-leg inertia differs from the armature "
+        "model (rotor link-inertia approximation, toolkit.sim.world)",
+        "passed": bool(abs(_rel(m, p_sim)) <= cfg.limit_tolerance),
+    }
 
 
 def _step_check(rig: LegRig, plant: JointPlant, gains, n: int, sub: int, cfg: ValidationConfig):

@@ -72,7 +72,9 @@ def summary_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
                         "rel_error": meas / pred - 1 if pred else None,
                         "tolerance": step["tolerance"], "passed": step["passed"],
                     })  # fmt: skip
-            for which, lim in run["limits"].items():
+            limits = [(k, v) for k, v in run["limits"].items()]
+            limits += [(f"{k} free leg", v) for k, v in run.get("free_leg", {}).items()]
+            for which, lim in limits:
                 rows.append({
                     "group": group, "check": f"{which} limit", "fixed": lim["fixed"],
                     "substeps": sub, "predicted": lim["predicted"],
