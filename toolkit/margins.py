@@ -533,16 +533,20 @@ def _scan(loops: LoopBatch, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         ph_r.append(r[ph])
         ph_c.append(left[ph])
         prev = code[-1].copy()
-        for row in range(ht.shape[0]):
-            if best_s is None:
-                best_s, best_t = s2[row].copy(), t2[row].copy()
-                arg_s, arg_t = np.full(k, j0 + row), np.full(k, j0 + row)
-                continue
-            us, ut = s2[row] < best_s, t2[row] > best_t
-            np.copyto(best_s, s2[row], where=us)
-            np.copyto(arg_s, j0 + row, where=us)
-            np.copyto(best_t, t2[row], where=ut)
-            np.copyto(arg_t, j0 + row, where=ut)
+        # grid peaks of |S| (min |1 + L|^2) and |T| within the block, then across blocks;
+        # strict comparisons keep the first (lowest-frequency) point on ties.
+        cols = np.arange(k)
+        i_s = np.argmin(s2, axis=0)
+        i_t = np.argmax(np.where(np.isnan(t2), -np.inf, t2), axis=0)
+        v_s, v_t = s2[i_s, cols], t2[i_t, cols]
+        if best_s is None:
+            best_s, best_t, arg_s, arg_t = v_s, v_t, i_s + j0, i_t + j0
+        else:
+            us, ut = v_s < best_s, v_t > best_t
+            np.copyto(best_s, v_s, where=us)
+            np.copyto(arg_s, i_s + j0, where=us)
+            np.copyto(best_t, v_t, where=ut)
+            np.copyto(arg_t, i_t + j0, where=ut)
         for e in (0, 1, n_g - 2, n_g - 1):
             if j0 <= e < j0 + ht.shape[0]:
                 with np.errstate(divide="ignore"):
