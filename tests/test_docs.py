@@ -26,7 +26,7 @@ sys.path.insert(0, str(HOOKS))
 import cli_ref  # noqa: E402
 import results  # noqa: E402
 import sacpid_docs  # noqa: E402
-from griffe_doctests import fence_doctests  # noqa: E402
+from griffe_doctests import fence_doctests, sphinx_roles  # noqa: E402
 
 #: Budget for the strict build in the test (the target is under 90 s on an idle machine).
 BUILD_TIMEOUT_S = 600
@@ -225,6 +225,28 @@ def test_results_rendering(tmp_path: Path):
     assert "-10.0 %" in md  # nominal against hand
 
 
+def test_results_records(tmp_path: Path):
+    """Record lists (validation checks, baseline runs) become tables with their statistics."""
+    res = tmp_path / "results"
+    res.mkdir()
+    doc = {
+        "passed": False,
+        "summary": [
+            {"group": "KFE", "check": "kd limit", "measured": 0.73, "passed": False},
+            {"group": "HFE", "power": {"mean": 4.2, "min": 4.1, "max": 4.3}, "passed": True},
+        ],
+        "runs": [{"seed": s, "fell": False} for s in range(3)],
+    }
+    (res / "validation.json").write_text(json.dumps(doc))
+    md = results.reproduction_markdown(res, tmp_path)
+    assert "Overall: **FAILED**." in md
+    assert "| `group` | `check` | `measured` | `passed` | `power` |" in md
+    assert "| KFE | kd limit | 0.73 | false | - |" in md
+    assert "| HFE | - | - | true | 4.2 (4.1..4.3) |" in md
+    assert '??? note "`runs` (3 rows)"' in md
+    assert "No provenance recorded in this file." in md
+
+
 def test_results_rendering_empty(tmp_path: Path):
     """With no results directory every claim is 'not measured yet', nothing is invented."""
     md = results.reproduction_markdown(tmp_path / "data" / "results", tmp_path)
@@ -255,3 +277,13 @@ def test_fence_doctests():
     out = fence_doctests(text).splitlines()
     assert out[:6] == ["Summary.", "", "```pycon", '>>> f()["a"]', "1", "```"]
     assert out[-3:] == ["--------", ">>> g()", "2"]
+
+
+def test_sphinx_roles():
+    """Sphinx roles become optional autorefs: links where documented, never a failure."""
+    out = sphinx_roles(":func:`~toolkit.sim.energy.cost_of_transport` and :class:`Robot`", "m.x")
+    assert out == (
+        '<autoref identifier="toolkit.sim.energy.cost_of_transport" optional>'
+        "`cost_of_transport`</autoref> and "
+        '<autoref identifier="m.x.Robot" optional>`Robot`</autoref>'
+    )

@@ -9,7 +9,10 @@ validation (issue 4). This module renders whatever exists and says plainly what 
   relative change of every other controller against the ``hand`` and ``nominal`` baselines;
 * the claims table reads the policy rows (``sac`` first) against ``hand`` for the metrics the
   paper names, and shows "not measured yet" where no file has them;
-* other JSON files are listed with their keys and provenance.
+* a top-level list of records (``summary``, ``runs``, ...) becomes a table, a statistic
+  ``{mean, ci_low, ci_high}`` shown as ``mean [ci_low, ci_high]`` and ``{mean, min, max}`` as
+  ``mean (min..max)``; lists other than ``summary`` are folded;
+* every file is listed with its protocol keys and provenance.
 
 Nothing here invents a number: every value shown is read from a file, with that file named.
 """
@@ -19,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +94,8 @@ class ResultFile:
     provenance: Any
     keys: tuple[str, ...]
     error: str | None = None
+    records: Mapping[str, list[Mapping[str, Any]]] = field(default_factory=dict)
+    passed: bool | None = None
 
 
 def _is_stat(v: Any) -> bool:
@@ -138,7 +143,23 @@ def load_results(results_dir: Path, root: Path | None = None) -> list[ResultFile
         prov = data.get("provenance")
         prov = prov if isinstance(prov, Mapping) else {}
         protocol = {k: data.get(k, prov.get(k)) for k in PROTOCOL_KEYS if k in data or k in prov}
-        out.append(ResultFile(rel, tables, protocol, data.get("provenance"), tuple(data)))
+        records = {
+            k: v
+            for k, v in data.items()
+            if isinstance(v, list) and v and all(isinstance(r, Mapping) for r in v)
+        }
+        passed = data.get("passed") if isinstance(data.get("passed"), bool) else None
+        out.append(
+            ResultFile(
+                rel,
+                tables,
+                protocol,
+                data.get("provenance"),
+                tuple(data),
+                records=records,
+                passed=passed,
+            )
+        )
     return out
 
 
@@ -215,6 +236,43 @@ def table_markdown(table: ControllerTable) -> str:
     return "\n".join(lines)
 
 
+#: Most rows a records table shows; the rest are counted, not dropped silently.
+MAX_RECORDS = 60
+
+
+def _record_cell(v: Any) -> str:
+    if isinstance(v, Mapping) and "mean" in v:
+        if v.get("ci_low") is not None and v.get("ci_high") is not None:
+            return f"{_fmt(v['mean'])} [{_fmt(v['ci_low'])}, {_fmt(v['ci_high'])}]"
+        if v.get("min") is not None and v.get("max") is not None:
+            return f"{_fmt(v['mean'])} ({_fmt(v['min'])}..{_fmt(v['max'])})"
+        return _fmt(v["mean"])
+    if isinstance(v, bool) or v is None:
+        return str(v).lower() if v is not None else "-"
+    if isinstance(v, int | float):
+        return _fmt(v)
+    if isinstance(v, str):
+        return v.replace("|", "\\|")
+    text = json.dumps(v, separators=(",", ":"))
+    return (text if len(text) <= 60 else text[:57] + "...").replace("|", "\\|")
+
+
+def records_markdown(rows: list[Mapping[str, Any]]) -> str:
+    """A list of flat-ish records as one Markdown table (columns in first-seen order)."""
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    lines = [
+        "| " + " | ".join(f"`{c}`" for c in cols) + " |",
+        "| " + " | ".join("---" for _ in cols) + " |",
+    ]
+    for r in rows[:MAX_RECORDS]:
+        lines.append("| " + " | ".join(_record_cell(r.get(c)) for c in cols) + " |")
+    if len(rows) > MAX_RECORDS:
+        lines += ["", f"*{len(rows) - MAX_RECORDS} more rows in the file.*"]
+    return "\n".join(lines)
+
+
 def _mean(s: Any) -> Any:
     return s.get("mean") if _is_stat(s) else None
 
@@ -277,13 +335,26 @@ def reproduction_markdown(results_dir: Path, root: Path) -> str:
             out += ["Protocol recorded in the file:", ""]
             out += [f"- `{k}`: `{json.dumps(v)}`" for k, v in f.protocol.items()]
             out.append("")
+        if f.passed is not None:
+            out += [f"Overall: **{'passed' if f.passed else 'FAILED'}**.", ""]
         for t in f.tables:
             out += [f"**{t.where}** (mean [95% CI]):", "", table_markdown(t), ""]
-        if not f.tables:
-            out += [
-                f"No controller table; top-level keys: {', '.join(f'`{k}`' for k in f.keys)}.",
-                "",
-            ]
+        for key, rows in f.records.items():
+            table = records_markdown(rows)
+            if key == "summary":
+                out += [
+                    f"`{key}` ({len(rows)} rows; mean [95% CI] or mean (min..max)):",
+                    "",
+                    table,
+                    "",
+                ]
+            else:
+                out += [f'??? note "`{key}` ({len(rows)} rows)"', ""]
+                out += [f"    {line}" if line else "" for line in table.splitlines()]
+                out.append("")
+        if not f.tables and not f.records:
+            keys = ", ".join(f"`{k}`" for k in f.keys)
+            out += [f"No table found; top-level keys: {keys}.", ""]
         if f.provenance is not None:
             prov = json.dumps(f.provenance, indent=2, sort_keys=True)
             out += ['??? info "Provenance"', "    ```json"]
