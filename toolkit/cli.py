@@ -25,7 +25,14 @@ __all__ = ["build_parser", "main"]
 HAND_TUNED_GAINS = (3.0, 0.0, 0.3)
 
 #: Subcommand modules in ``toolkit.commands``, in the order ``sacpid --help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("certify", "report", "simulate", "validate")
+COMMAND_MODULES: tuple[str, ...] = (
+    "certify",
+    "report",
+    "train",
+    "evaluate",
+    "simulate",
+    "validate",
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,47 @@
+"""Shared fixtures of the RL tests: a tiny real training run on the Solo12 env (once)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from toolkit.rl.config import (
+    CheckpointConfig,
+    CurriculumConfig,
+    EnvSection,
+    LearningConfig,
+    SACConfig,
+)
+
+
+def _tiny_config(**changes) -> SACConfig:
+    """A few hundred steps of SAC on short Solo12 episodes (1 s), small nets."""
+    cfg = SACConfig(
+        algo="sac",
+        steps=300,
+        seed=0,
+        learning=LearningConfig(
+            learning_starts=100, batch_size=32, buffer_size=2000, net_arch=(32, 32)
+        ),
+        checkpoint=CheckpointConfig(interval=100, keep_last=2),
+        curriculum=CurriculumConfig(window=2, max_level=1),
+        env=EnvSection(max_episode_steps=50, overrides={"grouping": "joint_type"}),
+    )
+    return dataclasses.replace(cfg, **changes)
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """``tiny_config(**changes) -> SACConfig``: the smoke-training config."""
+    return _tiny_config
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory):
+    """``(config, TrainResult)`` of one smoke training run of 300 steps."""
+    from toolkit.rl.train import train
+
+    cfg = _tiny_config()
+    res = train(cfg, tmp_path_factory.mktemp("smoke") / "run")
+    return cfg, res

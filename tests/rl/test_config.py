@@ -1,0 +1,73 @@
+"""SACConfig: TOML loading, typos refused with the key named, validation."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from toolkit.errors import ToolkitInputError
+from toolkit.rl.config import (
+    SACConfig,
+    config_from_dict,
+    config_hash,
+    config_to_dict,
+    load_config,
+)
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_shipped_config_loads_with_auto_entropy():
+    cfg = load_config(REPO / "configs" / "sac_solo12.toml")
+    assert cfg.algo == "sac"
+    assert cfg.learning.ent_coef == "auto"
+    assert cfg.env.id == "toolkit/Solo12GainTuning-v0"
+    assert cfg.env.overrides["feedforward"] == "none"
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"stepz": 10}, "'stepz'"),
+        ({"learning": {"ent_coeff": "auto"}}, "'learning.ent_coeff'"),
+        ({"checkpoint": {"keep": 2}}, "'checkpoint.keep'"),
+        ({"env": {"max_steps": 2}}, "'env.max_steps'"),
+    ],
+)
+def test_unknown_key_is_an_error_naming_it(data, key):
+    with pytest.raises(ToolkitInputError, match=key):
+        config_from_dict(data)
+
+
+def test_typo_in_toml_file(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text('algo = "sac"\n[curriculum]\nmax_fallrate = 0.1\n')
+    with pytest.raises(ToolkitInputError, match=r"curriculum\.max_fallrate"):
+        load_config(p)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        {"algo": "ppo"},
+        {"steps": 0},
+        {"learning": {"batch_size": 0}},
+        {"learning": {"ent_coef": "often"}},
+        {"learning": {"gamma": float("nan")}},
+        {"curriculum": {"max_fall_rate": 2.0}},
+    ],
+)
+def test_bad_values_refused(data):
+    with pytest.raises(ToolkitInputError):
+        config_from_dict(data)
+
+
+def test_frozen_and_hash_ignores_budget():
+    cfg = SACConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.steps = 3  # type: ignore[misc]
+    assert config_hash(cfg) == config_hash(dataclasses.replace(cfg, steps=5))
+    assert config_hash(cfg) != config_hash(dataclasses.replace(cfg, seed=1))

@@ -1,0 +1,109 @@
+"""Evaluation on the real env: every metric from one short episode, held-out seeds, the
+training-setting check, the CLI's JSON and plots; and the gain-set guard."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import toolkit.envs  # noqa: F401
+from toolkit.cli import main
+from toolkit.envs import EnvConfig
+from toolkit.errors import ToolkitInputError
+from toolkit.rl.callbacks import GainGuard
+from toolkit.rl.evaluate import (
+    METRICS,
+    aggregate,
+    fixed_controller,
+    load_policy,
+    relative_change,
+    run_episode,
+    summarize,
+)
+from toolkit.rl.train import gain_set_checker
+
+
+def test_one_short_episode_yields_every_metric():
+    res = run_episode(fixed_controller("hand"), EnvConfig(), 0, 10_000, 0.6, trace=True)
+    assert set(METRICS) <= set(res.metrics)
+    for key in METRICS:
+        assert math.isfinite(res.metrics[key]), key
+    assert res.metrics["avg_mech_power_w"] > 0 and res.metrics["torque_var"] > 0
+    assert res.metrics["fell"] == 0.0 and res.metrics["gain_violations"] == 0.0
+    assert res.metrics["id_floor_power_w"] > 0
+    assert res.trace["gains"].shape == (30, 3, 3)  # 0.6 s at 50 Hz, 3 groups
+    np.testing.assert_allclose(res.trace["gains"][:, :, 0], 3.0)  # the fixed hand Kp
+
+
+def test_policy_episode_and_aggregate(trained_run):
+    _, train_res = trained_run
+    pol = load_policy(f"sac={train_res.policy_path}", feedforward=None)
+    hand = fixed_controller("hand")
+    eps = [
+        run_episode(c, EnvConfig(grouping="joint_type"), 0, 10_000 + i, 0.3)
+        for c in (hand, pol)
+        for i in range(2)
+    ]
+    summary = aggregate([hand, pol], eps)
+    assert set(summary["controllers"]) == {"hand", "sac"}
+    power = summary["controllers"]["sac"]["avg_mech_power_w"]
+    assert power["ci_low"] <= power["mean"] <= power["ci_high"] and power["n"] == 2
+    assert summary["totals"]["sac"]["gain_violations"] == 0
+    rel = relative_change(summary, ["hand"])["sac"]["vs_hand"]["avg_mech_power_w"]
+    h = summary["controllers"]["hand"]["avg_mech_power_w"]["mean"]
+    assert rel == pytest.approx(100 * (power["mean"] - h) / h)
+
+
+def test_setting_mismatch_refused(trained_run):
+    _, train_res = trained_run
+    with pytest.raises(ToolkitInputError, match="trained without feedforward"):
+        load_policy(str(train_res.policy_path), feedforward="static")
+
+
+def test_cli_json_plots_and_held_out_seed(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    argv = ["evaluate", "--baselines", "hand,nominal", "--episodes", "2", "--seconds", "0.3",
+            "--terrain", "flat", "--json", str(out), "--plots", str(tmp_path / "plots")]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    for name in ("hand", "nominal"):
+        for key in METRICS:
+            assert set(doc["controllers"][name][key]) >= {"mean", "ci_low", "ci_high"}
+    assert doc["provenance"]["eval_seeds"] == [10_000, 10_001]
+    assert "sacpid evaluate" in doc["provenance"]["command"]
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 5
+    assert "P mech W" in capsys.readouterr().out
+    assert main(["evaluate", "--baselines", "hand", "--seed", "5", "--episodes", "1"]) == 2
+    assert "overlaps the training terrain seeds" in capsys.readouterr().err
+
+
+def test_summarize_t_interval():
+    s = summarize([1.0, 2.0, 3.0, float("inf")])
+    assert s["n"] == 3 and s["mean"] == 2.0
+    assert s["ci_high"] - s["mean"] == pytest.approx(4.302653 / math.sqrt(3), rel=1e-5)
+
+
+def test_guard_counts_out_of_set_gains_from_the_env():
+    """An out-of-set gain applied by the real env (projection off) is counted."""
+    env = gym.make(
+        "toolkit/Solo12GainTuning-v0",
+        config=EnvConfig(initial_gains=(9.0, 0.0, 0.3), project_gains=False, fallback=False),
+    )
+    base = env.unwrapped
+    guard = GainGuard(gain_set_checker(base.gain_set))
+    trusting = GainGuard(None)  # the env's own flag only
+    try:
+        env.reset(seed=10_000)
+        infos = [env.step(np.zeros(env.action_space.shape, np.float32))[-1] for _ in range(3)]
+    finally:
+        env.close()
+    assert guard.check(infos) == 3 and trusting.check(infos) == 3
+    inside = {"gains": base.gain_set.nominal_array, "in_gain_set": True}
+    assert guard.check([inside]) == 0
+    lying = {"gains": np.full((3, 3), 99.0), "in_gain_set": True}  # a wrong flag is caught
+    assert guard.check([lying]) == 1 and trusting.check([lying]) == 0
+    assert guard.violations == 4 and guard.first_violation[0] == [9.0, 0.0, 0.3]

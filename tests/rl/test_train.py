@@ -1,0 +1,118 @@
+"""Training on the real Solo12 env: smoke run, save/load round trip, kill and resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3 import SAC
+
+from toolkit.rl.checkpoint import list_checkpoints, load_latest
+from toolkit.rl.config import config_to_dict
+from toolkit.rl.train import load_run_config, train
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_smoke_training_writes_policy_curve_and_checkpoints(trained_run):
+    _, res = trained_run
+    assert res.steps == 300 and res.start_step == 0
+    assert res.gain_violations == 0
+    meta = json.loads(res.policy_path.with_suffix(".json").read_text())
+    assert meta["setting"] == {"feedforward": None}
+    assert meta["steps"] == 300 and meta["algo"] == "sac"
+    assert meta["gains_checked"] >= 300  # the guard saw every step's gains
+    with open(res.run_dir / "episodes.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 5  # 50-step episodes
+    assert all(float(r["avg_mech_power_w"]) > 0 for r in rows)
+    # 2 flat episodes without a fall climb the curriculum to level 1 (max_level 1).
+    assert meta["curriculum"]["level"] == 1
+    assert {r["terrain_level"] for r in rows} >= {"0", "1"}
+    assert [c.step for c in list_checkpoints(res.run_dir)] == [200, 300]  # keep_last 2
+    assert (res.run_dir / "logs" / "progress.csv").is_file()
+    assert any(p.name.startswith("events.out.tfevents") for p in (res.run_dir / "logs").iterdir())
+
+
+def test_save_load_round_trip_same_deterministic_actions(trained_run, tmp_path):
+    _, res = trained_run
+    model = SAC.load(res.policy_path, device="cpu")
+    shape = (16, *model.observation_space.shape)
+    obs = np.random.default_rng(0).uniform(-1, 1, shape).astype(np.float32)
+    a1, _ = model.predict(obs, deterministic=True)
+    model.save(tmp_path / "again.zip")
+    a2, _ = SAC.load(tmp_path / "again.zip", device="cpu").predict(obs, deterministic=True)
+    # The final checkpoint was saved from the same in-memory model at the same step.
+    ckpt = load_latest(res.run_dir)
+    a3, _ = SAC.load(ckpt.model_path, device="cpu").predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(a1, a3)
+    assert np.ptp(a1) > 0  # not a constant policy
+
+
+def test_resume_after_kill_continues_step_count(tmp_path, tiny_config):
+    run = tmp_path / "run"
+    cfg = tiny_config(steps=100_000)  # the subprocess would run for long: it gets killed
+    cfg_path = tmp_path / "cfg.toml"
+    cfg_path.write_text(_toml(config_to_dict(cfg)))
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "toolkit", "train", "--config", str(cfg_path), "--out", str(run),
+         "--no-progress"],
+        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            if any(c.step >= 200 for c in list_checkpoints(run)):
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    last = max(c.step for c in list_checkpoints(run))
+    assert last >= 200
+    resumed = load_run_config(run)
+    res = train(resumed.__class__(**{**resumed.__dict__, "steps": last + 100}), run, resume=True)
+    assert res.start_step == last
+    assert res.steps == last + 100
+    with open(run / "episodes.csv", newline="") as fh:
+        steps = [int(r["step"]) for r in csv.DictReader(fh)]
+    assert steps == sorted(steps) and len(steps) == len(set(steps))  # no duplicate episodes
+    assert steps[-1] > last
+
+
+def test_resume_falls_back_over_a_corrupt_checkpoint(trained_run, tmp_path):
+    import shutil
+
+    _, res = trained_run
+    run = tmp_path / "copy"
+    shutil.copytree(res.run_dir, run)
+    newest = list_checkpoints(run)[-1]
+    (newest.path / "model.zip").write_bytes(b"\0" * 10)
+    cfg = load_run_config(run)
+    with pytest.warns(UserWarning, match="corrupt"):
+        out = train(cfg.__class__(**{**cfg.__dict__, "steps": 250}), run, resume=True)
+    assert out.start_step == 200  # the previous checkpoint
+
+
+def _toml(d: dict, prefix: str = "") -> str:
+    lines, tables = [], []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif v is not None:
+            lines.append(f"{k} = {json.dumps(list(v) if isinstance(v, tuple) else v)}")
+    out = ("[" + prefix + "]\n" if prefix else "") + "\n".join(lines) + "\n"
+    for k, v in tables:
+        out += _toml(v, f"{prefix}.{k}" if prefix else k)
+    return out

@@ -1,0 +1,210 @@
+"""``sacpid evaluate``: fixed baselines and trained policies on held-out terrain seeds.
+
+``sacpid evaluate --policy PATH [--policy NAME=PATH ...] [--baselines hand,nominal]
+--episodes 20 --seed 10000 --terrain flat,rough:1,rough:2 [--feedforward] --json FILE
+--plots DIR``. Policies given under the same name (training seeds) are evaluated one by one
+and aggregated over seeds. Prints a comparison table; the JSON holds every metric as
+``{mean, ci_low, ci_high}`` per controller, relative changes against each baseline, and the
+provenance (command, seeds, policies, version, date, commit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import shlex
+import subprocess
+import time
+from pathlib import Path
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = ["cmd_evaluate", "print_table", "register"]
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add the ``evaluate`` subcommand.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(); sub = p.add_subparsers(); _ = register(sub)
+    >>> a = p.parse_args(["evaluate", "--baselines", "hand"])
+    >>> a.episodes, a.seed, a.terrain
+    (20, 10000, 'flat,rough:1,rough:2')
+    """
+    p = subparsers.add_parser(
+        "evaluate",
+        help="compare fixed-gain baselines and trained policies on held-out terrain seeds",
+        description="Runs every controller through the same env and metrics on the same "
+        "held-out seeds (>= 10000; training uses < 10000); means with 95%% t-intervals.",
+    )
+    p.add_argument(
+        "--policy", action="append", default=[], metavar="[NAME=]PATH",
+        help="SB3 policy zip with its .json metadata (repeatable; same NAME = training seeds)",
+    )  # fmt: skip
+    p.add_argument("--baselines", default="hand,nominal", help="fixed baselines (hand,nominal)")
+    p.add_argument("--episodes", type=int, default=20, help="episodes per terrain (20)")
+    p.add_argument("--seed", type=int, default=10000, help="first held-out seed (>= 10000)")
+    p.add_argument("--terrain", default="flat,rough:1,rough:2", help="terrain levels")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length in s (10)")
+    p.add_argument("--feedforward", action="store_true", help="static gravity feedforward on")
+    p.add_argument("--workers", type=int, default=1, help="parallel episode processes (1)")
+    p.add_argument("--json", dest="json_out", metavar="FILE", help="write the results JSON here")
+    p.add_argument("--plots", metavar="DIR", help="write the plots into this directory")
+    p.add_argument("--quiet", action="store_true", help="no table on stdout")
+    p.set_defaults(handler=cmd_evaluate)
+    return p
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Handler of ``sacpid evaluate``; returns the exit status."""
+    from toolkit import __version__
+    from toolkit._io import atomic_write_text
+    from toolkit.rl.evaluate import (
+        evaluate,
+        fixed_controller,
+        load_policy,
+        parse_terrains,
+    )
+
+    feedforward = "static" if args.feedforward else None
+    baselines = [b.strip() for b in args.baselines.split(",") if b.strip()]
+    controllers = [fixed_controller(b) for b in baselines]
+    controllers += [load_policy(spec, feedforward=feedforward) for spec in args.policy]
+    if not controllers:
+        raise ToolkitInputError("nothing to evaluate: give --policy and/or --baselines")
+    if args.workers < 1:
+        raise ToolkitInputError(f"--workers must be >= 1, got {args.workers}")
+    levels = parse_terrains(args.terrain)
+    t0 = time.perf_counter()
+    summary, results = evaluate(
+        controllers,
+        episodes=args.episodes,
+        seed=args.seed,
+        levels=levels,
+        feedforward=feedforward,
+        seconds=args.seconds,
+        workers=args.workers,
+    )
+    summary["provenance"] = {
+        "command": shlex.join(["sacpid", *_argv(args)]),
+        "setting": {"feedforward": feedforward},
+        "terrain_levels": levels,
+        "eval_seeds": [args.seed, args.seed + args.episodes - 1],
+        "seed_split": "training terrain seeds < 10000, evaluation seeds >= 10000",
+        "episodes_per_terrain": args.episodes,
+        "episode_seconds": args.seconds,
+        "policies": {
+            c.label: {
+                "path": str(c.policy_path),
+                "algo": c.meta.get("algo"),
+                "train_steps": c.meta.get("steps"),
+                "train_seed": c.meta.get("seed"),
+                "train_gain_violations": c.meta.get("gain_violations"),
+                "trained": c.meta.get("date"),
+            }
+            for c in controllers
+            if c.is_policy
+        },
+        "version": __version__,
+        "commit": _commit(),
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    if args.plots:
+        from toolkit.rl.plots import write_plots
+
+        summary["provenance"]["plots"] = [
+            str(p) for p in write_plots(summary, results, controllers, args.plots)
+        ]
+    if args.json_out:
+        atomic_write_text(args.json_out, json.dumps(_finite(summary), indent=2) + "\n")
+    if not args.quiet:
+        print_table(summary)
+    return 0
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    out = ["evaluate"]
+    for spec in args.policy:
+        out += ["--policy", spec]
+    out += ["--baselines", args.baselines, "--episodes", str(args.episodes)]
+    out += ["--seed", str(args.seed), "--terrain", args.terrain, "--seconds", str(args.seconds)]
+    if args.feedforward:
+        out.append("--feedforward")
+    if args.json_out:
+        out += ["--json", args.json_out]
+    if args.plots:
+        out += ["--plots", args.plots]
+    return out
+
+
+def _commit() -> str | None:
+    try:
+        res = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return res.stdout.strip() or None
+
+
+_TABLE = (
+    ("avg_mech_power_w", "P mech W", 3),
+    ("avg_elec_power_w", "P elec W", 3),
+    ("cot", "CoT", 3),
+    ("tracking_rmse_rad", "RMSE rad", 4),
+    ("distance_m", "dist m", 2),
+    ("fell", "fall rate", 2),
+)
+
+
+def print_table(summary: dict) -> None:
+    """Print means [95% CI] per controller and the changes against the baselines."""
+    ctrl = summary["controllers"]
+    rel = summary.get("relative_change", {})
+    print(f"{'controller':12} " + " ".join(f"{h:>22}" for _, h, _ in _TABLE))
+    for name, m in ctrl.items():
+        cells = []
+        for key, _, d in _TABLE:
+            s = m.get(key)
+            cells.append(
+                f"{_num(s['mean'], d)} [{_num(s['ci_low'], d)},{_num(s['ci_high'], d)}]"
+                if s
+                else "-"
+            )
+        print(f"{name:12} " + " ".join(f"{c:>22}" for c in cells))
+    for name, by in rel.items():
+        for base, row in by.items():
+            cells = [f"{row.get(k):+.1f}%" if row.get(k) is not None else "-" for k, _, _ in _TABLE]
+            print(f"{name + ' ' + base:18} " + " ".join(f"{c:>16}" for c in cells))
+    tot = summary.get("totals", {})
+    print(
+        "totals: "
+        + "; ".join(
+            f"{n}: {t['episodes']} episodes, {t['falls']} falls, {t['fallbacks']} fallbacks, "
+            f"{t['gain_violations']} gain violations"
+            for n, t in tot.items()
+        )
+    )
+    if "id_floor_power_w" in next(iter(ctrl.values()), {}):
+        floor = next(iter(ctrl.values()))["id_floor_power_w"]["mean"]
+        print(f"inverse-dynamics floor of the gait: {floor:.3f} W")
+
+
+def _num(x: float, digits: int) -> str:
+    return "nan" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _finite(obj: object) -> object:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {str(k): _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

@@ -1,0 +1,99 @@
+"""``sacpid train``: train SAC (or DDPG / TD3) to adapt the PID gains, with resume.
+
+``sacpid train --config configs/sac_solo12.toml [--algo sac|ddpg|td3] [--steps N] [--seed S]
+[--feedforward] [--out runs/NAME] [--resume runs/NAME]``. With ``--resume`` and no
+``--config`` the run's own ``config.json`` is used; ``--steps`` may raise the budget of a
+resumed run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = ["cmd_train", "register"]
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add the ``train`` subcommand.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser(); sub = p.add_subparsers(); _ = register(sub)
+    >>> p.parse_args(["train", "--config", "c.toml", "--algo", "ddpg"]).algo
+    'ddpg'
+    """
+    p = subparsers.add_parser(
+        "train",
+        help="train SAC/DDPG/TD3 to adapt PID gains inside the certified set (resumable)",
+        description="Train an off-policy agent on the gain-tuning env. Checkpoints are written "
+        "atomically every checkpoint.interval steps; --resume continues a killed run.",
+    )
+    p.add_argument("--config", help="training config TOML (e.g. configs/sac_solo12.toml)")
+    p.add_argument("--algo", choices=("sac", "ddpg", "td3"), help="override the algorithm")
+    p.add_argument("--steps", type=int, help="override the total agent steps")
+    p.add_argument("--seed", type=int, help="override the training seed")
+    p.add_argument("--workers", type=int, help="override the number of env workers")
+    p.add_argument(
+        "--feedforward", action="store_true",
+        help="train with the static gravity feedforward (env override feedforward='static')",
+    )  # fmt: skip
+    p.add_argument("--out", help="run directory (default runs/<algo>_seed<seed>)")
+    p.add_argument("--resume", metavar="RUN", help="resume this run directory")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(handler=cmd_train)
+    return p
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Handler of ``sacpid train``; returns the exit status."""
+    from toolkit.rl.config import load_config
+    from toolkit.rl.train import load_run_config, train
+
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        raise ToolkitInputError("give --resume RUN or --out RUN, not two different runs")
+    if args.config:
+        config = load_config(args.config)
+    elif args.resume:
+        config = load_run_config(args.resume)
+    else:
+        raise ToolkitInputError("give --config FILE (or --resume RUN)")
+    changes = {
+        k: getattr(args, k)
+        for k in ("algo", "steps", "seed", "workers")
+        if getattr(args, k) is not None
+    }
+    if args.feedforward:
+        env = config.env
+        overrides = {**env.overrides, "feedforward": "static"}
+        changes["env"] = dataclasses.replace(env, overrides=overrides)
+    config = dataclasses.replace(config, **changes)
+    run = Path(args.resume or args.out or f"runs/{config.algo}_seed{config.seed}")
+    progress = not args.no_progress and not args.json and sys.stderr.isatty()
+    res = train(config, run, resume=bool(args.resume), progress_bar=progress, verbose=1)
+    doc = {
+        "run_dir": str(res.run_dir),
+        "policy": str(res.policy_path),
+        "steps": res.steps,
+        "start_step": res.start_step,
+        "resumed_from": str(res.resumed_from) if res.resumed_from else None,
+        "gain_violations": res.gain_violations,
+        "terrain_level": res.terrain_level,
+        "wall_s": round(res.wall_s, 1),
+    }
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        where = f" (resumed at step {res.start_step})" if res.resumed_from else ""
+        print(
+            f"trained {config.algo} to {res.steps} steps{where} in {res.wall_s:.0f} s; "
+            f"terrain level {res.terrain_level}; gain-set violations {res.gain_violations}"
+        )
+        print(f"policy: {res.policy_path}")
+    return 0

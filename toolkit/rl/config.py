@@ -1,0 +1,308 @@
+"""Training configuration: a frozen :class:`SACConfig` read from TOML, typos refused.
+
+The TOML file has top-level run keys and four tables; every key is optional and an unknown key
+(a typo) raises :class:`~toolkit.errors.ToolkitInputError` naming it::
+
+    algo = "sac"            # sac | ddpg | td3
+    steps = 20000           # agent steps (env decisions) in total, all workers together
+    seed = 0                # training seed (torch, action noise, env seeds)
+    workers = 1             # SubprocVecEnv workers (1: in-process DummyVecEnv)
+
+    [learning]              # stable-baselines3 hyper-parameters
+    ent_coef = "auto"       # SAC's automatic entropy tuning (the paper's objective), or a float
+    ...
+
+    [checkpoint]
+    interval = 2000         # agent steps between checkpoints
+    keep_last = 3
+
+    [curriculum]            # terrain-level curriculum (see toolkit.rl.callbacks)
+    ...
+
+    [env]
+    id = "toolkit/Solo12GainTuning-v0"
+    config = "configs/env_solo12.toml"   # optional EnvConfig TOML
+    max_episode_steps = 500
+    [env.overrides]         # EnvConfig fields, e.g. feedforward = "static"
+
+Examples
+--------
+>>> cfg = config_from_dict({"algo": "sac", "steps": 500, "learning": {"batch_size": 64}})
+>>> cfg.algo, cfg.steps, cfg.learning.batch_size, cfg.learning.ent_coef
+('sac', 500, 64, 'auto')
+>>> config_from_dict({"learning": {"batchsize": 64}})
+Traceback (most recent call last):
+...
+toolkit.errors.ToolkitInputError: unknown key 'learning.batchsize' in the training config
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = [
+    "ALGOS",
+    "TRAIN_SEED_LIMIT",
+    "CheckpointConfig",
+    "CurriculumConfig",
+    "EnvSection",
+    "LearningConfig",
+    "SACConfig",
+    "config_from_dict",
+    "config_hash",
+    "config_to_dict",
+    "load_config",
+]
+
+#: Algorithms the trainer knows (stable-baselines3 classes of the same name).
+ALGOS = ("sac", "ddpg", "td3")
+
+#: Terrain seeds below this are for training; evaluation uses seeds from here on (held out).
+TRAIN_SEED_LIMIT = 10_000
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """Off-policy learning hyper-parameters (stable-baselines3 names).
+
+    ``ent_coef`` and ``target_entropy`` apply to SAC only (``"auto"``: automatic entropy
+    tuning); ``action_noise_sigma`` (Gaussian, in action units) to DDPG and TD3 only.
+    ``torch_threads`` is 1 by default: on a small shared CPU, torch's intra-op threads fight the
+    simulation for the cores and slow gradient steps down several-fold.
+    """
+
+    learning_rate: float = 3e-4
+    buffer_size: int = 50_000
+    learning_starts: int = 500
+    batch_size: int = 256
+    tau: float = 0.005
+    gamma: float = 0.98
+    train_freq: int = 1
+    gradient_steps: int = 1
+    ent_coef: str | float = "auto"
+    target_entropy: str | float = "auto"
+    action_noise_sigma: float = 0.1
+    net_arch: tuple[int, ...] = (256, 256)
+    device: str = "cpu"
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("learning_rate", "tau", "gamma", "action_noise_sigma"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ToolkitInputError(f"learning.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("buffer_size", "batch_size", "train_freq", "gradient_steps", "torch_threads"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ToolkitInputError(f"learning.{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.learning_starts, int) and self.learning_starts >= 0):
+            raise ToolkitInputError(
+                f"learning.learning_starts must be an integer >= 0, got {self.learning_starts!r}"
+            )
+        for name in ("ent_coef", "target_entropy"):
+            v = getattr(self, name)
+            ok = (isinstance(v, str) and (v == "auto" or v.startswith("auto_"))) or (
+                isinstance(v, int | float) and math.isfinite(v)
+            )
+            if not ok:
+                raise ToolkitInputError(f"learning.{name} must be 'auto' or a number, got {v!r}")
+        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ToolkitInputError(
+                f"learning.net_arch must be positive sizes, got {self.net_arch}"
+            )
+
+
+@dataclass(frozen=True)
+class CheckpointConfig:
+    """Checkpoint every ``interval`` agent steps; keep the ``keep_last`` newest."""
+
+    interval: int = 2000
+    keep_last: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("interval", "keep_last"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ToolkitInputError(f"checkpoint.{name} must be an integer >= 1, got {v!r}")
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """Terrain curriculum: climb one level when the last ``window`` episodes at the current
+    level fell at most ``max_fall_rate`` of the time and lasted at least ``min_length_fraction``
+    of the episode limit on average."""
+
+    enabled: bool = True
+    start_level: int = 0
+    max_level: int | None = None
+    window: int = 5
+    max_fall_rate: float = 0.2
+    min_length_fraction: float = 0.8
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.window, int) and self.window >= 1):
+            raise ToolkitInputError(f"curriculum.window must be an integer >= 1, got {self.window}")
+        for name in ("max_fall_rate", "min_length_fraction"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0 <= v <= 1):
+                raise ToolkitInputError(f"curriculum.{name} must lie in [0, 1], got {v!r}")
+        if not (isinstance(self.start_level, int) and self.start_level >= 0):
+            raise ToolkitInputError(f"curriculum.start_level must be >= 0, got {self.start_level}")
+        if self.max_level is not None and not (
+            isinstance(self.max_level, int) and self.max_level >= self.start_level
+        ):
+            raise ToolkitInputError(
+                f"curriculum.max_level must be an integer >= start_level, got {self.max_level!r}"
+            )
+
+
+@dataclass(frozen=True)
+class EnvSection:
+    """Which env to train on: a Gymnasium id, an optional ``EnvConfig`` TOML and overrides.
+
+    ``config`` and ``overrides`` apply to the toolkit's Solo12 env only (any other id, such as
+    ``Pendulum-v1``, is made as is).
+    """
+
+    id: str = "toolkit/Solo12GainTuning-v0"
+    config: str | None = None
+    max_episode_steps: int = 500
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 1):
+            raise ToolkitInputError(
+                f"env.max_episode_steps must be an integer >= 1, got {self.max_episode_steps!r}"
+            )
+        object.__setattr__(self, "overrides", dict(self.overrides))
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """The whole training configuration (frozen; change it with :func:`dataclasses.replace`).
+
+    Attributes
+    ----------
+    algo : {"sac", "ddpg", "td3"}
+    steps : int
+        Agent steps in total (all workers together).
+    seed : int
+        Training seed; training terrain seeds are drawn below :data:`TRAIN_SEED_LIMIT`.
+    workers : int
+        Parallel envs (``SubprocVecEnv`` when > 1).
+    learning, checkpoint, curriculum, env
+        The tables of the TOML file.
+    """
+
+    algo: str = "sac"
+    steps: int = 20_000
+    seed: int = 0
+    workers: int = 1
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    env: EnvSection = field(default_factory=EnvSection)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ToolkitInputError(f"unknown algo {self.algo!r}; known: {', '.join(ALGOS)}")
+        for name, low in (("steps", 1), ("seed", 0), ("workers", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ToolkitInputError(f"{name} must be an integer >= {low}, got {v!r}")
+
+
+_SECTIONS = {
+    "learning": LearningConfig,
+    "checkpoint": CheckpointConfig,
+    "curriculum": CurriculumConfig,
+    "env": EnvSection,
+}
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    known = {f.name for f in fields(cls)}
+    for key in data:
+        if key not in known:
+            raise ToolkitInputError(f"unknown key '{prefix}{key}' in the training config")
+    try:
+        return cls(**data)
+    except TypeError as exc:  # pragma: no cover - guarded by the key check above
+        raise ToolkitInputError(f"bad training config table '{prefix}': {exc}") from exc
+
+
+def config_from_dict(data: dict[str, Any]) -> SACConfig:
+    """Build a :class:`SACConfig` from a nested dict (the parsed TOML); unknown keys raise."""
+    if not isinstance(data, dict):
+        raise ToolkitInputError(f"training config must be a table, got {type(data).__name__}")
+    top: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                raise ToolkitInputError(f"'{key}' must be a table in the training config")
+            top[key] = _build(_SECTIONS[key], value, f"{key}.")
+        else:
+            top[key] = value
+    return _build(SACConfig, top, "")
+
+
+def load_config(path: str | Path) -> SACConfig:
+    """Read a training config TOML file.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "c.toml"
+    >>> _ = p.write_text('algo = "td3"\\n[checkpoint]\\ninterval = 100\\n')
+    >>> load_config(p).checkpoint.interval
+    100
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ToolkitInputError(f"training config not found: {p}")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ToolkitInputError(f"training config {p} is not valid TOML: {exc}") from exc
+    return config_from_dict(data)
+
+
+def config_to_dict(config: SACConfig) -> dict[str, Any]:
+    """The config as a JSON-ready nested dict (``None`` values kept).
+
+    Examples
+    --------
+    >>> d = config_to_dict(SACConfig(steps=10))
+    >>> config_from_dict(d) == SACConfig(steps=10)
+    True
+    """
+    d = dataclasses.asdict(config)
+    d["learning"]["net_arch"] = list(config.learning.net_arch)
+    return d
+
+
+def config_hash(config: SACConfig, *, ignore: tuple[str, ...] = ("steps", "checkpoint")) -> str:
+    """A short hash of what makes checkpoints compatible (budget and checkpoint policy excluded).
+
+    Examples
+    --------
+    >>> config_hash(SACConfig(steps=1)) == config_hash(SACConfig(steps=2))
+    True
+    >>> config_hash(SACConfig(algo="sac")) == config_hash(SACConfig(algo="td3"))
+    False
+    """
+    d = config_to_dict(config)
+    for key in ignore:
+        d.pop(key, None)
+    text = json.dumps(d, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -1,0 +1,351 @@
+"""Training an off-policy agent (SAC by default) that adapts PID gains, with resume.
+
+:func:`train` builds the vectorised env (``DummyVecEnv`` for one worker, ``SubprocVecEnv``
+for more), the stable-baselines3 model (``SAC`` with automatic entropy tuning, or ``DDPG`` /
+``TD3`` with Gaussian action noise), the callbacks of :mod:`toolkit.rl.callbacks`, and learns
+until ``config.steps`` agent steps in total. A run directory holds::
+
+    config.json      the SACConfig (resume reads it when no config is given)
+    episodes.csv     one row per finished episode: the learning curve
+    logs/            SB3 logger output: progress.csv and TensorBoard events
+    checkpoints/     atomic checkpoints (toolkit.rl.checkpoint), the newest few
+    policy.zip       the final SB3 model
+    policy.json      its metadata: algo, training setting (feedforward), env config, budget,
+                     seed, gain-set guard count, curriculum history, version, date
+
+With ``resume=True`` the newest checkpoint that verifies is loaded (model, replay buffer,
+curriculum, guard counts, step count) and training continues to ``config.steps``; killing the
+process loses at most one checkpoint interval.
+
+Examples
+--------
+>>> import tempfile
+>>> from toolkit.rl.config import SACConfig, EnvSection, LearningConfig, CheckpointConfig
+>>> cfg = SACConfig(steps=64, env=EnvSection(id="Pendulum-v1", max_episode_steps=32),
+...                 learning=LearningConfig(learning_starts=32, batch_size=16, net_arch=(8,)),
+...                 checkpoint=CheckpointConfig(interval=32))
+>>> res = train(cfg, tempfile.mkdtemp())
+>>> res.steps, res.start_step, res.gain_violations
+(64, 0, 0)
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit import __version__
+from toolkit._io import atomic_write_text
+from toolkit.errors import ToolkitInputError
+from toolkit.rl.callbacks import (
+    CheckpointEveryCallback,
+    Curriculum,
+    CurriculumCallback,
+    GainGuard,
+    GainGuardCallback,
+    TrainingLogCallback,
+)
+from toolkit.rl.checkpoint import load_latest, write_checkpoint
+from toolkit.rl.config import SACConfig, config_from_dict, config_hash, config_to_dict
+from toolkit.rl.envs import env_config, env_setting, make_env
+
+__all__ = ["TrainResult", "gain_set_checker", "load_run_config", "policy_metadata_path", "train"]
+
+
+def _algo_classes() -> dict[str, Any]:
+    from stable_baselines3 import DDPG, SAC, TD3
+
+    return {"sac": SAC, "ddpg": DDPG, "td3": TD3}
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` did."""
+
+    run_dir: Path
+    steps: int
+    start_step: int
+    policy_path: Path
+    gain_violations: int
+    terrain_level: int
+    wall_s: float
+    resumed_from: Path | None
+
+
+def policy_metadata_path(policy: str | os.PathLike[str]) -> Path:
+    """The metadata sidecar of a policy zip: ``x.zip -> x.json``."""
+    p = Path(policy)
+    return p.with_suffix(".json")
+
+
+def load_run_config(run_dir: str | os.PathLike[str]) -> SACConfig:
+    """The :class:`SACConfig` stored in a run directory."""
+    p = Path(run_dir) / "config.json"
+    if not p.is_file():
+        raise ToolkitInputError(f"not a training run (no config.json): {run_dir}")
+    return config_from_dict(json.loads(p.read_text()))
+
+
+def _vec_env(config: SACConfig, start_level: int):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    section = config.env
+    overrides: dict[str, Any] = {}
+    if env_config(section) is not None:
+        overrides["terrain_level"] = start_level
+
+    def factory():
+        return Monitor(make_env(section, **overrides))
+
+    fns = [factory] * config.workers
+    vec = (
+        DummyVecEnv(fns)
+        if config.workers == 1
+        else SubprocVecEnv(fns, start_method="forkserver" if os.name != "nt" else "spawn")
+    )
+    vec.seed(config.seed * 1000)
+    return vec
+
+
+def _build_model(config: SACConfig, vec_env):
+    cls = _algo_classes()[config.algo]
+    ln = config.learning
+    kwargs: dict[str, Any] = dict(
+        learning_rate=ln.learning_rate,
+        buffer_size=ln.buffer_size,
+        learning_starts=ln.learning_starts,
+        batch_size=ln.batch_size,
+        tau=ln.tau,
+        gamma=ln.gamma,
+        train_freq=ln.train_freq,
+        gradient_steps=ln.gradient_steps,
+        policy_kwargs={"net_arch": list(ln.net_arch)},
+        seed=config.seed,
+        device=ln.device,
+        verbose=0,
+    )
+    if config.algo == "sac":
+        kwargs.update(ent_coef=ln.ent_coef, target_entropy=ln.target_entropy)
+    else:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n = int(np.prod(vec_env.action_space.shape))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), ln.action_noise_sigma * np.ones(n))
+    return cls("MlpPolicy", vec_env, **kwargs)
+
+
+def _logger(run_dir: Path):
+    from stable_baselines3.common.logger import configure
+
+    formats = ["csv"]
+    try:
+        import torch.utils.tensorboard  # noqa: F401
+
+        formats.append("tensorboard")
+    except ImportError:  # pragma: no cover - tensorboard is a dependency
+        pass
+    return configure(str(run_dir / "logs"), formats)
+
+
+def _gain_guard(config: SACConfig) -> GainGuard:
+    """A guard over the same gain set the env projects into (checked on its own)."""
+    cfg = env_config(config.env)
+    if cfg is None:
+        return GainGuard(None)
+    from toolkit.envs.actions import resolve_gain_set
+    from toolkit.robots import load_robot
+
+    return GainGuard(gain_set_checker(resolve_gain_set(cfg.gain_set, load_robot(cfg.robot))))
+
+
+def gain_set_checker(gain_set: Any):
+    """``contains(gains)`` for action-group gains ``(n_groups, 3)``: every consecutive block of
+    ``len(gain_set.groups)`` rows (one per joint type) must lie in the set."""
+    n = len(gain_set.groups)
+
+    def contains(gains: np.ndarray) -> bool:
+        g = np.asarray(gains, dtype=float).reshape(-1, 3)
+        if g.shape[0] % n:
+            return False
+        return all(gain_set.contains(g[i : i + n]) for i in range(0, g.shape[0], n))
+
+    return contains
+
+
+def _expectations(config: SACConfig, vec_env) -> dict[str, Any]:
+    return {
+        "algo": config.algo,
+        "env_id": config.env.id,
+        "config_hash": config_hash(config),
+        "obs_shape": list(vec_env.observation_space.shape),
+        "action_shape": list(vec_env.action_space.shape),
+    }
+
+
+def train(
+    config: SACConfig,
+    run_dir: str | os.PathLike[str],
+    *,
+    resume: bool = False,
+    progress_bar: bool = False,
+    verbose: int = 0,
+) -> TrainResult:
+    """Train (or resume) one run; returns a :class:`TrainResult`.
+
+    Parameters
+    ----------
+    config : SACConfig
+    run_dir : path-like
+        The run directory (created).
+    resume : bool
+        Continue from the newest verified checkpoint of ``run_dir`` (a refused checkpoint
+        falls back to the previous one; none at all raises).
+    progress_bar : bool
+        Show SB3's progress bar.
+    verbose : int
+        Print curriculum climbs and guard violations.
+    """
+    import torch
+
+    torch.set_num_threads(config.learning.torch_threads)
+    t0 = time.perf_counter()
+    run = Path(run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    env_cfg = env_config(config.env)
+    max_level = 0
+    if env_cfg is not None:
+        cap = config.curriculum.max_level
+        max_level = (
+            env_cfg.max_terrain_level if cap is None else min(cap, env_cfg.max_terrain_level)
+        )
+    curriculum = Curriculum(
+        config.curriculum.start_level if config.curriculum.enabled else 0,
+        max_level if config.curriculum.enabled else 0,
+        window=config.curriculum.window,
+        max_fall_rate=config.curriculum.max_fall_rate,
+        min_length_fraction=config.curriculum.min_length_fraction,
+        episode_steps=config.env.max_episode_steps,
+    )
+    guard = _gain_guard(config)
+    ckpt = None
+    if resume:
+        probe = _vec_env(config, 0)
+        expect = _expectations(config, probe)
+        probe.close()
+        ckpt = load_latest(run, expect)
+        curriculum.load_state(ckpt.state["curriculum"])
+        guard.load_state(ckpt.state.get("guard", {}))
+    vec_env = _vec_env(config, curriculum.level)
+    expect = _expectations(config, vec_env)
+    if ckpt is not None:
+        cls = _algo_classes()[config.algo]
+        model = cls.load(ckpt.model_path, env=vec_env, device=config.learning.device)
+        if ckpt.replay_buffer_path.is_file():
+            model.load_replay_buffer(ckpt.replay_buffer_path)
+        model.num_timesteps = ckpt.step
+    else:
+        model = _build_model(config, vec_env)
+    start = int(model.num_timesteps)
+    atomic_write_text(run / "config.json", json.dumps(config_to_dict(config), indent=2))
+    model.set_logger(_logger(run))
+
+    def save(step: int) -> None:
+        fd, tmp_zip = tempfile.mkstemp(suffix=".zip", dir=run)
+        os.close(fd)
+        model.save(tmp_zip)
+        files: dict[str, Path] = {"model.zip": Path(tmp_zip)}
+        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+            fd, tmp_rb = tempfile.mkstemp(suffix=".pkl", dir=run)
+            os.close(fd)
+            model.save_replay_buffer(tmp_rb)
+            files["replay_buffer.pkl"] = Path(tmp_rb)
+        state = {
+            **expect,
+            "curriculum": curriculum.state(),
+            "guard": guard.state(),
+            "version": __version__,
+        }
+        write_checkpoint(run, step, files, state, keep_last=config.checkpoint.keep_last)
+
+    callbacks = [
+        GainGuardCallback(guard, verbose),
+        TrainingLogCallback(run / "episodes.csv", resume_step=start, verbose=verbose),
+        CheckpointEveryCallback(config.checkpoint.interval, save, verbose),
+    ]
+    if env_cfg is not None:
+        callbacks.insert(0, CurriculumCallback(curriculum, verbose))
+    remaining = config.steps - start
+    try:
+        if remaining > 0:
+            model.learn(
+                total_timesteps=remaining,
+                callback=callbacks,
+                reset_num_timesteps=False,
+                progress_bar=progress_bar,
+                log_interval=1,
+            )
+        done = int(model.num_timesteps)
+        save(done)  # (re)written after the last gradient step: it equals policy.zip
+    finally:
+        vec_env.close()
+    policy = run / "policy.zip"
+    model.save(policy)
+    meta = {
+        "algo": config.algo,
+        "env_id": config.env.id,
+        "setting": env_setting(env_cfg),
+        "env_config": _jsonable(env_cfg),
+        "train_config": config_to_dict(config),
+        "steps": done,
+        "seed": config.seed,
+        "train_terrain_seeds": "drawn per reset from [0, 10000); evaluation uses >= 10000",
+        "gain_violations": guard.violations,
+        "gains_checked": guard.checked,
+        "curriculum": curriculum.state(),
+        "obs_shape": expect["obs_shape"],
+        "action_shape": expect["action_shape"],
+        "version": __version__,
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "resumed_from_step": start if ckpt is not None else None,
+    }
+    atomic_write_text(policy_metadata_path(policy), json.dumps(meta, indent=2))
+    return TrainResult(
+        run,
+        done,
+        start,
+        policy,
+        guard.violations,
+        curriculum.level,
+        time.perf_counter() - t0,
+        ckpt.path if ckpt is not None else None,
+    )
+
+
+def _jsonable(cfg: Any) -> dict[str, Any] | None:
+    """The env config as stored with a policy; a default gain-set path that did not exist when
+    training ran (so the env used its provisional box) is stored as ``None`` (provisional), so
+    that a certified file appearing later does not silently change the policy's set."""
+    if cfg is None:
+        return None
+    import dataclasses
+
+    from toolkit.envs.actions import resolve_gain_set
+    from toolkit.robots import load_robot
+
+    d = dataclasses.asdict(cfg)
+    if (
+        cfg.gain_set is not None
+        and not resolve_gain_set(cfg.gain_set, load_robot(cfg.robot)).certified
+    ):
+        d["gain_set"] = None
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
