@@ -24,6 +24,12 @@ theme:
 hooks:
   - docs/hooks/sacpid_docs.py
 
+# `make docs-serve` rebuilds when the code, the notebooks or the results change too.
+watch:
+  - toolkit
+  - notebooks
+  - data
+
 plugins:
   - search
   - mkdocs-jupyter:

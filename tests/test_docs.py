@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 HOOKS = ROOT / "docs" / "hooks"
 sys.path.insert(0, str(HOOKS))
 
-import cli_ref  # noqa: E402
-import results  # noqa: E402
+import docs_cli  # noqa: E402
+import docs_results  # noqa: E402
 import sacpid_docs  # noqa: E402
 from griffe_doctests import fence_doctests, sphinx_roles  # noqa: E402
 
@@ -66,7 +66,7 @@ def site(tmp_path_factory) -> Path:
     from toolkit.cli import build_parser
 
     EXPECTED["modules"] = sacpid_docs.public_modules()
-    EXPECTED["commands"] = [n for n, _ in cli_ref.subcommands(build_parser())]
+    EXPECTED["commands"] = [n for n, _ in docs_cli.subcommands(build_parser())]
     out = tmp_path_factory.mktemp("site")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "OMP_NUM_THREADS": "1"}
     env["OPENBLAS_NUM_THREADS"] = "1"
@@ -122,7 +122,7 @@ def test_concepts_have_formula_and_figure(site: Path):
 
 def test_figures_with_provenance(site: Path):
     """Every registered figure is a PNG with a provenance file naming how to regenerate it."""
-    from figures import FIGURES
+    from docs_figures import FIGURES
 
     embedded = "".join(p.read_text() for p in site.rglob("*.html"))
     for name in FIGURES:
@@ -130,7 +130,7 @@ def test_figures_with_provenance(site: Path):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000, name
         prov = json.loads((site / "figures" / f"{name}.json").read_text())
         assert prov["figure"] == name
-        assert prov["command"] == f"python docs/hooks/figures.py --only {name} --out DIR"
+        assert prov["command"] == f"python docs/hooks/docs_figures.py --only {name} --out DIR"
         assert prov["toolkit_version"]
         assert "seed" in prov and isinstance(prov["functions"], list)
         assert f"figures/{name}.png" in embedded, f"figure {name} is not used on any page"
@@ -155,7 +155,7 @@ def test_cli_reference_matches_parser(site: Path):
     from toolkit.cli import build_parser
 
     html = page(site, "reference/cli")
-    subs = list(cli_ref.subcommands(build_parser()))
+    subs = list(docs_cli.subcommands(build_parser()))
     assert {"margins", "linearize", "report", "demo"} <= {n for n, _ in subs}
     for name, sub in subs:
         if name not in EXPECTED["commands"]:
@@ -181,7 +181,7 @@ def test_reproduction_page(site: Path):
     assert "-20 to -25 %" in html and "-12 %" in html and "-18 %" in html
     files = sorted((ROOT / "data" / "results").rglob("*.json"))
     if not files:
-        assert results.NOT_MEASURED in html
+        assert docs_results.NOT_MEASURED in html
     for f in files:
         assert f.relative_to(ROOT).as_posix() in html
 
@@ -211,14 +211,14 @@ def test_results_rendering(tmp_path: Path):
     res.mkdir(parents=True)
     (res / "eval.json").write_text(json.dumps(_eval_doc(3.0)))
     (res / "broken.json").write_text("{not json")
-    md = results.reproduction_markdown(res, tmp_path)
+    md = docs_results.reproduction_markdown(res, tmp_path)
     claims = md.split("## Measured results")[0]
     assert "sac: -25.0 %" in claims  # (3.0 - 4.0) / 4.0
     assert "sac: -12.0 %" in claims  # (0.088 - 0.1) / 0.1
     # The per-terrain table has no baseline: it must not produce claim rows.
     assert claims.count("sac:") == 2
     cot_row = next(line for line in claims.splitlines() if line.startswith("| Cost of transport"))
-    assert results.NOT_MEASURED in cot_row
+    assert docs_results.NOT_MEASURED in cot_row
     assert "`data/results/broken.json`" in md and "unreadable" in md
     assert "3 [2.7, 3.3]" in md  # mean [95% CI] of sac's power
     assert "`eval_seeds`: `[10000, 10019]`" in md
@@ -238,7 +238,7 @@ def test_results_records(tmp_path: Path):
         "runs": [{"seed": s, "fell": False} for s in range(3)],
     }
     (res / "validation.json").write_text(json.dumps(doc))
-    md = results.reproduction_markdown(res, tmp_path)
+    md = docs_results.reproduction_markdown(res, tmp_path)
     assert "Overall: **FAILED**." in md
     assert "| `group` | `check` | `measured` | `passed` | `power` |" in md
     assert "| KFE | kd limit | 0.73 | false | - |" in md
@@ -249,9 +249,9 @@ def test_results_records(tmp_path: Path):
 
 def test_results_rendering_empty(tmp_path: Path):
     """With no results directory every claim is 'not measured yet', nothing is invented."""
-    md = results.reproduction_markdown(tmp_path / "data" / "results", tmp_path)
+    md = docs_results.reproduction_markdown(tmp_path / "data" / "results", tmp_path)
     claim_rows = [line for line in md.splitlines() if line.startswith("| ") and "%" in line]
-    assert claim_rows and all(results.NOT_MEASURED in line for line in claim_rows)
+    assert claim_rows and all(docs_results.NOT_MEASURED in line for line in claim_rows)
     assert "Nothing measured yet" in md
 
 
@@ -263,7 +263,7 @@ def test_cli_markdown_from_a_parser():
     p.add_argument("--mode", choices=("a", "b"), default="a", help="the mode (%(default)s)")
     p.add_argument("--out", required=True, help="where")
     p.add_argument("--json", action="store_true", help="as JSON")
-    md = cli_ref.cli_markdown(parser)
+    md = docs_cli.cli_markdown(parser)
     assert "## `tool run` {#tool-run}" in md
     assert "| `--mode` `{a,b}` | `a` | the mode (a) (one of: a, b) |" in md
     assert "| `--out` `OUT` | required | where |" in md

@@ -14,6 +14,8 @@ Numpy-style docstrings put doctests under an ``Examples`` section, which
   otherwise (an external name such as ``os.replace`` never fails the build). ``~`` keeps the
   last component as the title, as in Sphinx; an unqualified name is looked up in the
   docstring's own module.
+* **Literal blocks.** A paragraph ending in ``::`` (reST's "code follows") ends in ``:``
+  instead; the indented block after it is already a Markdown code block.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from typing import Any
 import griffe
 
 _HEADER = re.compile(r"^\s*-{3,}\s*$")
+_LITERAL = re.compile(r"(\S)::[ \t]*$", re.MULTILINE)
 _ROLE = re.compile(r":(?:py:)?(func|class|meth|mod|data|attr|exc|obj|const):`([^`]+)`")
 
 
@@ -87,6 +90,8 @@ class DoctestFences(griffe.Extension):
         text = doc.value
         if ">>>" in text:
             text = fence_doctests(text)
+        if "::" in text:
+            text = _LITERAL.sub(r"\1:", text)
         if ":`" in text:
             module = getattr(getattr(obj, "module", None), "path", "")
             text = sphinx_roles(text, module)

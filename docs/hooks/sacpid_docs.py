@@ -6,7 +6,7 @@ At build time this hook
   mkdocstrings ``::: toolkit.module`` block, and lists them in the nav and on the API index;
 * adds every ``notebooks/*.ipynb`` as a page (rendered by mkdocs-jupyter) and lists them in the
   nav under *Notebooks*, so notebooks added later appear without touching ``mkdocs.yml``;
-* renders the figures of ``docs/hooks/figures.py`` into ``figures/NAME.png`` with a provenance
+* renders the figures of ``docs/hooks/docs_figures.py`` into ``figures/NAME.png`` with a provenance
   file ``figures/NAME.json`` beside each, and replaces ``<!-- sacpid:figure NAME -->`` in a
   page by the image and its provenance caption;
 * replaces ``<!-- sacpid:cli-reference -->`` by the reference generated from
@@ -38,7 +38,7 @@ REPO = HOOKS.parents[1]
 
 
 def _ensure_path() -> None:
-    """Make the sibling modules (figures, cli_ref, results) and the repo importable.
+    """Make the sibling modules (docs_figures, docs_cli, docs_results) and the repo importable.
 
     mkdocs restores ``sys.path`` after loading a hook, so this runs at every event.
     """
@@ -67,9 +67,6 @@ MARKER = re.compile(r"<!--\s*sacpid:([a-z-]+)(?:\s+([\w.-]+))?\s*-->")
 #: Public modules of the current build, fixed in ``on_files`` so that the nav, the pages and
 #: the index agree even while modules are being added to the working tree.
 _BUILD: dict[str, Any] = {}
-
-#: Rendered figures, kept across ``mkdocs serve`` rebuilds while the toolkit is unchanged.
-_FIGURE_CACHE: dict[tuple[str, str], tuple[bytes, dict[str, Any]]] = {}
 
 
 # ----------------------------------------------------------------------------- discovery
@@ -194,7 +191,7 @@ def on_files(files: Files, config, **kwargs) -> Files:
                 use_directory_urls=config["use_directory_urls"],
             )
         )
-    from figures import FIGURES
+    from docs_figures import FIGURES
 
     for name in FIGURES:
         png, prov = _figure(name)
@@ -218,11 +215,11 @@ def on_page_markdown(markdown: str, page, config, files, **kwargs) -> str:
         if kind == "figure":
             return _figure_markdown(arg, src)
         if kind == "cli-reference":
-            from cli_ref import cli_markdown
+            from docs_cli import cli_markdown
 
             return cli_markdown()
         if kind == "reproduction":
-            from results import reproduction_markdown
+            from docs_results import reproduction_markdown
 
             return reproduction_markdown(RESULTS, REPO) + _results_plots(src)
         if kind == "api-index":
@@ -244,12 +241,18 @@ def _toolkit_fingerprint() -> str:
     for p in sorted(PACKAGE.rglob("*.py")) + sorted((REPO / "data").rglob("*.json")):
         st = p.stat()
         h.update(f"{p}:{st.st_mtime_ns}:{st.st_size}".encode())
-    h.update((HOOKS / "figures.py").read_bytes())
+    h.update((HOOKS / "docs_figures.py").read_bytes())
     return h.hexdigest()
 
 
 def _figure(name: str) -> tuple[bytes, dict[str, Any]]:
-    from figures import render
+    """A rendered figure, from the cache of the ``figures`` module while the code is unchanged.
+
+    The cache lives in that module (imported once per process), not in this hook, which
+    ``mkdocs serve`` reloads at every rebuild.
+    """
+    from docs_figures import CACHE as _FIGURE_CACHE
+    from docs_figures import render
 
     if "fingerprint" not in _BUILD:
         _BUILD["fingerprint"] = _toolkit_fingerprint()
@@ -266,7 +269,7 @@ def _rel(target: str, page_src: str) -> str:
 
 
 def _figure_markdown(name: str | None, page_src: str) -> str:
-    from figures import FIGURES
+    from docs_figures import FIGURES
 
     if name not in FIGURES:
         raise ValueError(f"{page_src}: unknown figure {name!r}; known: {', '.join(FIGURES)}")
@@ -328,7 +331,7 @@ def _notebook_list(page_src: str) -> str:
 
 def _command_note(name: str | None, page_src: str) -> str:
     """A link to a command's CLI reference, or a warning that this version lacks it."""
-    from cli_ref import subcommands
+    from docs_cli import subcommands
 
     from toolkit.cli import build_parser
 

@@ -5,8 +5,8 @@ Each entry of :data:`FIGURES` is a function returning ``(figure, provenance)``. 
 ``figures/NAME.json`` of the site; pages embed them with ``<!-- sacpid:figure NAME -->``.
 To regenerate them outside mkdocs::
 
-    .venv/bin/python docs/hooks/figures.py --out reports/figures            # all of them
-    .venv/bin/python docs/hooks/figures.py --only margins-nyquist --out DIR
+    .venv/bin/python docs/hooks/docs_figures.py --out reports/figures            # all of them
+    .venv/bin/python docs/hooks/docs_figures.py --only margins-nyquist --out DIR
 
 which writes the PNG and its provenance JSON per figure (atomically). The provenance records
 the toolkit functions that computed and drew it, the configuration, the seed (where one is
@@ -47,6 +47,8 @@ DPI = 96
 
 FigureFn = Callable[[], tuple[Any, dict[str, Any]]]
 FIGURES: dict[str, FigureFn] = {}
+#: ``(name, code fingerprint) -> (png, provenance)``, filled by the mkdocs hook.
+CACHE: dict[tuple[str, str], tuple[bytes, dict[str, Any]]] = {}
 
 
 def figure(name: str, title: str) -> Callable[[FigureFn], FigureFn]:
@@ -59,8 +61,8 @@ def figure(name: str, title: str) -> Callable[[FigureFn], FigureFn]:
             base = {
                 "figure": name,
                 "title": title,
-                "generator": f"docs/hooks/figures.py:{fn.__name__}",
-                "command": f"python docs/hooks/figures.py --only {name} --out DIR",
+                "generator": f"docs/hooks/docs_figures.py:{fn.__name__}",
+                "command": f"python docs/hooks/docs_figures.py --only {name} --out DIR",
                 "toolkit_version": toolkit.__version__,
                 "git_commit": _git_commit(),
                 "seed": None,
