@@ -13,6 +13,7 @@ True
 
 __version__ = "0.1.0"
 
+from toolkit.envs import ENV_ID, EnvConfig, Solo12GainTuningEnv, load_env_config
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotConfig, TrotGait
 from toolkit.loops import PIDPlantLoops, family_margins, pid_loops
@@ -23,8 +24,10 @@ from toolkit.plants import JointPlant, LinearizationConfig, PlantFamilies, Plant
 from toolkit.robots import ActuatorParams, Robot, available_robots, load_robot
 
 __all__ = [
+    "ENV_ID",
     "ActuatorParams",
     "DiscretePID",
+    "EnvConfig",
     "JointPlant",
     "LinearizationConfig",
     "LoopBatch",
@@ -36,6 +39,7 @@ __all__ = [
     "PlantFamilies",
     "PlantFamily",
     "Robot",
+    "Solo12GainTuningEnv",
     "ToolkitInputError",
     "TransferFunctionLoops",
     "TrotConfig",
@@ -46,6 +50,7 @@ __all__ = [
     "decentralized_closed_loop",
     "family_margins",
     "linearize",
+    "load_env_config",
     "load_robot",
     "margins",
     "mimo_linearization",
