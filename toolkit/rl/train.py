@@ -57,7 +57,15 @@ from toolkit.rl.checkpoint import load_latest, write_checkpoint
 from toolkit.rl.config import SACConfig, config_from_dict, config_hash, config_to_dict
 from toolkit.rl.envs import env_config, env_setting, make_env
 
-__all__ = ["TrainResult", "gain_set_checker", "load_run_config", "policy_metadata_path", "train"]
+__all__ = [
+    "TrainResult",
+    "build_model",
+    "gain_set_checker",
+    "load_run_config",
+    "make_vec_env",
+    "policy_metadata_path",
+    "train",
+]
 
 
 def _algo_classes() -> dict[str, Any]:
@@ -94,7 +102,8 @@ def load_run_config(run_dir: str | os.PathLike[str]) -> SACConfig:
     return config_from_dict(json.loads(p.read_text()))
 
 
-def _vec_env(config: SACConfig, start_level: int):
+def make_vec_env(config: SACConfig, start_level: int):
+    """The training ``VecEnv``: ``config.workers`` Monitor-wrapped envs on training seeds."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -116,7 +125,8 @@ def _vec_env(config: SACConfig, start_level: int):
     return vec
 
 
-def _build_model(config: SACConfig, vec_env):
+def build_model(config: SACConfig, vec_env):
+    """A fresh SB3 model (SAC, DDPG or TD3) of the config on ``vec_env``."""
     cls = _algo_classes()[config.algo]
     ln = config.learning
     kwargs: dict[str, Any] = dict(
@@ -238,13 +248,13 @@ def train(
     guard = _gain_guard(config)
     ckpt = None
     if resume:
-        probe = _vec_env(config, 0)
+        probe = make_vec_env(config, 0)
         expect = _expectations(config, probe)
         probe.close()
         ckpt = load_latest(run, expect)
         curriculum.load_state(ckpt.state["curriculum"])
         guard.load_state(ckpt.state.get("guard", {}))
-    vec_env = _vec_env(config, curriculum.level)
+    vec_env = make_vec_env(config, curriculum.level)
     expect = _expectations(config, vec_env)
     if ckpt is not None:
         cls = _algo_classes()[config.algo]
@@ -253,7 +263,7 @@ def train(
             model.load_replay_buffer(ckpt.replay_buffer_path)
         model.num_timesteps = ckpt.step
     else:
-        model = _build_model(config, vec_env)
+        model = build_model(config, vec_env)
     start = int(model.num_timesteps)
     atomic_write_text(run / "config.json", json.dumps(config_to_dict(config), indent=2))
     model.set_logger(_logger(run))
