@@ -66,6 +66,8 @@ def test_outputs_stripped(path: Path):
         if cell["cell_type"] == "code" and (cell.get("outputs") or cell.get("execution_count"))
     ]
     assert not dirty, f"{path.name}: cells {dirty} have outputs; strip them before committing"
+    timed = [i for i, cell in enumerate(nb["cells"]) if "execution" in cell.get("metadata", {})]
+    assert not timed, f"{path.name}: cells {timed} carry execution timestamps in their metadata"
     assert "widgets" not in nb.get("metadata", {}), f"{path.name}: widget state in metadata"
 
 

@@ -297,7 +297,7 @@ def _figure_markdown(name: str | None, page_src: str) -> str:
 def _api_index(page_src: str) -> str:
     lines = ["| module | what it holds |", "| --- | --- |"]
     for m in _BUILD.get("modules", public_modules()):
-        summary = module_summary(m).replace("|", "\\|")
+        summary = re.sub(r":\w+:`~?([^`]+)`", r"`\1`", module_summary(m)).replace("|", "\\|")
         lines.append(f"| [`{m}`]({_rel(api_page(m), page_src)}) | {summary} |")
     return "\n".join(lines) + "\n"
 
