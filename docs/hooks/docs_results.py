@@ -31,7 +31,7 @@ from typing import Any
 CLAIMS: tuple[tuple[str, str, str], ...] = (
     ("Average power", "avg_mech_power_w", "-20 to -25 %"),
     ("Trajectory tracking error", "tracking_rmse_rad", "-12 %"),
-    ("Cost of transport", "cot", "-18 %"),
+    ("Cost of transport (ours electrical, the paper's mechanical)", "cot", "-18 %"),
 )
 #: The sample-efficiency claim has no single metric: it needs SAC and DDPG learning curves.
 SAMPLE_EFFICIENCY = "better sample efficiency and convergence than DDPG"
