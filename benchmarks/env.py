@@ -10,21 +10,23 @@ ground (a plane, or the same heightfield with ``--terrain rough:L``), in one run
 - ``simulate``: :func:`toolkit.sim.simulate` (gait lookup, the toolkit's DiscretePID, energy
   meter, fall/blow-up checks), set-up and settling included;
 - *env*: ``toolkit/Solo12GainTuning-v0`` stepping (50 Hz decisions x 20 physics steps; resets
-  excluded), reported in physics steps/s; its cost against the bare trot loop is
-  ``bare rate / env rate`` (the issue's target: at most 1.25, i.e. 25% more);
+  excluded), reported in physics steps/s; its cost against the bare trot loop is the median
+  over interleaved rounds of ``env time / bare time`` per physics step (the issue's target: at
+  most 1.25, i.e. 25% more);
 - *SubprocVecEnv*: two env workers (stable-baselines3), physics steps/s summed over workers.
 
 Single-process rates are per CPU second of this process (``time.process_time``), so that
 other jobs on a shared machine distort the ratios less; the SubprocVecEnv rate is per wall
 second (its work happens in the worker processes).
 
-Usage: ``python benchmarks/env.py [--seconds 5] [--terrain flat] [--no-vec]``
+Usage: ``python benchmarks/env.py [--seconds 5] [--rounds 5] [--terrain flat] [--no-vec]``
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -36,33 +38,81 @@ from toolkit.sim import SimWorld, parse_terrain, simulate
 from toolkit.sim.runner import trot_gait
 
 
-def bare_loop(seconds: float, terrain: str, *, trot: bool = False) -> float:
-    """Physics steps/s of read-PD-write-step on a :class:`SimWorld` (same URDF, dt, ground).
+def _env_config(terrain: str) -> Any:
+    from toolkit.envs import EnvConfig
 
-    With ``trot`` the PD tracks the trot reference (tabulated beforehand) from the gait's
-    start pose; otherwise it holds the standing pose.
+    return EnvConfig(terrain_level=parse_terrain(terrain).level)
+
+
+class BareLoop:
+    """Read-PD-write-step on a :class:`SimWorld` (same URDF, dt, ground), run in bursts.
+
+    With ``trot`` the PD tracks the trot reference (one gait period tabulated beforehand,
+    so no gait lookup) from the gait's start pose; otherwise it holds the standing pose.
     """
-    robot = load_robot("solo12")
-    with SimWorld(robot, parse_terrain(terrain)) as world:
-        n = round(seconds / world.dt)
-        limit = robot.torque_limits()
+
+    def __init__(self, terrain: str, *, trot: bool) -> None:
+        robot = load_robot("solo12")
+        self.world = SimWorld(robot, parse_terrain(terrain))
+        self.limit = robot.torque_limits()
         if trot:
             gait = trot_gait(robot)
-            world.reset(gait.configuration(0.0))
-            refs = np.array([gait.joint_reference(k * world.dt) for k in range(n)])
+            self.world.reset(gait.configuration(0.0))
+            n = round(gait.config.period / self.world.dt)
+            self.refs = np.array([gait.joint_reference(k * self.world.dt) for k in range(n)])
         else:
-            world.reset(robot.q_standing)
-            refs = np.broadcast_to(robot.q_standing[7:], (n, 12))
-        c, body, ids = world.client, world.body, list(world.joint_ids)
+            self.world.reset(robot.q_standing)
+            self.refs = robot.q_standing[7:][None, :]
+        self.k = 0
+
+    def run(self, n: int) -> float:
+        """CPU seconds of ``n`` more steps."""
+        c, body, ids = self.world.client, self.world.body, list(self.world.joint_ids)
+        refs, limit, m = self.refs, self.limit, len(self.refs)
         start = time.process_time()
-        for k in range(n):
+        for k in range(self.k, self.k + n):
             states = c.getJointStates(body, ids)
             q = np.fromiter((s[0] for s in states), float, 12)
             qd = np.fromiter((s[1] for s in states), float, 12)
-            tau = np.clip(3.0 * (refs[k] - q) - 0.3 * qd, -limit, limit)
+            tau = np.clip(3.0 * (refs[k % m] - q) - 0.3 * qd, -limit, limit)
             c.setJointMotorControlArray(body, ids, p.TORQUE_CONTROL, forces=tau.tolist())
             c.stepSimulation()
-        return n / (time.process_time() - start)
+        self.k += n
+        return time.process_time() - start
+
+    def close(self) -> None:
+        self.world.close()
+
+
+class EnvLoop:
+    """The gain-tuning env under small random actions, run in bursts (resets not timed)."""
+
+    def __init__(self, terrain: str) -> None:
+        from toolkit.envs import ENV_ID
+
+        self.env = gym.make(ENV_ID, config=_env_config(terrain), max_episode_steps=10**9)
+        self.n_sub = self.env.unwrapped.n_sub
+        self.env.action_space.seed(0)
+        t0 = time.perf_counter()
+        self.env.reset(seed=0)
+        self.reset_s = time.perf_counter() - t0
+
+    def run(self, decisions: int) -> tuple[float, float]:
+        """CPU and wall seconds of ``decisions`` more decisions."""
+        env = self.env
+        cpu = wall = 0.0
+        for _ in range(decisions):
+            a = 0.1 * env.action_space.sample()
+            t0, c0 = time.perf_counter(), time.process_time()
+            _, _, terminated, truncated, _ = env.step(a)
+            cpu += time.process_time() - c0
+            wall += time.perf_counter() - t0
+            if terminated or truncated:
+                env.reset()
+        return cpu, wall
+
+    def close(self) -> None:
+        self.env.close()
 
 
 def toolkit_loop(seconds: float, terrain: str) -> float:
@@ -72,40 +122,6 @@ def toolkit_loop(seconds: float, terrain: str) -> float:
     res = simulate(robot, PIDGains(3.0, 0.0, 0.3), terrain, seconds=seconds, skip_s=0.0)
     elapsed = time.process_time() - start
     return (res.steps + 300) / elapsed
-
-
-def _env_config(terrain: str):
-    from toolkit.envs import EnvConfig
-
-    return EnvConfig(terrain_level=parse_terrain(terrain).level)
-
-
-def env_loop(seconds: float, terrain: str) -> tuple[float, float, float]:
-    """``(physics steps per CPU s, per wall s, seconds per reset)`` of the gain-tuning env
-    under small random actions.
-
-    The episode restarts when it ends; reset time is excluded from the rates.
-    """
-    from toolkit.envs import ENV_ID
-
-    env = gym.make(ENV_ID, config=_env_config(terrain), max_episode_steps=10**9)
-    n_sub = env.unwrapped.n_sub
-    decisions = max(1, round(seconds * env.unwrapped.config.decision_hz))
-    env.action_space.seed(0)
-    t0 = time.perf_counter()
-    env.reset(seed=0)
-    reset_s = time.perf_counter() - t0
-    cpu = wall = 0.0
-    for _ in range(decisions):
-        a = 0.1 * env.action_space.sample()
-        t0, c0 = time.perf_counter(), time.process_time()
-        _, _, terminated, truncated, _ = env.step(a)
-        cpu += time.process_time() - c0
-        wall += time.perf_counter() - t0
-        if terminated or truncated:
-            env.reset()
-    env.close()
-    return decisions * n_sub / cpu, decisions * n_sub / wall, reset_s
 
 
 def _make_env(terrain: str, rank: int):
@@ -142,29 +158,54 @@ def vec_env_loop(seconds: float, terrain: str, workers: int = 2) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--seconds", type=float, default=5.0, help="simulated s per loop")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved bursts per loop")
     parser.add_argument("--terrain", default="flat")
     parser.add_argument("--no-vec", action="store_true", help="skip the SubprocVecEnv run")
     args = parser.parse_args()
     toolkit_loop(0.2, args.terrain)  # warm caches (robot, gait table)
-    env_loop(0.2, args.terrain)
-    bare = bare_loop(args.seconds, args.terrain)
-    bare_trot = bare_loop(args.seconds, args.terrain, trot=True)
+    stand, trot, env = (
+        BareLoop(args.terrain, trot=False), BareLoop(args.terrain, trot=True),
+        EnvLoop(args.terrain),
+    )  # fmt: skip
+    decisions = max(1, round(args.seconds * 50 / args.rounds))
+    n = decisions * env.n_sub
+    t_stand, t_trot, t_env, t_wall, ratios = 0.0, 0.0, 0.0, 0.0, []
+    try:
+        env.run(5)
+        # Interleaved bursts: a load change on a shared machine hits all three alike.
+        for _ in range(args.rounds):
+            t_stand += stand.run(n)
+            dt_trot = trot.run(n)
+            dt_env, dt_wall = env.run(decisions)
+            t_trot, t_env, t_wall = t_trot + dt_trot, t_env + dt_env, t_wall + dt_wall
+            ratios.append(dt_env / dt_trot)
+    finally:
+        stand.close()
+        trot.close()
+        env.close()
+    total = n * args.rounds
+    bare, bare_trot, env_rate, env_wall = (
+        total / t_stand, total / t_trot, total / t_env, total / t_wall
+    )  # fmt: skip
     ours = toolkit_loop(args.seconds, args.terrain)
-    env_rate, env_wall, reset_s = env_loop(args.seconds, args.terrain)
-    print(f"terrain {args.terrain}, {args.seconds} s simulated at 1 kHz (physics steps/s)")
+    print(
+        f"terrain {args.terrain}, {args.seconds} s simulated at 1 kHz per loop in "
+        f"{args.rounds} interleaved rounds (physics steps per CPU s)"
+    )
     print(f"bare PyBullet, standing PD : {bare:8.0f}")
     print(f"bare PyBullet, trot PD     : {bare_trot:8.0f}")
-    print(f"toolkit simulate           : {ours:8.0f}   ratio to bare trot {ours / bare_trot:5.2f}")
+    print(f"toolkit simulate           : {ours:8.0f}   (set-up and settling included)")
     print(
         f"gain-tuning env            : {env_rate:8.0f}   "
-        f"({env_rate / 20:.0f} decisions/s, reset {reset_s * 1e3:.0f} ms)"
+        f"({env_rate / env.n_sub:.0f} decisions/s, first reset {env.reset_s * 1e3:.0f} ms)"
     )
-    cost = bare_trot / env_rate
+    cost = float(np.median(ratios))
     verdict = "meets" if cost <= 1.25 else "misses"
     print(
-        f"env cost vs bare trot      : {cost:8.2f}x  ({100 * (cost - 1):.0f}% more; "
-        f"target <= 1.25x: {verdict})"
+        f"env cost vs bare trot      : {cost:8.2f}x  median of rounds "
+        f"[{min(ratios):.2f}, {max(ratios):.2f}]; {100 * (cost - 1):.0f}% more, "
+        f"target <= 1.25x: {verdict}"
     )
     print(f"env cost vs bare standing  : {bare / env_rate:8.2f}x")
     if not args.no_vec:
