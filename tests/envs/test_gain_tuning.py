@@ -355,3 +355,28 @@ def test_episode_metrics_agree_with_simulate() -> None:
     assert m["distance_m"] == pytest.approx(ref.distance_m, abs=1e-3)
     assert m["cot"] == pytest.approx(ref.cot, rel=1e-2)
     assert m["id_floor_power_w"] == pytest.approx(ref.id_floor_power_w)
+
+
+def test_terrain_comes_from_the_reset_seed() -> None:
+    a, b = Solo12GainTuningEnv(terrain_level=2), Solo12GainTuningEnv(terrain_level=2)
+    a.reset(seed=10_000)
+    b.reset(seed=10_000)
+    np.testing.assert_array_equal(a.sim.world.terrain.heights, b.sim.world.terrain.heights)
+    b.reset(seed=10_001)
+    assert not np.array_equal(a.sim.world.terrain.heights, b.sim.world.terrain.heights)
+    assert np.abs(b.sim.world.terrain.heights).max() == pytest.approx(0.01)  # level 2: 1 cm
+    a.close()
+    b.close()
+
+
+def test_vec_env_sets_the_terrain_level_in_every_worker() -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"config": EnvConfig()})
+    venv.env_method("set_terrain_level", 1)
+    venv.reset()
+    assert [info["terrain_level"] for info in venv.reset_infos] == [1, 1]
+    _, rewards, dones, infos = venv.step(np.zeros((2, 9), dtype=np.float32))
+    assert rewards.shape == (2,) and not dones.any()
+    assert all(tuple(i["episode_metrics"]) == EPISODE_METRIC_KEYS for i in infos)
+    venv.close()
