@@ -50,7 +50,7 @@ plugins:
             show_source: false
             show_root_heading: true
             show_root_full_path: true
-            heading_level: 2
+            heading_level: 1
             members_order: source
             filters: ["!^_"]
             merge_init_into_class: true
@@ -103,7 +103,7 @@ nav:
       - Generate a report: how-to/generate-report.md
       - Train with resume: how-to/train-resume.md
       - Evaluate against baselines: how-to/evaluate-baselines.md
-  - Notebooks: notebooks.md
+  - Notebooks: notebooks/index.md
   - Reference:
       - CLI: reference/cli.md
       - API: reference/api/index.md

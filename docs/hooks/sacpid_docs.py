@@ -138,7 +138,8 @@ def _api_markdown(module: str) -> str:
     if module == "toolkit":
         # The package re-exports the curated API; its members are documented on their pages.
         options = "\n    options:\n      members: false\n"
-    return f"# `{module}`\n\n::: {module}{options}\n"
+    # mkdocstrings' root heading (level 1, see mkdocs.yml) is the page title.
+    return f"::: {module}{options}\n"
 
 
 # ----------------------------------------------------------------------------- events
@@ -159,8 +160,8 @@ def on_config(config, **kwargs):
         for item in items:
             if isinstance(item, dict):
                 ((title, value),) = item.items()
-                if value == "notebooks.md":
-                    item = {title: ["notebooks.md", *nb_entries]}
+                if value == "notebooks/index.md":
+                    item = {title: ["notebooks/index.md", *nb_entries]}
                 elif value == f"{API_DIR}/index.md":
                     item = {title: [f"{API_DIR}/index.md", *api_entries]}
                 elif isinstance(value, list):
