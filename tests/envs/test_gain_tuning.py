@@ -291,7 +291,8 @@ def test_rgb_array_render_is_headless_tiny_renderer() -> None:
 def test_static_feedforward_tracks_better_than_the_paper_setting() -> None:
     rmse = {}
     for ff in (None, "static"):
-        env = Solo12GainTuningEnv(feedforward=ff)
+        # The energy prototype's gains (Kp 3 / Kd 0.3): the provisional box's nominal ones.
+        env = Solo12GainTuningEnv(feedforward=ff, gain_set=None)
         env.reset(seed=0)
         for _ in range(50):
             _, _, terminated, _, info = env.step(zeros(env))
@@ -306,13 +307,19 @@ def test_stance_swing_gains_follow_the_contacts_at_1khz() -> None:
     env = Solo12GainTuningEnv(grouping="stance_swing", action_mode="absolute")
     env.reset(seed=0)
     stance_high = np.concatenate([np.ones(9), -np.ones(9)]).astype(np.float32)
-    upper_kp, lower_kp = env.action_map.upper[0, 0], env.action_map.lower[0, 0]
+    upper = env.action_map.upper[:3]  # stance groups, per joint type
+    lower = env.action_map.lower[3:]  # swing groups
+    type_of = env.grouping.joint_group[0]
+    in_stance = set()
     for _ in range(12):  # 0.24 s: more than half a gait period, both pairs swing
-        env.step(stance_high)
+        _, _, _, _, info = env.step(stance_high)
+        np.testing.assert_allclose(info["gains"], np.vstack([upper, lower]))
         contacts = env.gait.contacts(env.sim.t - env.dt)  # the last physics step's contacts
-        legs = env.grouping.leg_of_joint
-        expected = np.where(contacts[legs], upper_kp, lower_kp)
-        np.testing.assert_allclose(env.sim.pid.kp, expected)
+        stance = contacts[env.grouping.leg_of_joint]
+        expected = np.where(stance[:, None], upper[type_of], lower[type_of])
+        np.testing.assert_allclose(env.sim.pid.gains, expected)
+        in_stance.add(tuple(contacts))
+    assert len(in_stance) >= 2  # both diagonal pairs were seen in swing
     env.close()
 
 
