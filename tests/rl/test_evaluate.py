@@ -13,6 +13,7 @@ import pytest
 import toolkit.envs  # noqa: F401
 from toolkit.cli import main
 from toolkit.envs import EnvConfig
+from toolkit.envs.actions import resolve_gain_set
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.callbacks import GainGuard
 from toolkit.rl.evaluate import (
@@ -25,6 +26,7 @@ from toolkit.rl.evaluate import (
     summarize,
 )
 from toolkit.rl.train import gain_set_checker
+from toolkit.robots import load_robot
 
 
 def test_one_short_episode_yields_every_metric():
@@ -33,7 +35,12 @@ def test_one_short_episode_yields_every_metric():
     for key in METRICS:
         assert math.isfinite(res.metrics[key]), key
     assert res.metrics["avg_mech_power_w"] > 0 and res.metrics["torque_var"] > 0
-    assert res.metrics["fell"] == 0.0 and res.metrics["gain_violations"] == 0.0
+    assert res.metrics["fell"] == 0.0
+    # The hand-tuned gains run unprojected: every decision counts as a violation exactly when
+    # they lie outside the gain set in use (the certified one does not contain them).
+    gs = resolve_gain_set(EnvConfig().gain_set, load_robot("solo12"))
+    outside = not gs.contains(gs.hand_tuned_array)
+    assert res.metrics["gain_violations"] == (30.0 if outside else 0.0)
     assert res.metrics["id_floor_power_w"] > 0
     assert res.trace["gains"].shape == (30, 3, 3)  # 0.6 s at 50 Hz, 3 groups
     np.testing.assert_allclose(res.trace["gains"][:, :, 0], 3.0)  # the fixed hand Kp
@@ -67,7 +74,7 @@ def test_setting_mismatch_refused(trained_run):
 def test_cli_json_plots_and_held_out_seed(tmp_path, capsys):
     out = tmp_path / "r.json"
     argv = ["evaluate", "--baselines", "hand,nominal", "--episodes", "2", "--seconds", "0.3",
-            "--terrain", "flat", "--json", str(out), "--plots", str(tmp_path / "plots")]  # fmt: skip
+            "--terrain", "flat", "--json", str(out), "--plots", str(tmp_path / "p")]  # fmt: skip
     assert main(argv) == 0
     doc = json.loads(out.read_text())
     for name in ("hand", "nominal"):
@@ -75,7 +82,7 @@ def test_cli_json_plots_and_held_out_seed(tmp_path, capsys):
             assert set(doc["controllers"][name][key]) >= {"mean", "ci_low", "ci_high"}
     assert doc["provenance"]["eval_seeds"] == [10_000, 10_001]
     assert "sacpid evaluate" in doc["provenance"]["command"]
-    assert len(list((tmp_path / "plots").glob("*.png"))) == 5
+    assert len(list((tmp_path / "p").glob("*.png"))) == 5
     assert "P mech W" in capsys.readouterr().out
     assert main(["evaluate", "--baselines", "hand", "--seed", "5", "--episodes", "1"]) == 2
     assert "overlaps the training terrain seeds" in capsys.readouterr().err

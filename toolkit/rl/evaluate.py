@@ -424,13 +424,15 @@ def check_eval_seed(seed: int) -> None:
 
 
 def base_env_config(controllers: Sequence[Controller], feedforward: str | None) -> Any:
-    """The baselines' env config: the first policy's (same gait and episode), else default;
-    with the evaluation's feedforward."""
+    """The baselines' env config: the first policy's (same gait, reward and episode), else the
+    default; with the evaluation's feedforward and the default gain-set file."""
     from toolkit.envs import EnvConfig
 
     pol = next((c for c in controllers if c.is_policy), None)
     cfg = _policy_env_config(pol) if pol is not None else EnvConfig()
-    return dataclasses.replace(cfg, feedforward=feedforward)
+    # The baselines' gain set is the current default: the certified file when it exists (its
+    # nominal gains are then the certified ones), whatever set a policy trained with.
+    return dataclasses.replace(cfg, feedforward=feedforward, gain_set=EnvConfig().gain_set)
 
 
 def _run_task(task: tuple[Controller, Any, int, int, float, bool]) -> EpisodeResult:

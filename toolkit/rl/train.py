@@ -60,6 +60,7 @@ from toolkit.rl.envs import env_config, env_setting, make_env
 __all__ = [
     "TrainResult",
     "build_model",
+    "export_policy",
     "gain_set_checker",
     "load_run_config",
     "make_vec_env",
@@ -318,6 +319,7 @@ def train(
         "steps": done,
         "seed": config.seed,
         "train_terrain_seeds": "drawn per reset from [0, 10000); evaluation uses >= 10000",
+        "gain_set": _gain_set_record(env_cfg),
         "gain_violations": guard.violations,
         "gains_checked": guard.checked,
         "curriculum": curriculum.state(),
@@ -341,6 +343,27 @@ def train(
     )
 
 
+def _gain_set_record(cfg: Any) -> dict[str, Any] | None:
+    """Which gain set the env used: file, whether certified, SHA-256 of the file."""
+    if cfg is None:
+        return None
+    import hashlib
+
+    from toolkit.envs.actions import resolve_gain_set
+    from toolkit.robots import load_robot
+
+    gs = resolve_gain_set(cfg.gain_set, load_robot(cfg.robot))
+    rec: dict[str, Any] = {"path": None, "certified": bool(gs.certified), "sha256": None}
+    if gs.certified and cfg.gain_set is not None:
+        root = Path(__file__).resolve().parents[2]
+        for cand in (Path(cfg.gain_set), root / cfg.gain_set):
+            if cand.is_file():
+                rec["path"] = str(cfg.gain_set)
+                rec["sha256"] = hashlib.sha256(cand.read_bytes()).hexdigest()
+                break
+    return rec
+
+
 def _jsonable(cfg: Any) -> dict[str, Any] | None:
     """The env config as stored with a policy; a default gain-set path that did not exist when
     training ran (so the env used its provisional box) is stored as ``None`` (provisional), so
@@ -359,3 +382,27 @@ def _jsonable(cfg: Any) -> dict[str, Any] | None:
     ):
         d["gain_set"] = None
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def export_policy(run_dir: str | os.PathLike[str], dest: str | os.PathLike[str]) -> list[Path]:
+    """Copy a run's policy for shipping: ``dest.zip`` (SB3 model), ``dest.json`` (metadata,
+    with the training config inside) and ``dest.csv`` (the training curve, ``episodes.csv``).
+
+    Returns
+    -------
+    list of Path
+        The three files written (atomically).
+    """
+    from toolkit._io import atomic_write_bytes
+
+    run, stem = Path(run_dir), Path(dest).with_suffix("")
+    src = run / "policy.zip"
+    if not src.is_file():
+        raise ToolkitInputError(f"no trained policy in {run} (policy.zip missing)")
+    meta = json.loads(policy_metadata_path(src).read_text())
+    meta["exported_from"] = str(run)
+    return [
+        atomic_write_bytes(stem.with_suffix(".zip"), src.read_bytes()),
+        atomic_write_text(stem.with_suffix(".json"), json.dumps(meta, indent=2) + "\n"),
+        atomic_write_bytes(stem.with_suffix(".csv"), (run / "episodes.csv").read_bytes()),
+    ]
