@@ -98,15 +98,16 @@ def test_flat_world_reuse_is_exact() -> None:
     ("grouping", "mode"), [("stance_swing", "delta"), ("leg_joint", "absolute")]
 )
 def test_gains_stay_in_the_set_under_random_actions(grouping: str, mode: str) -> None:
-    # Large deltas hit the box faces quickly; absolute actions sweep the whole box.
+    # Large deltas hit the box faces quickly; absolute actions sweep the whole box. 250 Hz
+    # decisions (4 physics steps each) keep 1,000 of them cheap.
     env = Solo12GainTuningEnv(
-        grouping=grouping, action_mode=mode, max_delta_fraction=0.5, decision_hz=100.0
+        grouping=grouping, action_mode=mode, max_delta_fraction=0.5, decision_hz=250.0
     )
     env.action_space.seed(0)
     lo, hi = env.action_map.lower, env.action_map.upper
     env.reset(seed=0)
     projected = 0
-    for _ in range(1000 // 2 if mode == "absolute" else 1000):
+    for _ in range(1000):
         _, reward, term, trunc, info = env.step(env.action_space.sample())
         g = info["gains"]
         assert info["in_gain_set"] and g.shape == (env.grouping.n_groups, 3)
