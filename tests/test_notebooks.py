@@ -12,6 +12,7 @@ the time left.
 from __future__ import annotations
 
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -21,12 +22,14 @@ import pytest
 from jupyter_client.kernelspec import KernelSpecManager
 from jupyter_client.manager import KernelManager
 from nbclient import NotebookClient
+from nbclient.exceptions import CellExecutionError
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 #: Default deadline for one whole notebook, s (kernel start included).
 DEFAULT_TIMEOUT_S = 300.0
 KERNEL = "sacpid-test-venv"
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 def _ids(paths: list[Path]) -> list[str]:
@@ -91,7 +94,11 @@ def execute(path: Path, ksm: KernelSpecManager) -> tuple[nbformat.NotebookNode, 
             if left <= 0:
                 pytest.fail(f"{path.name}: over its {budget:g} s budget before cell {index}")
             client.timeout = max(1, int(left))
-            client.execute_cell(cell, index)
+            try:
+                client.execute_cell(cell, index)
+            except CellExecutionError as exc:
+                tail = "\n".join(_ANSI.sub("", str(exc)).strip().splitlines()[-12:])
+                pytest.fail(f"{path.name}: cell {index} raised:\n{tail}", pytrace=False)
     return nb, time.monotonic() - start
 
 
