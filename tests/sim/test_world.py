@@ -13,13 +13,16 @@ from toolkit.sim import SimWorld, TerrainConfig
 
 
 def test_joint_mapping_by_name(solo12) -> None:
-    with SimWorld(solo12) as world:
-        c = world.client
-        assert len(world.joint_ids) == 12
-        for name, jid in zip(solo12.joint_names, world.joint_ids, strict=True):
-            assert c.getJointInfo(world.body, jid)[1].decode() == name
+    with SimWorld(solo12, rotor_inertia=False) as world:
         # The notes: revolute joints at 0,1,2,4,5,6,... (fixed *_ANKLE joints in between).
         assert world.joint_ids == (0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14)
+    with SimWorld(solo12) as world:  # geared rotor links shift the indices: map by name
+        c = world.client
+        assert len(world.joint_ids) == 12 and len(world.rotor_ids) == 12
+        for name, jid, rotor in zip(solo12.joint_names, world.joint_ids, world.rotor_ids,
+                                    strict=True):  # fmt: skip
+            assert c.getJointInfo(world.body, jid)[1].decode() == name
+            assert c.getJointInfo(world.body, rotor)[1].decode() == name + "_ROTOR_JOINT"
         world.reset(solo12.q_standing)
         q, qdot = world.joint_states()
         assert_allclose(q, solo12.q_standing[7:], atol=1e-12)
@@ -86,21 +89,63 @@ def _pin_mass_matrix(model: pin.Model, q: np.ndarray) -> np.ndarray:
 
 
 def test_rotor_inertia_matches_pinocchio_armature_diagonal(solo12) -> None:
-    """The mass-matrix diagonal PyBullet uses equals Pinocchio's with armature N^2 J_r.
+    """Default (geared rotor links): the joint-space mass matrix PyBullet uses equals
+    Pinocchio's with armature N^2 J_r, plus the physical rotor couplings.
 
-    Tolerances: 3e-4 relative on the diagonal (the only leak is the lower leg's principal axis,
-    tilted 1.5 deg from the knee axis, seen by HAA: below 7e-4 of N^2 J_r, 2e-4 of M_ii);
-    the HFE-KFE off-diagonal is documented to gain exactly N^2 J_r, the HAA rows below 3% of it.
+    Tolerances: the diagonal within 0.5% (upstream joints also carry the downstream rotors'
+    own J_r and 1e-4 kg: a few J_r = 4.5e-6, <= 0.31% measured); HFE-KFE off-diagonal exactly
+    + N J_r (the knee rotor rides on the thigh; 1e-3), every other entry within J_r.
     """
     model = solo12.fixed_base_model()
     arm = solo12.actuator_of(0).reflected_inertia
-    assert arm == pytest.approx(3.645e-4)
+    jr, n = solo12.actuator_of(0).rotor_inertia, solo12.actuator_of(0).gear_ratio
+    assert arm == pytest.approx(3.645e-4) and n * n * jr == pytest.approx(arm)
     rng = np.random.default_rng(0)
     poses = [solo12.q_standing[7:], np.zeros(12), *rng.uniform(-1.5, 1.5, (3, 12))]
     with SimWorld(solo12, fixed_base=True) as world:
+        assert world.rotor_method == "gear" and world.rotor_increments == {}
+        for q in poses:
+            m_bullet = world.joint_mass_matrix(q)
+            m_pin = _pin_mass_matrix(model, q)
+            assert_allclose(np.diag(m_bullet), np.diag(m_pin), rtol=5e-3)
+            diff = m_bullet - m_pin
+            for leg in range(4):
+                hfe, kfe = 3 * leg + 1, 3 * leg + 2
+                assert diff[kfe, kfe] == pytest.approx(0.0, abs=1e-3 * arm)  # exact N^2 J_r
+                assert diff[hfe, kfe] == pytest.approx(n * jr, rel=1e-3)
+                diff[hfe, kfe] = diff[kfe, hfe] = 0.0
+            np.fill_diagonal(diff, 0.0)
+            assert np.abs(diff).max() < jr
+
+
+def test_rotor_gears_hold_the_ratio(solo12) -> None:
+    """The gear constraints keep q_rotor = N q while the robot moves (1e-4 relative)."""
+    with SimWorld(solo12) as world:
+        world.reset(solo12.q_standing)
+        for _ in range(300):
+            world.apply_torques(np.full(12, 0.3))
+            world.step()
+        q, _ = world.joint_states()
+        states = world.client.getJointStates(world.body, list(world.rotor_ids))
+        rotor = np.array([s[0] for s in states])
+        moved = q - solo12.q_standing[7:]
+        assert np.abs(moved).max() > 0.1
+        assert_allclose(rotor, 9.0 * q, atol=1e-4 * 9.0 * np.abs(moved).max())
+
+
+def test_rotor_inertia_links_method(solo12) -> None:
+    """``"links"``: the diagonal matches within 3e-4 (the only leak is the lower leg's
+    principal axis, tilted 1.5 deg from the knee axis, seen by HAA: below 7e-4 of N^2 J_r,
+    2e-4 of M_ii); the HFE-KFE off-diagonal gains exactly N^2 J_r, the HAA rows below 3%."""
+    model = solo12.fixed_base_model()
+    arm = solo12.actuator_of(0).reflected_inertia
+    rng = np.random.default_rng(0)
+    poses = [solo12.q_standing[7:], np.zeros(12), *rng.uniform(-1.5, 1.5, (3, 12))]
+    with SimWorld(solo12, fixed_base=True, rotor_inertia="links") as world:
         assert set(world.rotor_increments) == set(solo12.joint_names)
         for q in poses:
             m_bullet = np.array(world.client.calculateMassMatrix(world.body, list(q)))
+            assert_allclose(world.joint_mass_matrix(q), m_bullet, rtol=1e-12)
             m_pin = _pin_mass_matrix(model, q)
             assert m_bullet.shape == (12, 12)
             assert_allclose(np.diag(m_bullet), np.diag(m_pin), rtol=3e-4)
@@ -110,21 +155,24 @@ def test_rotor_inertia_matches_pinocchio_armature_diagonal(solo12) -> None:
                 assert diff[hfe, kfe] == pytest.approx(arm, rel=1e-3)
                 diff[hfe, kfe] = diff[kfe, hfe] = 0.0
             assert np.abs(diff).max() < 0.03 * arm
-    # Without the option the diagonal lacks exactly N^2 J_r (the URDF has no armature).
+    # Without rotor inertia the diagonal lacks exactly N^2 J_r (the URDF has no armature).
     with SimWorld(solo12, fixed_base=True, rotor_inertia=False) as world:
         q = solo12.q_standing[7:]
         m_bullet = np.array(world.client.calculateMassMatrix(world.body, list(q)))
-        assert world.rotor_increments == {}
+        assert world.rotor_increments == {} and world.rotor_ids == ()
         assert_allclose(np.diag(_pin_mass_matrix(model, q)) - np.diag(m_bullet), arm, rtol=1e-9)
+    with pytest.raises(ToolkitInputError, match="rotor_inertia"):
+        SimWorld(solo12, rotor_inertia="armature")
 
 
-def test_rotor_inertia_on_floating_base(solo12) -> None:
+@pytest.mark.parametrize("method", ["gear", "links"])
+def test_rotor_inertia_on_floating_base(solo12, method) -> None:
     """On the floating base the joint block's diagonal also carries N^2 J_r."""
-    with SimWorld(solo12) as world:
+    with SimWorld(solo12, rotor_inertia=method) as world:
         q = solo12.q_standing
-        m_bullet = np.array(world.client.calculateMassMatrix(world.body, list(q[7:])))
+        m_bullet = world.joint_mass_matrix(q[7:])
         m_pin = _pin_mass_matrix(solo12.model, q) + np.diag(solo12.armature())
-        assert_allclose(np.diag(m_bullet)[6:], np.diag(m_pin)[6:], rtol=1e-4)
+        assert_allclose(np.diag(m_bullet), np.diag(m_pin)[6:], rtol=5e-3)
 
 
 def test_fixed_base_holds_the_base(solo12) -> None:

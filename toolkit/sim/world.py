@@ -20,35 +20,37 @@ every step into ``n`` PyBullet substeps with the torque held, which converges to
 
 Rotor inertia
 -------------
-PyBullet has no joint armature, and the URDF carries none, so by default (``rotor_inertia=True``)
-the reflected rotor inertia ``N^2 J_r`` of every actuated joint (3.645e-4 kg m^2 on Solo12, as
-large as a lower leg's own inertia) is added to link inertias with ``changeDynamics(
-localInertiaDiagonal=...)``. What the analysis uses (:meth:`toolkit.robots.Robot.armature`) is a
-*diagonal* armature ``M + diag(N^2 J_r)``; link inertias cannot produce exactly that, because a
-link inertia couples every joint whose axis it sees. The increments are therefore chosen so that
-the joint-space mass-matrix **diagonal** equals Pinocchio's with armature:
+PyBullet has no joint armature and the URDF carries none, yet the reflected rotor inertia
+``N^2 J_r`` (3.645e-4 kg m^2 on Solo12) is as large as a lower leg's own inertia. Two methods
+(``rotor_inertia=``):
 
-* joint ``i``'s increment goes on its child link, along the principal axis of that link's
-  inertial frame closest to the joint axis (PyBullet keeps inertias diagonal in a principal
-  frame, so an increment ``c u u^T`` about an oblique axis ``u`` cannot be represented; the
-  increment is scaled by ``1 / (u . e)^2`` so that the joint itself sees exactly ``c``);
-* an increment on a link is also seen by every ancestor joint with an axis that is not
-  orthogonal to it, so the increments solve the (unit-triangular) system ``D c = N^2 J_r``
-  along each chain, ``D[i, l] = (a_i . e_l)^2 / (u_l . e_l)^2`` evaluated at the load pose
-  (negative solutions are clipped to 0). For Solo12, whose HFE and KFE axes are parallel,
-  this puts ``N^2 J_r`` about ``y`` on the lower leg (seen by both KFE and HFE), nothing on
-  the upper leg, and ``N^2 J_r`` (over ``cos^2 7 deg``) about the shoulder's near-``x`` axis.
+``"gear"`` (default, also ``True``): **physical rotors**. The URDF is rewritten (once, to a
+cached temporary file with absolute mesh paths) with one rotor link per actuated joint, of
+inertia ``J_r`` about the joint axis (``J_r / 2`` across it, mass 1e-4 kg on the axis), hung
+on the joint's *parent* link by a continuous joint coaxial with the actuated one, and tied to
+it by a PyBullet ``JOINT_GEAR`` constraint ``q_rotor = N q`` (solved with the contacts; the
+ratio holds to 1e-4). The joint-space inertia is then that of a real geared motor:
+``N^2 J_r`` on the joint's diagonal, plus the physical couplings the armature model drops:
+``N J_r`` between a joint and a parallel upstream joint (its rotor rides on the thigh), a few
+``J_r`` on upstream diagonals. :meth:`SimWorld.joint_mass_matrix` returns it (the rotor dofs
+eliminated); ``tests/sim/test_world.py`` checks it against Pinocchio with armature: diagonal
+within 0.5%, off-diagonals within ``N J_r + 4 J_r``. The rotor spin sense (``+N``) only flips
+the sign of the ``N J_r`` coupling (2% of the free knee inertia). Costs about 10% of speed.
 
-What it neglects or gets wrong, measured by ``tests/sim/test_world.py``: the diagonal matches
-Pinocchio's within 3e-4 relative at any pose (the HAA entry sees a configuration-dependent
-leak of below 7e-4 of ``N^2 J_r`` from the 1.5 deg tilted lower-leg principal axis, and the
-HAA-HFE/KFE off-diagonals gain below 3% of ``N^2 J_r``); the
-HFE-KFE off-diagonal gains ``+N^2 J_r`` (diagonal armature: 0; a real belt-driven knee rotor
-riding on the thigh: ``N J_r``), which lowers the KFE inertia seen with the hip *free*,
-``1 / [M^-1]_ii``, by about 20% against the armature model (with the hip held still it is
-exact); on a floating base the base's rotational inertia and base-joint coupling gain a few
-``N^2 J_r`` (physically ``J_r``). Gyroscopic rotor torques are neglected, as in the armature
-model.
+``"links"``: ``N^2 J_r`` added to link inertias with ``changeDynamics(localInertiaDiagonal=
+...)``, chosen so that the mass-matrix **diagonal** equals Pinocchio's with armature (within
+3e-4): each increment goes on the joint's child link along the principal axis of its inertial
+frame closest to the joint axis (scaled by ``1 / (u . e)^2``), solving the unit-triangular
+system ``D c = N^2 J_r`` of what each increment adds to ancestor joints with non-orthogonal
+axes (for Solo12: ``N^2 J_r`` about ``y`` on the lower leg, seen by KFE and HFE, none on the
+upper leg, ``N^2 J_r`` near ``x`` on the shoulder). A link inertia cannot act on one joint
+alone, so the HFE-KFE off-diagonal gains ``+N^2 J_r`` (physically ``N J_r``): the knee seen
+with the hip free, ``1 / [M^-1]_ii``, is 22% lighter than the armature model's, and its 1 kHz
+chatter starts about 20% lower in Kd (:mod:`toolkit.validation`, free-leg check). Exact with
+the other joints held still.
+
+Gyroscopic rotor torques are neglected by both the analysis and ``"links"``; ``"gear"`` has
+them.
 
 Positions and orientations are those of the URDF base *link* frame (the frame Pinocchio's
 free-flyer uses), not PyBullet's base inertial frame; the two coincide for Solo12.
@@ -65,22 +67,90 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["SimWorld"]
+__all__ = ["ROTOR_METHODS", "ROTOR_SUFFIX", "SimWorld", "rotor_urdf"]
 
 import functools
+import hashlib
 import math
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pybullet as p
 from pybullet_utils import bullet_client
 
+from toolkit._io import atomic_write_text
 from toolkit.errors import ToolkitInputError
 from toolkit.robots import Robot
 from toolkit.sim.terrain import Terrain, TerrainConfig, make_terrain
 
 #: Coulomb friction coefficient of the ground and of every robot link.
 FRICTION = 1.0
+
+#: Rotor-inertia methods of :class:`SimWorld` (``rotor_inertia=``), the default first.
+ROTOR_METHODS = ("gear", "links")
+
+#: Name of the rotor joint added for joint ``J`` by :func:`rotor_urdf`: ``J + ROTOR_SUFFIX``.
+ROTOR_SUFFIX = "_ROTOR_JOINT"
+
+_ROTOR_MASS = 1e-4
+
+
+def rotor_urdf(robot: Robot) -> Path:
+    """The robot's URDF with one geared rotor link per actuated joint (module docstring).
+
+    Written once per URDF and actuator data to the temporary directory (atomically, so
+    concurrent processes agree), with absolute mesh paths.
+
+    Examples
+    --------
+    >>> from toolkit.robots import load_robot
+    >>> text = rotor_urdf(load_robot("solo12")).read_text()
+    >>> text.count(ROTOR_SUFFIX), "package://" in text
+    (12, False)
+    """
+    source = Path(robot.urdf_path).read_text()
+    rotors = [(n, robot.actuator_of(i).rotor_inertia) for i, n in enumerate(robot.joint_names)]
+    key = hashlib.sha256(repr((source, str(robot.package_root), rotors)).encode()).hexdigest()
+    path = Path(tempfile.gettempdir()) / f"sacpid-{robot.name}-rotors-{key[:16]}.urdf"
+    if path.is_file():
+        return path
+    root = ET.fromstring(source)
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    for name, inertia in rotors:
+        joint = joints.get(name)
+        if joint is None:
+            raise ToolkitInputError(f"URDF of '{robot.name}' lacks joint {name!r}")
+        axis_el = joint.find("axis")
+        axis_text = axis_el.get("xyz", "1 0 0") if axis_el is not None else "1 0 0"
+        u = np.array([float(x) for x in axis_text.split()])
+        u /= np.linalg.norm(u)
+        # A disc: J_r about its axis, J_r / 2 across it.
+        ten = inertia * np.outer(u, u) + 0.5 * inertia * (np.eye(3) - np.outer(u, u))
+        link = ET.SubElement(root, "link", name=f"{name}_ROTOR")
+        inertial = ET.SubElement(link, "inertial")
+        ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+        ET.SubElement(inertial, "mass", value=repr(_ROTOR_MASS))
+        ET.SubElement(inertial, "inertia", **{
+            k: repr(float(ten[i, j]))
+            for k, (i, j) in {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1),
+                              "iyz": (1, 2), "izz": (2, 2)}.items()
+        })  # fmt: skip
+        rj = ET.SubElement(root, "joint", name=f"{name}{ROTOR_SUFFIX}", type="continuous")
+        ET.SubElement(rj, "parent", link=joint.find("parent").get("link"))
+        ET.SubElement(rj, "child", link=f"{name}_ROTOR")
+        ET.SubElement(rj, "axis", xyz=axis_text)
+        origin = joint.find("origin")
+        if origin is not None:
+            ET.SubElement(rj, "origin", xyz=origin.get("xyz", "0 0 0"),
+                          rpy=origin.get("rpy", "0 0 0"))  # fmt: skip
+    text = ET.tostring(root, encoding="unicode").replace(
+        "package://", str(robot.package_root).rstrip("/") + "/"
+    )
+    atomic_write_text(path, text)
+    return path
 
 
 class SimWorld:
@@ -103,9 +173,10 @@ class SimWorld:
         at ``q[:7]`` as given (``on_ground`` is ignored).
     substeps : int
         PyBullet substeps per step (``numSubSteps``), torques held over them; 1 by default.
-    rotor_inertia : bool
-        Add the reflected rotor inertia ``N^2 J_r`` to the link inertias (default on; see the
-        module docstring for the method and what it neglects).
+    rotor_inertia : {True, "gear", "links", False}
+        Model the reflected rotor inertia ``N^2 J_r``: ``"gear"`` (default, ``True``) with
+        geared rotor links, ``"links"`` with link-inertia increments, ``False`` not at all
+        (see the module docstring).
 
     Attributes
     ----------
@@ -117,9 +188,13 @@ class SimWorld:
         PyBullet joint index of each of ``robot.joint_names``, in that order.
     terrain : Terrain
         The ground that was built.
+    rotor_method : str or None
+        ``"gear"``, ``"links"`` or ``None``.
+    rotor_ids : tuple of int
+        PyBullet joint index of each joint's rotor (``"gear"`` only, else empty).
     rotor_increments : dict of str to float
         Rotor inertia added per actuated joint's child link (about the chosen principal axis,
-        before the ``1 / (u . e)^2`` scaling), kg m^2; empty when ``rotor_inertia`` is off.
+        before the ``1 / (u . e)^2`` scaling), kg m^2; ``"links"`` only, else empty.
     """
 
     def __init__(
@@ -131,7 +206,7 @@ class SimWorld:
         seed: int = 0,
         clearance: float = 1e-3,
         fixed_base: bool = False,
-        rotor_inertia: bool = True,
+        rotor_inertia: bool | str = True,
         substeps: int = 1,
     ) -> None:
         self.client: Any = None
@@ -143,6 +218,17 @@ class SimWorld:
         if isinstance(substeps, bool) or int(substeps) != substeps or not 1 <= substeps <= 64:
             raise ToolkitInputError(f"substeps must be an integer in [1, 64], got {substeps!r}")
         self.substeps = int(substeps)
+        if rotor_inertia is True:
+            method: str | None = "gear"
+        elif rotor_inertia is False or rotor_inertia is None:
+            method = None
+        else:
+            method = rotor_inertia
+        if method not in (*ROTOR_METHODS, None):
+            raise ToolkitInputError(
+                f"rotor_inertia must be True, False, 'gear' or 'links', got {rotor_inertia!r}"
+            )
+        self.rotor_method: str | None = method
         self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
         c = self.client
         c.setGravity(0.0, 0.0, -9.81)
@@ -152,8 +238,9 @@ class SimWorld:
             c.setPhysicsEngineParameter(numSubSteps=self.substeps)
         self.terrain: Terrain = make_terrain(c, terrain or TerrainConfig(), seed)
         c.setAdditionalSearchPath(str(robot.package_root))
+        urdf = rotor_urdf(robot) if method == "gear" else robot.urdf_path
         self.body: int = c.loadURDF(
-            str(robot.urdf_path),
+            str(urdf),
             [0.0, 0.0, 1.0],
             flags=p.URDF_USE_INERTIA_FROM_FILE,
             useFixedBase=bool(fixed_base),
@@ -176,8 +263,17 @@ class SimWorld:
             c.changeDynamics(self.body, link, lateralFriction=FRICTION, linearDamping=0.0,
                              angularDamping=0.0, jointDamping=0.0)  # fmt: skip
         self.rotor_increments: dict[str, float] = {}
-        if rotor_inertia:
+        self.rotor_ids: tuple[int, ...] = ()
+        self._gear = np.array([robot.actuator_of(i).gear_ratio for i in range(len(self._ids))])
+        if method == "links":
             self.rotor_increments = self._add_rotor_inertia()
+        elif method == "gear":
+            self._add_rotor_gears(names)
+        # PyBullet's non-fixed joints in index order: the dofs of calculateMassMatrix.
+        self._dofs = [
+            j for j in range(c.getNumJoints(self.body))
+            if c.getJointInfo(self.body, j)[2] != p.JOINT_FIXED
+        ]  # fmt: skip
         dyn = c.getDynamicsInfo(self.body, -1)
         # Base inertial frame expressed in the URDF base link frame.
         self._inertial = (tuple(dyn[3]), tuple(dyn[4]))
@@ -192,6 +288,54 @@ class SimWorld:
         self._get_vel = functools.partial(p.getBaseVelocity, physicsClientId=cid)
         self.time = 0.0
         self.steps = 0
+
+    def _add_rotor_gears(self, names: dict[str, int]) -> None:
+        """Free the rotor joints and gear each to its joint: ``q_rotor = N q``."""
+        c = self.client
+        self.rotor_ids = tuple(names[f"{n}{ROTOR_SUFFIX}"] for n in self.robot.joint_names)
+        rotors = list(self.rotor_ids)
+        c.setJointMotorControlArray(self.body, rotors, p.VELOCITY_CONTROL, forces=[0.0] * 12)
+        vmax = self.robot.velocity_limits()
+        for k, (rotor, jid) in enumerate(zip(rotors, self._ids, strict=True)):
+            # Bullet clamps joint speeds to 100 rad/s by default: a rotor turns N times faster.
+            c.changeDynamics(self.body, rotor, maxJointVelocity=float(20 * self._gear[k] * vmax[k]))
+            c.changeDynamics(self.body, jid, maxJointVelocity=float(20 * vmax[k]))
+            cid = c.createConstraint(
+                self.body, rotor, self.body, jid, p.JOINT_GEAR, [0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+            )  # fmt: skip
+            # Bullet's gear row: qdot_rotor + ratio * qdot_joint = 0.
+            c.changeConstraint(cid, gearRatio=-float(self._gear[k]), maxForce=1000.0, erp=0.2)
+
+    def joint_mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space mass matrix PyBullet uses at joint angles ``q`` (12,), rotors included.
+
+        For ``"gear"`` the rotor dofs are eliminated, ``G^T M G`` with ``qdot_rotor = N qdot``;
+        base dofs are left out (on a floating base this is the joint block).
+
+        Examples
+        --------
+        >>> from toolkit.robots import load_robot
+        >>> robot = load_robot("solo12")
+        >>> with SimWorld(robot, fixed_base=True) as world:
+        ...     m = world.joint_mass_matrix(robot.q_standing[7:])
+        >>> m.shape, round(float(m[2, 2]), 5)   # knee: M_ii 5.43e-4 + N^2 J_r 3.645e-4
+        ((12, 12), 0.00091)
+        """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (len(self._ids),) or not np.all(np.isfinite(q)):
+            raise ToolkitInputError(
+                f"joint_mass_matrix needs finite q of shape ({len(self._ids)},)"
+            )
+        col = {jid: (k, 1.0) for k, jid in enumerate(self._ids)}
+        col.update({r: (k, float(self._gear[k])) for k, r in enumerate(self.rotor_ids)})
+        full_q = [q[col[j][0]] * col[j][1] for j in self._dofs]
+        m = np.array(self.client.calculateMassMatrix(self.body, full_q))
+        base = m.shape[0] - len(self._dofs)
+        g = np.zeros((m.shape[0], len(self._ids)))
+        for row, j in enumerate(self._dofs):
+            g[base + row, col[j][0]] = col[j][1]
+        return g.T @ m @ g
 
     def _add_rotor_inertia(self) -> dict[str, float]:
         """Add ``N^2 J_r`` per actuated joint to link inertias (module docstring); returns the
@@ -253,6 +397,8 @@ class SimWorld:
         joints = [q[self.robot.q_index(j)] for j in range(len(self._ids))]
         for jid, angle in zip(self._ids, joints, strict=True):
             c.resetJointState(self.body, jid, float(angle), 0.0)
+        for k, rotor in enumerate(self.rotor_ids):
+            c.resetJointState(self.body, rotor, float(self._gear[k] * joints[k]), 0.0)
         self._set_base(q[:3], q[3:7])
         if on_ground:
             lowest = min(
