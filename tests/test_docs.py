@@ -287,3 +287,22 @@ def test_sphinx_roles():
         "`cost_of_transport`</autoref> and "
         '<autoref identifier="m.x.Robot" optional>`Robot`</autoref>'
     )
+
+
+def test_results_plots_with_provenance(tmp_path: Path, monkeypatch):
+    """A results plot is shown with the command of the results file that lists it."""
+    res = tmp_path / "data" / "results"
+    (res / "plots").mkdir(parents=True)
+    listed, orphan = res / "plots" / "power.png", res / "other.png"
+    for png in (listed, orphan):
+        png.write_bytes(b"\x89PNG\r\n\x1a\n")
+    prov = {"command": "sacpid evaluate --plots data/results/plots", "plots": [str(listed)]}
+    (res / "eval.json").write_text(json.dumps({"provenance": prov}))
+    monkeypatch.setattr(sacpid_docs, "REPO", tmp_path)
+    monkeypatch.setattr(sacpid_docs, "RESULTS", res)
+    monkeypatch.setitem(sacpid_docs._BUILD, "result_pngs", [orphan, listed])
+    md = sacpid_docs._results_plots("reproduction.md")
+    assert "![plots/power.png](results/plots/power.png)" in md
+    assert "Produced by `sacpid evaluate --plots data/results/plots`" in md
+    assert "(provenance in `data/results/eval.json`)" in md
+    assert "`data/results/other.png`: No results file lists this plot" in md

@@ -199,10 +199,10 @@ def on_files(files: Files, config, **kwargs) -> Files:
         files.append(File.generated(config, f"{FIG_DIR}/{name}.png", content=png))
         text = json.dumps(prov, indent=2) + "\n"
         files.append(File.generated(config, f"{FIG_DIR}/{name}.json", content=text))
-    if RESULTS.is_dir():
-        for png in sorted(RESULTS.rglob("*.png")):
-            rel = png.relative_to(RESULTS).as_posix()
-            files.append(File.generated(config, f"results/{rel}", abs_src_path=str(png)))
+    _BUILD["result_pngs"] = sorted(RESULTS.rglob("*.png")) if RESULTS.is_dir() else []
+    for png in _BUILD["result_pngs"]:
+        rel = png.relative_to(RESULTS).as_posix()
+        files.append(File.generated(config, f"results/{rel}", abs_src_path=str(png)))
     return files
 
 
@@ -348,14 +348,43 @@ def _command_note(name: str | None, page_src: str) -> str:
     )
 
 
+def _plot_provenance() -> dict[str, tuple[str, str]]:
+    """``png path (relative to the repo) -> (results file, command)`` from the provenance of
+    the results files that list their plots (``provenance.plots``)."""
+    out: dict[str, tuple[str, str]] = {}
+    for f in sorted(RESULTS.rglob("*.json")):
+        try:
+            prov = json.loads(f.read_text()).get("provenance") or {}
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+            continue
+        plots = prov.get("plots") if isinstance(prov, dict) else None
+        for plot in plots if isinstance(plots, list) else []:
+            path = Path(str(plot))
+            path = path if path.is_absolute() else REPO / path
+            key = path.resolve().as_posix()
+            out[key] = (f.relative_to(REPO).as_posix(), str(prov.get("command", "-")))
+    return out
+
+
 def _results_plots(page_src: str) -> str:
-    if not RESULTS.is_dir():
-        return ""
-    pngs = sorted(RESULTS.rglob("*.png"))
+    """The PNGs of ``data/results/`` (as found in ``on_files``), each with its provenance."""
+    pngs = _BUILD.get("result_pngs") or []
     if not pngs:
         return ""
+    prov = _plot_provenance()
     out = ["", "## Plots in `data/results/`", ""]
     for png in pngs:
         rel = png.relative_to(RESULTS).as_posix()
-        out += [f"![{rel}]({_rel('results/' + rel, page_src)})", "", f"`data/results/{rel}`", ""]
+        src = prov.get(png.resolve().as_posix())
+        note = (
+            f"Produced by `{src[1]}` (provenance in `{src[0]}`)."
+            if src
+            else "No results file lists this plot in its provenance."
+        )
+        out += [
+            f"![{rel}]({_rel('results/' + rel, page_src)})",
+            "",
+            f"`data/results/{rel}`: {note}",
+            "",
+        ]
     return "\n".join(out)
