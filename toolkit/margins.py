@@ -398,7 +398,7 @@ class Margins:
         return Margins(**{k: np.asarray(v[idx]) for k, v in self._arrays().items()}, dt=self.dt)
 
     def worst(self, axis: int = -1) -> Margins:
-        """Worst case over ``axis``: min margins, max peaks, all-stable, arg-worst frequencies.
+        """Worst case over ``axis``: min margins (GM: min ``|dB|``), max peaks, all-stable.
 
         >>> m = margins(TransferFunctionLoops([[1.0], [4.0]], [[1.0, 0.0], [1.0, 0.0]]))
         >>> float(m.worst().delay_margin_s) == np.pi / 8
@@ -408,11 +408,13 @@ class Margins:
         def pick(values: np.ndarray, arg: np.ndarray) -> np.ndarray:
             return np.take_along_axis(values, np.expand_dims(arg, axis), axis).squeeze(axis)
 
-        gm = np.nan_to_num(self.gain_margin_db, nan=np.inf)
+        # The gain margin closest to 0 dB in either direction is the worst: for the open-loop
+        # unstable stance plants it is a gain-*reduction* margin (negative dB).
+        gm = np.abs(np.nan_to_num(self.gain_margin_db, nan=np.inf))
         pm = np.nan_to_num(self.phase_margin_deg, nan=np.inf)
         ms = np.nan_to_num(self.ms, nan=-np.inf)
         return Margins(
-            gain_margin_db=self.gain_margin_db.min(axis=axis),
+            gain_margin_db=pick(self.gain_margin_db, gm.argmin(axis=axis)),
             phase_margin_deg=self.phase_margin_deg.min(axis=axis),
             delay_margin_s=self.delay_margin_s.min(axis=axis),
             ms=self.ms.max(axis=axis),
