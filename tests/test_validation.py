@@ -9,9 +9,9 @@ Tolerances (see the module docstring of toolkit.validation for the derivation):
   half a sample less lag): predicted <= measured, and by a known margin (Kd +28%, Kp +50-60%).
 * At 8 substeps PyBullet is within half a substep of the ZOH plant: the measured limits lie
   within the residual integrator bias (computed, 3.7-5.9%) plus 3% of the analysis.
-* With the leg's other joints free, PyBullet's rotor model (link inertias) makes the knee 22%
-  lighter than the armature model: the simulator is checked against its own mass matrix (3%),
-  and the analysis' error there is asserted as the known, documented -19%.
+* With the leg's other joints free, the simulator is checked against its own mass matrix (3%);
+  with geared rotors (default) that is within 3% of the armature model, with the ``"links"``
+  rotor model the knee is 22% lighter and the analysis' error is the documented -19%.
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ def test_oscillation_test_is_objective() -> None:
 
 def test_knee_validation_against_pybullet(solo12_robot) -> None:
     """KFE, the group with the lowest limits: the full check at 1 and 8 substeps."""
-    res = validate(solo12_robot, ValidationConfig(groups=("KFE",)))
+    res = validate(solo12_robot, ValidationConfig(groups=("KFE",), step_gains=((3.0, 0.0, 0.03),)))
     kfe = res["groups"]["KFE"]
     assert res["passed"] and kfe["passed"]
     by_sub = {r["substeps"]: r for r in kfe["runs"]}
@@ -131,17 +131,30 @@ def test_knee_validation_against_pybullet(solo12_robot) -> None:
         lim = eight[which]
         assert abs(lim["rel_error"]) <= lim["integrator_bias"] + 0.03
         assert abs(lim["rel_error"]) < 0.1
-    # Free leg (other joints free): PyBullet matches its own mass matrix, whose free knee is
-    # 22% lighter than the armature model's (rotor link-inertia approximation, sim.world), so
-    # near ZOH (8 substeps) the simulator chatters ~19% below the analysis' Kd.
+    # Free leg (other joints free): PyBullet matches its own mass matrix; with geared rotors
+    # the free knee is within 3% of the armature model's (the physical N J_r coupling), so the
+    # analysis stays conservative and, near ZOH (8 substeps), close.
     for sub, run in by_sub.items():
         free = run["free_leg"]["kd"]
         assert abs(free["rel_error_sim_integrator"]) <= 0.03, sub
-        assert 0.74 < free["inertia_sim"] / free["inertia_model"] < 0.82
-    assert by_sub[8]["free_leg"]["kd"]["rel_error"] == pytest.approx(-0.19, abs=0.03)
-    assert not by_sub[8]["free_leg"]["kd"]["analysis_conservative"]
+        assert abs(free["rel_error_model_sim_integrator"]) <= 0.03, sub
+        assert 0.97 < free["inertia_sim"] / free["inertia_model"] < 1.03
+        assert free["analysis_conservative"]
+    assert 0.0 < by_sub[8]["free_leg"]["kd"]["rel_error"] < 0.06
     # The hand gains lie far inside every limit.
     assert one["kd"]["predicted"] > 2 * HAND[2] and one["kp"]["predicted"] > 30 * HAND[0]
+
+
+def test_links_rotor_model_lightens_the_free_knee(solo12_robot) -> None:
+    """The ``"links"`` rotor model: the free knee is 22% lighter than the armature model's,
+    and near ZOH the simulator chatters ~19% below the analysis' Kd (documented, sim.world)."""
+    cfg = ValidationConfig(groups=("KFE",), substeps=(8,), rotor_inertia="links",
+                           step_gains=((3.0, 0.0, 0.3),))  # fmt: skip
+    free = validate(solo12_robot, cfg)["groups"]["KFE"]["runs"][0]["free_leg"]["kd"]
+    assert abs(free["rel_error_sim_integrator"]) <= 0.03  # PyBullet = its own mass matrix
+    assert 0.74 < free["inertia_sim"] / free["inertia_model"] < 0.82
+    assert free["rel_error"] == pytest.approx(-0.19, abs=0.03)
+    assert not free["analysis_conservative"]
 
 
 def test_validate_command_writes_json(tmp_path, capsys) -> None:

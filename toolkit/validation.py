@@ -26,11 +26,12 @@ Three checks per group:
     ``L_d = c (z - 1) N_p / (z^d (z - a) D_p + Kp (z - a) N_p)``.
 
 (d) **Kd limit with the leg's other joints free** (holding only their gravity torques), where
-    the tested joint sees ``1 / [M^-1]_ii``: this exposes the one place where PyBullet's rotor
-    model differs from the armature model (:mod:`toolkit.sim.world`: the HFE-KFE coupling gains
-    ``N^2 J_r``, so the free knee is 22% lighter in PyBullet). It passes when the simulator
-    matches the prediction made with PyBullet's own mass matrix and integrator; the error
-    against the analysis (Pinocchio with armature) is reported, not failed.
+    the tested joint sees ``1 / [M^-1]_ii``: this exposes how PyBullet's rotor model couples
+    joints beyond the diagonal armature (:mod:`toolkit.sim.world`): with ``"gear"`` rotors by
+    the physical ``N J_r`` (the free knee within 1% of the armature model), with ``"links"`` by
+    ``N^2 J_r`` (the free knee 22% lighter, its chatter about 19% lower in Kd). It passes when
+    the simulator matches the prediction made with PyBullet's own mass matrix and integrator;
+    the error against the analysis (Pinocchio with armature) is reported, not failed.
 
 *Oscillates* (objective definition): after a 1e-4 rad reference step (far from the torque
 limit, so the loop stays linear while it grows), the RMS of the second difference of the
@@ -140,6 +141,7 @@ class ValidationConfig:
     base_height: float = 0.5
     groups: tuple[str, ...] | None = None
     free_leg: bool = True
+    rotor_inertia: str = "gear"
 
     def __post_init__(self) -> None:
         for gains in (*self.step_gains, (self.limit_kp, 0.0, self.limit_kd)):
@@ -380,6 +382,8 @@ class LegRig:
     lock_others : bool
         Lock the other joints (default); ``False`` leaves them free, holding only their
         constant gravity torques, so the tested joint sees ``1 / [M^-1]_ii``.
+    rotor_inertia : str
+        PyBullet's rotor model (:class:`toolkit.sim.SimWorld`), ``"gear"`` by default.
 
     Examples
     --------
@@ -395,6 +399,7 @@ class LegRig:
     substeps: int = 1
     base_height: float = 0.5
     lock_others: bool = True
+    rotor_inertia: str = "gear"
     world: SimWorld = field(init=False)
 
     def __post_init__(self) -> None:
@@ -402,7 +407,8 @@ class LegRig:
         self.index = robot.joint_names.index(self.joint)
         self.q0 = TrotGait(robot).nominal_configuration.copy()
         self.q0[2] = self.base_height
-        self.world = SimWorld(robot, fixed_base=True, substeps=self.substeps)
+        self.world = SimWorld(robot, fixed_base=True, substeps=self.substeps,
+                              rotor_inertia=self.rotor_inertia)  # fmt: skip
         c, body = self.world.client, self.world.body
         self.jid = self.world.joint_ids[self.index]
         others = [x for i, x in enumerate(self.world.joint_ids) if i != self.index]
@@ -422,7 +428,7 @@ class LegRig:
         self._other_gravity = [float(gravity[i]) for i in range(len(gravity)) if i != v]
         m_pin = pin.crba(model, model.createData(), q_joints)
         m_pin = np.triu(m_pin) + np.triu(m_pin, 1).T
-        m_sim = np.array(c.calculateMassMatrix(body, q_joints.tolist()))
+        m_sim = self.world.joint_mass_matrix(q_joints)
         #: Inertia the tested joint sees: ``M_ii`` locked, ``1 / [M^-1]_ii`` free; from
         #: Pinocchio with armature (the analysis' model) and from PyBullet's own mass matrix.
         self.inertia_model = float(
@@ -469,26 +475,39 @@ class LegRig:
     def measured_limit(
         self, gains: tuple[float, float, float], which: str, guess: float, cfg: ValidationConfig
     ) -> dict[str, float]:
-        """Bisect the gain ``which`` until the loop oscillates (module docstring)."""
+        """Bisect the gain ``which`` until the loop oscillates (module docstring).
+
+        The bracket starts at ``guess`` -/+ 10% and is widened until the simulation confirms
+        it (its lower end does not oscillate, its upper end does), so the guess only saves
+        runs; it cannot bias the result beyond the bisection width.
+        """
         n = round(cfg.horizon_s / self.world.dt)
         i = {"kp": 0, "kd": 2}[which]
+        base = float(gains[i])
+        cache: dict[float, tuple[bool, float]] = {}
 
         def osc(g: float) -> tuple[bool, float]:
-            gg = list(gains)
-            gg[i] = g
-            y, sat = self.run(tuple(gg), cfg.perturbation, n)
-            return oscillates(y, self.world.dt, cfg.window_s, sat)
+            if g not in cache:
+                gg = list(gains)
+                gg[i] = g
+                y, sat = self.run(tuple(gg), cfg.perturbation, n)
+                cache[g] = oscillates(y, self.world.dt, cfg.window_s, sat)
+            return cache[g]
 
-        lo, hi = float(gains[i]), max(1.5 * guess, 1.01 * float(gains[i]))
-        if osc(lo)[0]:
-            raise ToolkitInputError(f"the simulated loop already oscillates at {which} = {lo}")
+        if osc(base)[0]:
+            raise ToolkitInputError(f"the simulated loop already oscillates at {which} = {base}")
+        lo = max(base, 0.9 * guess)
+        while osc(lo)[0]:
+            lo = max(base, 0.7 * lo)
+        hi = max(1.1 * guess, 1.01 * lo)
         while not osc(hi)[0]:
-            lo, hi = hi, 2.0 * hi
+            lo, hi = hi, 1.3 * hi
         while hi / lo - 1 > cfg.bisection_rel_width:
             mid = math.sqrt(lo * hi)
             lo, hi = (mid, hi) if not osc(mid)[0] else (lo, mid)
         return {"measured": math.sqrt(lo * hi), "stable_at": lo, "oscillates_at": hi,
-                "sigma_at_stable": osc(lo)[1], "sigma_at_oscillating": osc(hi)[1]}  # fmt: skip
+                "sigma_at_stable": osc(lo)[1], "sigma_at_oscillating": osc(hi)[1],
+                "simulations": len(cache)}  # fmt: skip
 
     def close(self) -> None:
         """Release the PyBullet world."""
@@ -523,7 +542,8 @@ def validate(robot: Robot, config: ValidationConfig | None = None) -> dict[str, 
         analysis = {w: predicted_limit(plant, limit_gains, w) for w in ("kp", "kd")}
         res["predicted"] = analysis
         for sub in cfg.substeps:
-            with LegRig(robot, plant.joint, sub, cfg.base_height) as rig:
+            with LegRig(robot, plant.joint, sub, cfg.base_height,
+                        rotor_inertia=cfg.rotor_inertia) as rig:  # fmt: skip
                 run: dict[str, Any] = {"substeps": sub, "steps": [], "limits": {}}
                 n = round(cfg.step_seconds / rig.world.dt)
                 for gains in cfg.step_gains:
@@ -572,7 +592,8 @@ def validate(robot: Robot, config: ValidationConfig | None = None) -> dict[str, 
 def _free_leg_check(robot: Robot, plant: JointPlant, sub: int, cfg: ValidationConfig):
     """Kd (chatter) limit with the leg's other joints free: the rotor model's off-diagonal."""
     gains = (cfg.limit_kp, 0.0, cfg.limit_kd)
-    with LegRig(robot, plant.joint, sub, cfg.base_height, lock_others=False) as rig:
+    with LegRig(robot, plant.joint, sub, cfg.base_height, lock_others=False,
+                rotor_inertia=cfg.rotor_inertia) as rig:  # fmt: skip
         model = dataclasses.replace(plant, operating_point="fixed_base_free",
                                     inertia=rig.inertia_model)  # fmt: skip
         sim = dataclasses.replace(model, inertia=rig.inertia_sim)
@@ -596,7 +617,7 @@ def _free_leg_check(robot: Robot, plant: JointPlant, sub: int, cfg: ValidationCo
         "tolerance_sim_integrator": cfg.limit_tolerance,
         "analysis_conservative": bool(pred["limit_schur_cohn"] <= m),
         "analysis_rule": "reported only: PyBullet's free-leg inertia differs from the armature "
-        "model (rotor link-inertia approximation, toolkit.sim.world)",
+        "model by the rotor model's couplings (toolkit.sim.world)",
         "passed": bool(abs(_rel(m, p_sim)) <= cfg.limit_tolerance),
     }
 

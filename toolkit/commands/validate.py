@@ -43,6 +43,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--substeps", type=int, nargs="+", default=[1, 8], help="PyBullet substeps (1 8)"
     )
+    p.add_argument("--rotor-inertia", choices=("gear", "links"), default="gear",
+                   help="PyBullet's rotor model (toolkit.sim.world; default gear)")  # fmt: skip
     p.add_argument("--out", default="data/results/sim_vs_model.json", help="output JSON file")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON")
     p.set_defaults(handler=cmd_validate)
@@ -122,6 +124,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         leg=leg,
         substeps=tuple(args.substeps),
         groups=tuple(args.group) if args.group else None,
+        rotor_inertia=args.rotor_inertia,
     )
     started = _dt.datetime.now(_dt.UTC)
     with _c_stdout_to_stderr():
