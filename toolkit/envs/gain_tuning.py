@@ -20,6 +20,27 @@ pitch and their rates, and the current gains normalised over the box. A fall or 
 terminates (a blow-up never raises: ``info["blowup"]``); the time limit comes from the
 registration (500 decisions = 10 s).
 
+Observation (float32, each entry clipped to ``[-obs_clip, obs_clip]``, NaN read as 0), in
+order: ``(q - q_stand) / 0.5 rad`` (12), ``qdot / 10 rad/s`` (12), last applied
+``tau / tau_max`` (12), the decision's mean mechanical power ``/ 10 W`` (1); then, each
+optional: ``sin, cos`` of ``2 pi`` gait phase (2); roll and pitch ``/ 0.5 rad`` and the base
+frame roll and pitch rates ``/ 5 rad/s`` (4); the gains mapped to ``[-1, 1]`` over their box
+(``3 x groups``, group-major as the action; 0 where a box has zero width).
+
+Safe fallback: when the monitor trips (checked on every physics step for attitude and height,
+once per decision for tracking), the nominal gains of the set replace the agent's at once and
+stay for ``fallback_hold_s``, during which actions are ignored; the agent then resumes from
+the nominal gains. ``info["fallback"]`` is true while they are held,
+``info["fallback_count"]`` counts the trips of the episode.
+
+Per-step ``info``: ``gains`` (applied now, ``(groups, 3)``), ``requested_gains``,
+``projected``, ``in_gain_set``, ``power_mech_w``, ``power_pos_w``, ``power_elec_w`` (means
+over the decision), ``energy_j`` (cumulative electrical), ``energy_mech_j``,
+``tracking_error_rad`` (joint RMS over the decision), ``stability_index``, ``fallback``,
+``fallback_count``, ``blowup``, ``fell``, ``terrain_level``, ``gait_phase``, ``reward_terms``
+(each weighted term; the reward is their sum), ``id_floor_power_w`` and ``episode_metrics``
+(running aggregates, :data:`EPISODE_METRIC_KEYS`).
+
 Examples
 --------
 >>> env = Solo12GainTuningEnv()
