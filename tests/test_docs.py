@@ -26,7 +26,7 @@ sys.path.insert(0, str(HOOKS))
 import docs_cli  # noqa: E402
 import docs_results  # noqa: E402
 import sacpid_docs  # noqa: E402
-from griffe_doctests import fence_doctests, sphinx_roles  # noqa: E402
+from griffe_doctests import escape_index_chains, fence_doctests, sphinx_roles  # noqa: E402
 
 #: Budget for the strict build in the test (the target is under 90 s on an idle machine).
 BUILD_TIMEOUT_S = 600
@@ -306,3 +306,13 @@ def test_results_plots_with_provenance(tmp_path: Path, monkeypatch):
     assert "Produced by `sacpid evaluate --plots data/results/plots`" in md
     assert "(provenance in `data/results/eval.json`)" in md
     assert "`data/results/other.png`: No results file lists this plot" in md
+
+
+def test_escape_index_chains():
+    """``a[i][j]`` in prose is escaped; code spans, literal blocks and doctests are not."""
+    text = "Rows a[i][j] and `b[0][1]`.\n\nCode::\n\n    x = a[0][1]\n\nAfter c[1][2].\n>>> d[0][1]"
+    out = escape_index_chains(text).splitlines()
+    assert out[0] == "Rows a[i]\\[j] and `b[0][1]`."
+    assert out[4] == "    x = a[0][1]"
+    assert out[6] == "After c[1]\\[2]."
+    assert out[7] == ">>> d[0][1]"

@@ -16,6 +16,10 @@ Numpy-style docstrings put doctests under an ``Examples`` section, which
   docstring's own module.
 * **Literal blocks.** A paragraph ending in ``::`` (reST's "code follows") ends in ``:``
   instead; the indented block after it is already a Markdown code block.
+* **Index chains in prose.** ``a[i][j]`` written outside code would be a Markdown reference
+  link to ``j`` (an unresolved autoref fails the strict build): ``][`` in prose becomes
+  ``]\\[``. Code spans, fences, doctests, ``Examples`` sections and literal blocks are left
+  alone.
 """
 
 from __future__ import annotations
@@ -80,6 +84,39 @@ def fence_doctests(text: str) -> str:
     return "\n".join(out)
 
 
+def escape_index_chains(text: str) -> str:
+    """Escape ``][`` in prose so that Markdown does not read ``x[i][j]`` as a reference link."""
+    out: list[str] = []
+    section, in_fence, literal_indent = "", False, None
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        indent = len(line) - len(line.lstrip())
+        if i + 1 < len(lines) and _HEADER.match(lines[i + 1]) and stripped:
+            section = stripped.lower()
+        if stripped.startswith("```"):
+            in_fence = not in_fence
+        if literal_indent is not None and stripped and indent <= literal_indent:
+            literal_indent = None
+        skip = (
+            in_fence
+            or stripped.startswith("```")
+            or section == "examples"
+            or stripped.startswith((">>>", "..."))
+            or literal_indent is not None
+        )
+        if stripped.endswith("::"):
+            literal_indent = indent
+        if skip or "][" not in line:
+            out.append(line)
+            continue
+        parts = line.split("`")
+        for k in range(0, len(parts), 2):  # even parts lie outside inline code spans
+            parts[k] = parts[k].replace("][", "]\\[")
+        out.append("`".join(parts))
+    return "\n".join(out)
+
+
 class DoctestFences(griffe.Extension):
     """Apply :func:`fence_doctests` and :func:`sphinx_roles` to every docstring."""
 
@@ -90,6 +127,8 @@ class DoctestFences(griffe.Extension):
         text = doc.value
         if ">>>" in text:
             text = fence_doctests(text)
+        if "][" in text:
+            text = escape_index_chains(text)
         if "::" in text:
             text = _LITERAL.sub(r"\1:", text)
         if ":`" in text:
