@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -316,3 +317,29 @@ def test_escape_index_chains():
     assert out[4] == "    x = a[0][1]"
     assert out[6] == "After c[1]\\[2]."
     assert out[7] == ">>> d[0][1]"
+
+
+DOCS = ROOT / "docs"
+SNIPPET_PAGES = sorted(
+    p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md") if "```python" in p.read_text()
+)
+
+
+@pytest.mark.parametrize("page_path", SNIPPET_PAGES)
+def test_python_snippets_run(page_path: str, tmp_path: Path):
+    """Every ```python block of the docs runs as written (from a scratch working directory
+    that has the repository's configs/ and data/), so the guides cannot rot."""
+    for name in ("configs", "data"):
+        (tmp_path / name).symlink_to(ROOT / name)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    text = (DOCS / page_path).read_text()
+    for i, block in enumerate(re.findall(r"```python\n(.*?)```", text, re.S)):
+        proc = subprocess.run(
+            [sys.executable, "-c", block],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0, f"{page_path} block {i}:\n{proc.stderr[-2000:]}"
