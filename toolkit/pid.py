@@ -403,6 +403,7 @@ class DiscretePID:
 
     def reset(self, y0: np.ndarray) -> None:
         """Clear the integral, filter and delay states; ``y0`` is the first measurement."""
+        self._dt, self._pole = float(self.config.dt), float(self.config.filter_pole)
         self._y_prev = np.asarray(y0, dtype=float).copy()
         self._v = np.zeros(self.n)
         self.integral = np.zeros(self.n)
@@ -417,24 +418,27 @@ class DiscretePID:
         feedforward: np.ndarray | None = None,
     ) -> np.ndarray:
         """Advance one sample and return the torque to apply now (after the delay)."""
-        cfg = self.config
+        # Hot path (1 kHz x every joint): constants are cached by reset(), and np.clip is
+        # replaced by minimum/maximum, which cost a fraction of its Python-level overhead.
+        dt, a, lim = self._dt, self._pole, self.torque_limit
         y = np.asarray(measurement, dtype=float)
         e = np.asarray(reference, dtype=float) - y
-        a = cfg.filter_pole
-        self._v = a * self._v + (1.0 - a) * (y - self._y_prev) / cfg.dt
+        self._v = a * self._v + (1.0 - a) / dt * (y - self._y_prev)
         self._y_prev = y.copy()
-        rate_ref = 0.0 if reference_rate is None else np.asarray(reference_rate, dtype=float)
-        ff = 0.0 if feedforward is None else np.asarray(feedforward, dtype=float)
-        candidate = self.integral + self.ki * cfg.dt * e
-        u = self.kp * e + candidate + self.kd * (rate_ref - self._v) + ff
+        damping = -self._v if reference_rate is None else reference_rate - self._v
+        u_free = self.kp * e + self.kd * damping
+        if feedforward is not None:
+            u_free = u_free + feedforward
+        candidate = self.integral + self.ki * dt * e
+        u = u_free + candidate
         # Conditional integration: hold the integral while saturated in the error's direction.
-        winding = (np.abs(u) > self.torque_limit) & (np.sign(u) == np.sign(e))
-        self.integral = np.clip(
-            np.where(winding, self.integral, candidate), -self.torque_limit, self.torque_limit
+        winding = (np.abs(u) > lim) & (u * e > 0.0)
+        self.integral = np.minimum(
+            np.maximum(np.where(winding, self.integral, candidate), -lim), lim
         )
-        u = self.kp * e + self.integral + self.kd * (rate_ref - self._v) + ff
-        tau = np.clip(u, -self.torque_limit, self.torque_limit)
-        self.saturated = np.abs(u) > self.torque_limit
+        u = u_free + self.integral
+        tau = np.minimum(np.maximum(u, -lim), lim)
+        self.saturated = np.abs(u) > lim
         if self._pending:
             self._pending.append(tau)
             return self._pending.pop(0)
