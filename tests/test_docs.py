@@ -10,9 +10,12 @@ small inputs.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import re
+import shlex
 import subprocess
 import sys
 import time
@@ -343,3 +346,39 @@ def test_python_snippets_run(page_path: str, tmp_path: Path):
             timeout=300,
         )
         assert proc.returncode == 0, f"{page_path} block {i}:\n{proc.stderr[-2000:]}"
+
+
+def _documented_command_lines() -> list[tuple[str, str]]:
+    """``(page, command line)`` of every ``sacpid`` call in a ``sh`` block or an inline code
+    span with options, continuation lines joined and comments dropped."""
+    found = []
+    for p in sorted(DOCS.rglob("*.md")):
+        text = p.read_text()
+        rel = p.relative_to(DOCS).as_posix()
+        for block in re.findall(r"```sh\n(.*?)```", text, re.S):
+            for line in block.replace("\\\n", " ").splitlines():
+                line = line.split(" #")[0].split(" > ")[0].strip()
+                if re.match(r"(\.venv/bin/)?sacpid ", line):
+                    found.append((rel, line))
+        found += [(rel, m) for m in re.findall(r"`(sacpid [^`]*--[^`]*)`", text)]
+    return found
+
+
+def test_documented_command_lines_parse():
+    """Every documented ``sacpid`` command line parses with the real parser: no stale flags.
+    Commands this CLI does not have are skipped (their pages say so, from the same parser)."""
+    from toolkit.cli import build_parser
+
+    lines = _documented_command_lines()
+    assert len(lines) >= 15
+    known = {n for n, _ in docs_cli.subcommands(build_parser())}
+    for page_path, line in lines:
+        args = shlex.split(line)[1:]
+        if args[0] not in known:
+            continue
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err):
+                build_parser().parse_args(args)
+        except SystemExit:
+            pytest.fail(f"{page_path}: `{line}` does not parse: {err.getvalue().strip()}")
