@@ -43,6 +43,11 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--feedforward", action="store_true",
         help="train with the static gravity feedforward (env override feedforward='static')",
     )  # fmt: skip
+    p.add_argument(
+        "--env-override", action="append", default=[], metavar="FIELD=VALUE",
+        help="override an EnvConfig field (repeatable; VALUE as in TOML, e.g. w_power=0.5, "
+        "gain_set=provisional, grouping=joint_type)",
+    )  # fmt: skip
     p.add_argument("--out", help="run directory (default runs/<algo>_seed<seed>)")
     p.add_argument("--resume", metavar="RUN", help="resume this run directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -69,10 +74,16 @@ def cmd_train(args: argparse.Namespace) -> int:
         for k in ("algo", "steps", "seed", "workers")
         if getattr(args, k) is not None
     }
+    overrides = dict(config.env.overrides)
+    for item in args.env_override:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ToolkitInputError(f"--env-override needs FIELD=VALUE, got {item!r}")
+        overrides[key.strip()] = _toml_value(value.strip())
     if args.feedforward:
-        env = config.env
-        overrides = {**env.overrides, "feedforward": "static"}
-        changes["env"] = dataclasses.replace(env, overrides=overrides)
+        overrides["feedforward"] = "static"
+    if overrides != config.env.overrides:
+        changes["env"] = dataclasses.replace(config.env, overrides=overrides)
     config = dataclasses.replace(config, **changes)
     run = Path(args.resume or args.out or f"runs/{config.algo}_seed{config.seed}")
     progress = not args.no_progress and not args.json and sys.stderr.isatty()
@@ -97,3 +108,19 @@ def cmd_train(args: argparse.Namespace) -> int:
         )
         print(f"policy: {res.policy_path}")
     return 0
+
+
+def _toml_value(text: str):
+    """A TOML literal (number, bool, quoted string, array), else the bare text as a string.
+
+    Examples
+    --------
+    >>> [_toml_value(t) for t in ("0.5", "true", "provisional", "[3, 0, 0.3]")]
+    [0.5, True, 'provisional', [3, 0, 0.3]]
+    """
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text

@@ -68,6 +68,8 @@ def env_config(section: EnvSection, **overrides: Any):
     merged = {**section.overrides, **overrides}
     if merged.get("feedforward") in ("none", ""):  # TOML has no null
         merged["feedforward"] = None
+    if merged.get("gain_set") in ("provisional", ""):  # the uncertified box around hand gains
+        merged["gain_set"] = None
     if isinstance(merged.get("initial_gains"), list):
         merged["initial_gains"] = tuple(merged["initial_gains"])
     known = {f.name for f in dataclasses.fields(cfg)}
