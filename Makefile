@@ -34,6 +34,8 @@ format: $(BIN)/.installed
 # The docs site (mkdocs.yml): figures, the CLI and API reference and the reproduction tables
 # are generated at build time by docs/hooks, so they cannot drift from the code.
 docs: $(BIN)/.installed
+	$(BIN)/ruff check docs/hooks
+	$(BIN)/ruff format --check docs/hooks
 	$(BIN)/mkdocs build --strict
 
 docs-serve: $(BIN)/.installed
