@@ -382,3 +382,11 @@ def test_documented_command_lines_parse():
                 build_parser().parse_args(args)
         except SystemExit:
             pytest.fail(f"{page_path}: `{line}` does not parse: {err.getvalue().strip()}")
+
+
+def test_hooks_are_ruff_clean():
+    """The docs hooks are Python too; ``make test`` lints toolkit/tests/benchmarks only."""
+    ruff = Path(sys.executable).with_name("ruff")
+    for args in (["check", "docs/hooks"], ["format", "--check", "docs/hooks"]):
+        proc = subprocess.run([str(ruff), *args], cwd=ROOT, capture_output=True, text=True)
+        assert proc.returncode == 0, f"ruff {' '.join(args)}:\n{proc.stdout}{proc.stderr}"
