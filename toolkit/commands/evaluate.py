@@ -134,6 +134,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
     out += ["--seed", str(args.seed), "--terrain", args.terrain, "--seconds", str(args.seconds)]
     if args.feedforward:
         out.append("--feedforward")
+    if args.workers != 1:
+        out += ["--workers", str(args.workers)]
     if args.json_out:
         out += ["--json", args.json_out]
     if args.plots:
