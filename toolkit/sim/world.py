@@ -34,8 +34,13 @@ ratio holds to 1e-4). The joint-space inertia is then that of a real geared moto
 ``N J_r`` between a joint and a parallel upstream joint (its rotor rides on the thigh), a few
 ``J_r`` on upstream diagonals. :meth:`SimWorld.joint_mass_matrix` returns it (the rotor dofs
 eliminated); ``tests/sim/test_world.py`` checks it against Pinocchio with armature: diagonal
-within 0.5%, off-diagonals within ``N J_r + 4 J_r``. The rotor spin sense (``+N``) only flips
-the sign of the ``N J_r`` coupling (2% of the free knee inertia). Costs about 10% of speed.
+within 0.5%, HFE-KFE exactly ``N J_r``, other entries within ``J_r``. In the Kp 3 trot the
+1 kHz knee chatter then sets in between Kd 0.7 and 0.8, where the analysis' plant family with
+PyBullet's integrator puts it (0.77; ``"links"``: between 0.5 and 0.6, no rotors: below 0.5).
+The rotor spin sense (``+N``) only flips
+the sign of the ``N J_r`` coupling (2% of the free knee inertia). It costs speed: about
+1.9k against 3.3k trot steps/s for ``"links"`` (2 loaded cores), which an RL setup may
+prefer, accepting its free-leg error.
 
 ``"links"``: ``N^2 J_r`` added to link inertias with ``changeDynamics(localInertiaDiagonal=
 ...)``, chosen so that the mass-matrix **diagonal** equals Pinocchio's with armature (within
