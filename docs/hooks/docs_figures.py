@@ -264,7 +264,7 @@ def certified_map():
         nominal = np.asarray(gs.nominal[GROUP], float)
         ki = float(nominal[1])
         kp_hi = float(max(hi[0], HAND[0]) * 1.6)
-        kd_hi = float(max(hi[2], HAND[2]) * 1.6)
+        kd_hi = float(max(hi[2], HAND[2]) * 2.5)  # up to the delay-limited Kd boundary
         data = plots.margin_map_response(
             fams[GROUP],
             ki,
