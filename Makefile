@@ -7,6 +7,12 @@ BIN := $(VENV)/bin
 PIP_LOCAL := $(if $(wildcard /opt/wheels),--find-links /opt/wheels,)
 PIP := $(BIN)/pip install -c constraints.txt $(PIP_LOCAL)
 
+# Small matrices everywhere: multithreaded BLAS only oversubscribes the cores (a 3x3 expm ran
+# ~100x slower with several BLAS threads on a loaded 2-core machine).
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+
 .PHONY: demo test lint format docs docs-serve bench clean
 
 $(BIN)/.installed: pyproject.toml constraints.txt
@@ -43,7 +49,9 @@ docs-serve: $(BIN)/.installed
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/margins.py
+	$(BIN)/python benchmarks/certify.py
 	$(BIN)/python benchmarks/env.py
+	$(BIN)/python benchmarks/train.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
