@@ -264,6 +264,20 @@ class TrotGait:
         return (1 - f) * self._table[k] + f * self._table[k + 1]
 
     def joint_reference_rate(self, t: float) -> np.ndarray:
-        """Time derivative of the joint reference (12,) by a central difference of the table."""
-        h = self.config.period / self.samples_per_period
-        return (self.joint_reference(t + h) - self.joint_reference(t - h)) / (2 * h)
+        """Time derivative of the joint reference (12,) by a central difference of the table.
+
+        ``(ref(t + h) - ref(t - h)) / 2h`` with ``h`` the table spacing equals the linear
+        interpolation of the nodes' central differences, so those are tabulated once.
+        """
+        x = self.phase(t) * self.samples_per_period
+        k = int(x)
+        f = x - k
+        return (1 - f) * self._rate_table[k] + f * self._rate_table[k + 1]
+
+    @cached_property
+    def _rate_table(self) -> np.ndarray:
+        n = self.samples_per_period
+        h = self.config.period / n
+        nodes = self._table[:n]  # periodic: node n is node 0
+        rate = (np.roll(nodes, -1, axis=0) - np.roll(nodes, 1, axis=0)) / (2 * h)
+        return np.vstack([rate, rate[:1]])

@@ -258,7 +258,7 @@ class TrotSimulation:
         pos, orn, lin, ang = self.world.base_state()
         finite = math.isfinite(float(pos.sum() + orn.sum()))
         if finite:
-            rpy = np.array(self.world.client.getEulerFromQuaternion(orn.tolist()))
+            rpy = _roll_pitch_yaw(orn)
             height = float(pos[2]) - self.world.terrain.height_at(float(pos[0]), float(pos[1]))
         else:
             rpy, height = np.full(3, np.nan), math.nan
@@ -279,6 +279,21 @@ class TrotSimulation:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _roll_pitch_yaw(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad) of a unit quaternion ``(x, y, z, w)``: PyBullet's convention.
+
+    Inline math, not ``getEulerFromQuaternion``: it runs every 1 kHz step.
+
+    >>> _roll_pitch_yaw(np.array([0.0, 0.0, 0.0, 1.0])).tolist()
+    [0.0, 0.0, 0.0]
+    """
+    x, y, z, w = (float(v) for v in q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
 
 
 def simulate(
