@@ -86,7 +86,7 @@ def test_evidence_is_recorded(small):
 def test_round_trip_and_tampering(small, tmp_path):
     gs = small[2]
     path = save_gain_set(gs, tmp_path / "gs.json")
-    back = load_gain_set(path, check_plants=False)
+    back = load_gain_set(path, check_plants=False, verify=False)
     np.testing.assert_allclose(back.lower, gs.lower)
     np.testing.assert_allclose(back.nominal_array, gs.nominal_array)
     # Certified on a small family: the full family of the robot has another hash.
@@ -97,15 +97,19 @@ def test_round_trip_and_tampering(small, tmp_path):
     (tmp_path / "bad_schema.json").write_text(json.dumps(data))
     with pytest.raises(ToolkitInputError, match="schema_version 99"):
         load_gain_set(tmp_path / "bad_schema.json", check_plants=False)
-    data = json.loads(path.read_text())
-    data["bounds"]["KFE"]["upper"][0] = 27.0  # hand-edited bound: far past the spec
-    (tmp_path / "edited.json").write_text(json.dumps(data))
-    load_gain_set(tmp_path / "edited.json", check_plants=False)  # parses...
-    with pytest.raises(ToolkitInputError, match="does not verify"):
-        load_gain_set(tmp_path / "edited.json", check_plants=False, verify=True)
     (tmp_path / "broken.json").write_text("{not json")
     with pytest.raises(ToolkitInputError, match="cannot read"):
         load_gain_set(tmp_path / "broken.json")
+
+
+def test_hand_edited_bound_is_rejected(tmp_path):
+    data = json.loads(open("data/gainsets/solo12.json").read())
+    data["bounds"]["KFE"]["upper"][2] = 0.6  # hand-edited Kd bound, past the Ms spec
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(data))
+    load_gain_set(edited, verify=False)  # parses, and the hash still matches...
+    with pytest.raises(ToolkitInputError, match="box of group KFE does not verify"):
+        load_gain_set(edited)  # ...but the box no longer meets the spec
 
 
 def test_infeasible_spec_fails_cleanly(tmp_path, capsys):
@@ -127,7 +131,7 @@ def test_design_error_names_group_and_best_ms():
 
 
 def test_committed_gain_set_loads_and_verifies():
-    gs = load_gain_set("data/gainsets/solo12.json", verify=True, samples=60)
+    gs = load_gain_set("data/gainsets/solo12.json")
     assert gs.certified and gs.groups == ("HAA", "HFE", "KFE")
     assert gs.provenance["command"].startswith("sacpid certify")
     assert gs.contains(gs.nominal)

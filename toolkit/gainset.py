@@ -278,9 +278,12 @@ def save_gain_set(gain_set: GainSet, path: str | Path) -> Path:
 
 
 def load_gain_set(
-    path: str | Path, *, check_plants: bool = True, verify: bool = False, samples: int = 400
+    path: str | Path, *, check_plants: bool = True, verify: bool = True, samples: int = 200
 ) -> GainSet:
     """Read and validate a gain-set file.
+
+    A file that passed is remembered (by path, size and modification time) for the rest of
+    the process, so the env and the commands can load it repeatedly at no cost.
 
     Parameters
     ----------
@@ -288,8 +291,10 @@ def load_gain_set(
     check_plants : bool
         Re-linearise the robot and require the stored plant-family hash to match.
     verify : bool
-        Re-check the spec on the box corners, face centres and ``samples`` random points of
-        every group over the whole plant family (catches hand-edited bounds).
+        Re-check the spec on the box corners, edge and face centres and ``samples`` random
+        points of every group over the whole plant family (catches hand-edited bounds);
+        about 2 s for Solo12. Only for certified sets: a provisional set
+        (``certified: false``) has no certificate to re-check (nor a hash, unless stored).
     samples : int
         Random points per group when ``verify``.
 
@@ -301,12 +306,34 @@ def load_gain_set(
     """
     p = Path(path)
     try:
+        st = p.stat()
+    except OSError:
+        st = None
+    if st is not None:
+        key = (str(p.resolve()), st.st_size, st.st_mtime_ns, check_plants, verify, samples)
+        if key in _LOADED:
+            return _LOADED[key]
+    gs = _load_gain_set(p, check_plants, verify, samples)
+    if st is not None:
+        _LOADED[key] = gs
+    return gs
+
+
+#: Gain sets that passed :func:`load_gain_set`, by (path, size, mtime, checks).
+_LOADED: dict[tuple, GainSet] = {}
+
+
+def _load_gain_set(p: Path, check_plants: bool, verify: bool, samples: int) -> GainSet:
+    try:
         data = json.loads(p.read_text())
     except FileNotFoundError:
         raise ToolkitInputError(f"gain-set file not found: {p}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ToolkitInputError(f"cannot read gain-set file {p}: {exc}") from None
     gs = GainSet.from_dict(data, source=str(p))
+    # An uncertified (provisional) set has no certificate to re-check, and may carry no hash.
+    check_plants = check_plants and (gs.certified or bool(gs.plant_hash))
+    verify = verify and gs.certified
     if check_plants or verify:
         families = _families(gs.robot)
         if check_plants and families.hash() != gs.plant_hash:

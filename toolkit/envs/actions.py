@@ -67,7 +67,8 @@ def resolve_gain_set(path: str | None, robot: Robot) -> GainSet:
             candidates.append(_REPO_ROOT / path)
         found = next((c for c in candidates if c.is_file()), None)
         if found is not None:
-            gs = load_gain_set(found, check_plants=False)
+            # Full validation (hash and box re-check), cached per file for the process.
+            gs = load_gain_set(found)
             if gs.robot != robot.name or tuple(gs.groups) != groups:
                 raise ToolkitInputError(
                     f"gain set {found} is for robot {gs.robot!r} groups {gs.groups}, "
