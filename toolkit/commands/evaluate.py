@@ -167,7 +167,7 @@ def print_table(summary: dict) -> None:
     """Print means [95% CI] per controller and the changes against the baselines."""
     ctrl = summary["controllers"]
     rel = summary.get("relative_change", {})
-    print(f"{'controller':12} " + " ".join(f"{h:>22}" for _, h, _ in _TABLE))
+    print(f"{'controller':20} " + " ".join(f"{h:>22}" for _, h, _ in _TABLE))
     for name, m in ctrl.items():
         cells = []
         for key, _, d in _TABLE:
@@ -177,11 +177,11 @@ def print_table(summary: dict) -> None:
                 if s
                 else "-"
             )
-        print(f"{name:12} " + " ".join(f"{c:>22}" for c in cells))
+        print(f"{name:20} " + " ".join(f"{c:>22}" for c in cells))
     for name, by in rel.items():
         for base, row in by.items():
             cells = [f"{row.get(k):+.1f}%" if row.get(k) is not None else "-" for k, _, _ in _TABLE]
-            print(f"{name + ' ' + base:18} " + " ".join(f"{c:>16}" for c in cells))
+            print(f"{name + ' ' + base:20} " + " ".join(f"{c:>22}" for c in cells))
     tot = summary.get("totals", {})
     print(
         "totals: "
