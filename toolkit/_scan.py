@@ -1,0 +1,146 @@
+"""The grid pass of the margin engine: crossing brackets and grid peaks, in bounded memory.
+
+:func:`scan` walks a log-spaced frequency grid in cache-sized blocks and returns, for every
+loop of a :class:`~toolkit.margins.LoopBatch`, the grid intervals where ``|L|`` crosses 1
+(gain crossovers) and where ``L`` crosses the negative real axis (phase crossovers), the grid
+peaks of ``|S|`` and ``|T|`` and the end values; :func:`extension_brackets` predicts gain
+crossovers beyond the ends of the grid from the end slopes of ``ln |L|``. The crossings are
+then refined by :mod:`toolkit._refine`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["extension_brackets", "scan"]
+
+#: Grid block size: frequency_response is asked for ``max(b, 2**17 // K)`` frequencies at a
+#: time (b = 2 for frequency-major results, else 16), so a block holds ``max(b K, 2**17)``
+#: complex values (1.8 MiB, or 15 MiB for loop-major results, at K = 60,000).
+_BLOCK_ELEMS = 2**17
+_MIN_BLOCK = 16
+#: Gain and phase crossings beyond the end of the grid are searched this many times (x e^3).
+_EXTEND_STEPS = 6
+
+
+def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
+    """One pass over the grid: crossing brackets, grid peaks of |S| and |T|, end values.
+
+    Works on ``h.T`` (frequency-major); an implementation returning ``(K, G)`` as the transpose
+    of a C-contiguous ``(G, K)`` array (as :class:`TransferFunctionLoops` does) is fastest.
+    """
+    n_g = w.size
+    k = max(math.prod(loops.shape), 1)
+    # frequency-major results (h.T C-contiguous) run fastest in small cache-sized blocks;
+    # loop-major ones need longer rows to keep numpy's inner loops long.
+    probe = loops.frequency_response(w[:2])
+    blk = _BLOCK_ELEMS // k
+    blk = max(2 if probe.T.flags.c_contiguous else _MIN_BLOCK, blk)
+    gain_r: list[np.ndarray] = []
+    gain_c: list[np.ndarray] = []
+    ph_r: list[np.ndarray] = []
+    ph_c: list[np.ndarray] = []
+    prev = None
+    best_s = best_t = arg_s = arg_t = lnyq = None
+    edge = {}
+    for j0 in range(0, n_g, blk):
+        ht = loops.frequency_response(w[j0 : j0 + blk]).T  # (c, K)
+        hr, hi = ht.real, ht.imag
+        m2 = hr * hr
+        m2 += hi * hi
+        s2 = hr + 1.0
+        s2 *= s2
+        s2 += hi * hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t2 = m2 / s2
+        # one code per point: bit 0 |L| > 1, bit 1 Im L > 0, bit 2 Re L < 0
+        code = np.empty((ht.shape[0] + 1, k), dtype=np.uint8)
+        code[0] = prev if prev is not None else 0
+        body = code[1:]
+        np.greater(m2, 1.0, out=body.view(bool))
+        body |= np.left_shift(np.greater(hi, 0.0).view(np.uint8), 1)
+        body |= np.left_shift(np.less(hr, 0.0).view(np.uint8), 2)
+        first = 0 if prev is not None else 1
+        flip = code[1 + first :] ^ code[first:-1]
+        c, r = np.nonzero(flip)
+        fc = flip[c, r]
+        ca, cb = code[first:-1][c, r], code[1 + first :][c, r]
+        g = (fc & 1).astype(bool)
+        ph = ((fc & 2) != 0) & (((ca | cb) & 4) != 0)
+        left = c + j0 - 1 + first
+        if discrete and j0 + blk >= n_g:
+            ph &= left < n_g - 2  # Im L(-1) = 0: the Nyquist point is checked explicitly
+        gain_r.append(r[g])
+        gain_c.append(left[g])
+        ph_r.append(r[ph])
+        ph_c.append(left[ph])
+        prev = code[-1].copy()
+        # grid peaks of |S| (min |1 + L|^2) and |T| within the block, then across blocks;
+        # strict comparisons keep the first (lowest-frequency) point on ties.
+        cols = np.arange(k)
+        i_s = np.argmin(s2, axis=0)
+        i_t = np.argmax(np.where(np.isnan(t2), -np.inf, t2), axis=0)
+        v_s, v_t = s2[i_s, cols], t2[i_t, cols]
+        if best_s is None:
+            best_s, best_t, arg_s, arg_t = v_s, v_t, i_s + j0, i_t + j0
+        else:
+            us, ut = v_s < best_s, v_t > best_t
+            np.copyto(best_s, v_s, where=us)
+            np.copyto(arg_s, i_s + j0, where=us)
+            np.copyto(best_t, v_t, where=ut)
+            np.copyto(arg_t, i_t + j0, where=ut)
+        for e in (0, 1, n_g - 2, n_g - 1):
+            if j0 <= e < j0 + ht.shape[0]:
+                with np.errstate(divide="ignore"):
+                    edge[e] = 0.5 * np.log(m2[e - j0])
+        if discrete and j0 + blk >= n_g:
+            lnyq = ht[-1].copy()
+    with np.errstate(all="ignore"):
+        l0 = loops.frequency_response(np.zeros(1))[:, 0]
+    return {
+        "gain": (np.concatenate(gain_r), np.concatenate(gain_c)),
+        "phase": (np.concatenate(ph_r), np.concatenate(ph_c)),
+        "arg_s": arg_s,
+        "arg_t": arg_t,
+        "best_s": 1.0 / best_s,
+        "best_t": best_t,
+        "edge": edge,
+        "l0": l0,
+        "lnyq": lnyq,
+    }
+
+
+def extension_brackets(
+    ev: Any, u: np.ndarray, edge: dict[int, np.ndarray], discrete: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Brackets for gain crossovers beyond the grid, predicted from the end slopes of ln|L|."""
+    n_g = u.size
+    out_i, out_a, out_b = [], [], []
+    ends = [(0, 1, -1.0)] + ([] if discrete else [(n_g - 1, n_g - 2, 1.0)])
+    for e, e2, direction in ends:
+        l_e, l_2 = edge[e], edge[e2]
+        with np.errstate(all="ignore"):
+            slope = (l_e - l_2) / (u[e] - u[e2])  # d ln|L| / d ln w at that end
+            cross = -l_e / slope  # predicted distance (in u) to |L| = 1
+        idx = np.flatnonzero(np.isfinite(cross) & (np.abs(slope) > 0.5) & (cross * direction > 0))
+        if idx.size == 0:
+            continue
+        far = u[e] + cross[idx] + direction * 1.0
+        for _ in range(_EXTEND_STEPS):
+            with np.errstate(all="ignore"):
+                f_far = np.log(np.abs(ev(idx, np.exp(far))))
+            fine = np.sign(f_far) != np.sign(l_e[idx])
+            if fine.all():
+                break
+            far = np.where(fine, far, far + direction * 3.0)
+        a, b = (far, np.full(idx.size, u[e])) if direction < 0 else (np.full(idx.size, u[e]), far)
+        out_i.append(idx)
+        out_a.append(a)
+        out_b.append(b)
+    if not out_i:
+        z = np.zeros(0)
+        return z.astype(np.intp), z, z
+    return np.concatenate(out_i), np.concatenate(out_a), np.concatenate(out_b)
