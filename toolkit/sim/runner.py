@@ -242,7 +242,7 @@ class TrotSimulation:
             return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
         tau = self.world.apply_torques(tau)
         self.world.step()
-        blowup = bool(np.any(np.abs(qdot) > self._blowup_speed))
+        blowup = bool((np.abs(qdot) > self._blowup_speed).any())
         return self._record(t, q, qdot, q_ref, tau, blowup=blowup)
 
     def _record(
@@ -289,7 +289,7 @@ def _roll_pitch_yaw(q: np.ndarray) -> np.ndarray:
     >>> _roll_pitch_yaw(np.array([0.0, 0.0, 0.0, 1.0])).tolist()
     [0.0, 0.0, 0.0]
     """
-    x, y, z, w = (float(v) for v in q)
+    x, y, z, w = q.tolist()
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

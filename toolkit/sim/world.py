@@ -460,9 +460,10 @@ class SimWorld:
             If ``tau`` has the wrong shape or is not finite.
         """
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (len(self._ids),) or not np.all(np.isfinite(tau)):
+        # 1 kHz hot path: array methods and minimum/maximum avoid np.all/np.clip overhead.
+        if tau.shape != (len(self._ids),) or not np.isfinite(tau).all():
             raise ToolkitInputError(f"torques must be finite, shape ({len(self._ids)},)")
-        tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+        tau = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
         self._set_torques(self.body, self._ids, p.TORQUE_CONTROL, forces=tau.tolist())
         return tau
 
