@@ -19,6 +19,7 @@ from toolkit.rl.callbacks import GainGuard
 from toolkit.rl.evaluate import (
     METRICS,
     aggregate,
+    base_env_config,
     fixed_controller,
     load_policy,
     relative_change,
@@ -114,3 +115,17 @@ def test_guard_counts_out_of_set_gains_from_the_env():
     lying = {"gains": np.full((3, 3), 99.0), "in_gain_set": True}  # a wrong flag is caught
     assert guard.check([lying]) == 1 and trusting.check([lying]) == 0
     assert guard.violations == 4 and guard.first_violation[0] == [9.0, 0.0, 0.3]
+
+
+def test_baselines_run_fixed_gains_whatever_the_policy_action_mode(trained_run):
+    """An absolute-action policy must not turn the baselines' zero actions into box centres."""
+    import dataclasses
+
+    _, train_res = trained_run
+    pol = load_policy(str(train_res.policy_path), feedforward=None)
+    meta = {**pol.meta, "env_config": {**pol.meta["env_config"], "action_mode": "absolute"}}
+    pol = dataclasses.replace(pol, meta=meta)
+    base = base_env_config([fixed_controller("hand"), pol], None)
+    assert base.action_mode == "delta"
+    res = run_episode(fixed_controller("hand"), base, 0, 10_000, 0.2, trace=True)
+    np.testing.assert_allclose(res.trace["gains"][:, :, 0], 3.0)

@@ -432,7 +432,11 @@ def base_env_config(controllers: Sequence[Controller], feedforward: str | None) 
     cfg = _policy_env_config(pol) if pol is not None else EnvConfig()
     # The baselines' gain set is the current default: the certified file when it exists (its
     # nominal gains are then the certified ones), whatever set a policy trained with.
-    return dataclasses.replace(cfg, feedforward=feedforward, gain_set=EnvConfig().gain_set)
+    # Delta actions of zero keep the initial (hand or nominal) gains fixed, whatever action mode
+    # the policy used (absolute zeros would mean the box centre).
+    return dataclasses.replace(
+        cfg, feedforward=feedforward, gain_set=EnvConfig().gain_set, action_mode="delta"
+    )
 
 
 def _run_task(task: tuple[Controller, Any, int, int, float, bool]) -> EpisodeResult:
