@@ -38,7 +38,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         "evaluate",
         help="compare fixed-gain baselines and trained policies on held-out terrain seeds",
         description="Runs every controller through the same env and metrics on the same "
-        "held-out seeds (>= 10000; training uses < 10000); means with 95%% t-intervals.",
+        "held-out seeds (>= 10000; training uses < 10000); means with 95% t-intervals.",
     )
     p.add_argument(
         "--policy", action="append", default=[], metavar="[NAME=]PATH",
