@@ -27,7 +27,7 @@ __all__ = ["SimResult", "StepRecord", "TrotSimulation", "simulate", "trot_gait"]
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -255,19 +255,22 @@ class TrotSimulation:
         *,
         blowup: bool = False,
     ) -> StepRecord:
-        pos, orn, lin, ang = self.world.base_state()
-        finite = math.isfinite(float(pos.sum() + orn.sum()))
+        # Plain floats on PyBullet's tuples: this runs every 1 kHz step.
+        pos, orn, lin, ang = self.world.base_state_tuples()
+        finite = math.isfinite(sum(pos) + sum(orn))
         if finite:
             rpy = _roll_pitch_yaw(orn)
-            height = float(pos[2]) - self.world.terrain.height_at(float(pos[0]), float(pos[1]))
+            height = pos[2] - self.world.terrain.height_at(pos[0], pos[1])
         else:
             rpy, height = np.full(3, np.nan), math.nan
-        speed2, spin2 = float(lin @ lin), float(ang @ ang)
+        speed2 = lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2]
+        spin2 = ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2]
         # NaN compares False: `not (x < limit)` catches both NaN and explosion.
         blowup = blowup or not finite or not (speed2 < 2500.0 and spin2 < 250000.0)
         fell = not blowup and (
             height < self.fall_height or max(abs(rpy[0]), abs(rpy[1])) > self.fall_angle
         )
+        pos = np.array(pos)
         return StepRecord(t, q, qdot, q_ref, tau, pos, rpy, height, bool(fell), bool(blowup))
 
     def close(self) -> None:
@@ -281,15 +284,15 @@ class TrotSimulation:
         self.close()
 
 
-def _roll_pitch_yaw(q: np.ndarray) -> np.ndarray:
+def _roll_pitch_yaw(q: Sequence[float]) -> np.ndarray:
     """Roll, pitch, yaw (rad) of a unit quaternion ``(x, y, z, w)``: PyBullet's convention.
 
     Inline math, not ``getEulerFromQuaternion``: it runs every 1 kHz step.
 
-    >>> _roll_pitch_yaw(np.array([0.0, 0.0, 0.0, 1.0])).tolist()
+    >>> _roll_pitch_yaw((0.0, 0.0, 0.0, 1.0)).tolist()
     [0.0, 0.0, 0.0]
     """
-    x, y, z, w = q.tolist()
+    x, y, z, w = q
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -435,11 +435,15 @@ class SimWorld:
 
         The linear velocity is PyBullet's, of the base centre of mass.
         """
+        return tuple(np.array(v) for v in self.base_state_tuples())  # type: ignore[return-value]
+
+    def base_state_tuples(self) -> tuple[tuple[float, ...], ...]:
+        """:meth:`base_state` as PyBullet's plain tuples (the 1 kHz path skips numpy)."""
         pos, orn = self._get_base(self.body)
         if self._offset:
             pos, orn = self.client.multiplyTransforms(pos, orn, *self._inertial_inv)
         lin, ang = self._get_vel(self.body)
-        return np.array(pos), np.array(orn), np.array(lin), np.array(ang)
+        return pos, orn, lin, ang
 
     def base_rpy(self) -> np.ndarray:
         """Base roll, pitch, yaw, rad."""
