@@ -48,13 +48,23 @@ class BareLoop:
     """Read-PD-write-step on a :class:`SimWorld` (same URDF, dt, ground), run in bursts.
 
     With ``trot`` the PD tracks the trot reference (one gait period tabulated beforehand,
-    so no gait lookup) from the gait's start pose; otherwise it holds the standing pose.
+    so no gait lookup) from the gait's start pose with the env's nominal Kp and Kd per joint;
+    otherwise it holds the standing pose with Kp 3, Kd 0.3.
     """
 
     def __init__(self, terrain: str, *, trot: bool) -> None:
         robot = load_robot("solo12")
         self.world = SimWorld(robot, parse_terrain(terrain))
         self.limit = robot.torque_limits()
+        # The env starts from its gain set's nominal gains: the bare trot uses the same Kp and
+        # Kd per joint, so that both walk alike and the physics (contacts) costs the same.
+        self.kp, self.kd = np.full(12, 3.0), np.full(12, 0.3)
+        if trot:
+            from toolkit.envs.actions import resolve_gain_set
+
+            gs = resolve_gain_set(_env_config(terrain).gain_set, robot)
+            rows = np.array([gs.nominal[robot.group_of(j)] for j in robot.joint_names])
+            self.kp, self.kd = rows[:, 0], rows[:, 2]
         if trot:
             gait = trot_gait(robot)
             self.world.reset(gait.configuration(0.0))
@@ -68,13 +78,13 @@ class BareLoop:
     def run(self, n: int) -> float:
         """CPU seconds of ``n`` more steps."""
         c, body, ids = self.world.client, self.world.body, list(self.world.joint_ids)
-        refs, limit, m = self.refs, self.limit, len(self.refs)
+        refs, limit, m, kp, kd = self.refs, self.limit, len(self.refs), self.kp, self.kd
         start = time.process_time()
         for k in range(self.k, self.k + n):
             states = c.getJointStates(body, ids)
             q = np.fromiter((s[0] for s in states), float, 12)
             qd = np.fromiter((s[1] for s in states), float, 12)
-            tau = np.clip(3.0 * (refs[k % m] - q) - 0.3 * qd, -limit, limit)
+            tau = np.clip(kp * (refs[k % m] - q) - kd * qd, -limit, limit)
             c.setJointMotorControlArray(body, ids, p.TORQUE_CONTROL, forces=tau.tolist())
             c.stepSimulation()
         self.k += n

@@ -395,6 +395,12 @@ class DiscretePID:
         arr = np.broadcast_to(arr, (self.n, 3)).astype(float)
         validate_gains(arr)
         self.kp, self.ki, self.kd = arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+        self._ki_dt = self.ki * float(self.config.dt)
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Which joints' last unsaturated command exceeded the torque limit, ``(n,)`` bool."""
+        return np.abs(self._u) > self.torque_limit
 
     @property
     def gains(self) -> np.ndarray:
@@ -408,7 +414,7 @@ class DiscretePID:
         self._v = np.zeros(self.n)
         self.integral = np.zeros(self.n)
         self._pending = [np.zeros(self.n) for _ in range(self.config.delay_samples)]
-        self.saturated = np.zeros(self.n, dtype=bool)
+        self._u = np.zeros(self.n)
 
     def step(
         self,
@@ -429,7 +435,7 @@ class DiscretePID:
         u_free = self.kp * e + self.kd * damping
         if feedforward is not None:
             u_free = u_free + feedforward
-        candidate = self.integral + self.ki * dt * e
+        candidate = self.integral + self._ki_dt * e
         u = u_free + candidate
         # Conditional integration: hold the integral while saturated in the error's direction.
         winding = (np.abs(u) > lim) & (u * e > 0.0)
@@ -438,7 +444,7 @@ class DiscretePID:
         )
         u = u_free + self.integral
         tau = np.minimum(np.maximum(u, -lim), lim)
-        self.saturated = np.abs(u) > lim
+        self._u = u
         if self._pending:
             self._pending.append(tau)
             return self._pending.pop(0)

@@ -51,7 +51,7 @@ TorqueHook = Callable[[float, np.ndarray], np.ndarray]
 StepCallback = Callable[["TrotSimulation", "StepRecord"], None]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: built every 1 kHz step, frozen init costs ~2 us
 class StepRecord:
     """What one control step did: time, states, reference, applied torque, end flags."""
 
