@@ -15,11 +15,14 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "silence_c_stdout"]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int = 0o644) -> Path:
@@ -57,3 +60,30 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, mode: int = 0o644
     See :func:`atomic_write_bytes`.
     """
     return atomic_write_bytes(path, text.encode("utf-8"), mode)
+
+
+@contextlib.contextmanager
+def silence_c_stdout() -> Iterator[None]:
+    """Drop C-level writes to stdout while the block runs.
+
+    PyBullet prints ``argv[0]=`` on every connect; without this it would corrupt ``--json``
+    output and land in training logs at every reset. Python-level output is flushed first;
+    where stdout has no usable descriptor, nothing is redirected.
+    """
+    try:
+        sys.stdout.flush()
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
+        fd = 1
+    try:
+        saved, null = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        yield
+        return
+    try:
+        os.dup2(null, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(null)

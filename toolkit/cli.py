@@ -245,7 +245,7 @@ def _demo_certified(gain_set, families) -> None:
 
 
 def _demo_simulation(robot, gain_set, seconds: float) -> None:
-    from toolkit.commands.simulate import _c_stdout_to_stderr, joint_gains
+    from toolkit.commands.simulate import joint_gains
     from toolkit.sim import simulate
 
     print(f"\nPyBullet trot, {seconds:g} s on flat ground (seed 0), the PID carries the load:")
@@ -256,8 +256,7 @@ def _demo_simulation(robot, gain_set, seconds: float) -> None:
     print(head + "\n" + "-" * len(head))
     floor = None
     for name, per_group in (("hand", gain_set.hand_tuned), ("nominal", gain_set.nominal)):
-        with _c_stdout_to_stderr():  # PyBullet prints its argv on connect
-            r = simulate(robot, joint_gains(robot, dict(per_group)), "flat", seconds, seed=0)
+        r = simulate(robot, joint_gains(robot, dict(per_group)), "flat", seconds, seed=0)
         floor = r.id_floor_power_w
         print(
             f"{name:<8} {r.avg_mech_power_w:9.2f} {r.avg_elec_power_w:9.2f} {r.cot:6.2f} "

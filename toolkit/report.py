@@ -15,7 +15,6 @@ import html
 import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from toolkit import __version__
+from toolkit._io import atomic_write_text
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import Margins
 from toolkit.pid import PIDConfig, validate_gains
@@ -185,7 +185,7 @@ def write_report(
         title=_e(f"sac-pid report: {robot_name}"), header=header, body="\n".join(body)
     )
     path = Path(out_path)
-    _atomic_write(path, doc)
+    atomic_write_text(path, doc)
     return ReportResult(path, tuple(sections))
 
 
@@ -337,21 +337,6 @@ def _png_uri(fig, dpi: int = 90) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        umask = os.umask(0o022)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _cell(x: Any, digits: int) -> str:

@@ -25,11 +25,9 @@ toolkit.errors.ToolkitInputError: --gains must be 'hand', 'nominal' or KP,KI,KD;
 from __future__ import annotations
 
 import argparse
-import contextlib
 import io
 import json
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -37,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ToolkitInputError
+from toolkit.sim.runner import SIMULATE_KEYS
 
 __all__ = [
     "BASELINE_TERRAINS",
@@ -53,16 +52,7 @@ __all__ = [
 BASELINE_TERRAINS = ("flat", "rough:2")
 
 #: The keys of ``--json``, in order.
-JSON_KEYS = (
-    "avg_mech_power_w",
-    "avg_elec_power_w",
-    "cot",
-    "tracking_rmse_rad",
-    "roll_pitch_var",
-    "distance_m",
-    "fell",
-    "id_floor_power_w",
-)
+JSON_KEYS = SIMULATE_KEYS
 
 _LABELS = {
     "avg_mech_power_w": ("average mechanical power", "W"),
@@ -249,25 +239,6 @@ class GifRecorder:
         return atomic_write_bytes(path, buf.getvalue())
 
 
-@contextlib.contextmanager
-def _c_stdout_to_stderr():
-    """Send C-level writes to fd 1 (PyBullet prints ``argv[0]=`` on connect) to stderr, so
-    that stdout carries only the command's own output (one JSON document with ``--json``)."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
-        fd = 1
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        os.dup2(2, fd)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, fd)
-        os.close(saved)
-
-
 def _jsonable(value: Any) -> Any:
     if isinstance(value, bool | np.bool_):
         return bool(value)
@@ -296,8 +267,7 @@ def fixed_gain_baseline(
         for terrain in terrains:
             rows = []
             for seed in seeds:
-                with _c_stdout_to_stderr():
-                    res = simulate(robot, g, terrain, seconds=seconds, seed=int(seed))
+                res = simulate(robot, g, terrain, seconds=seconds, seed=int(seed))
                 d = res.as_dict()
                 row = {"gains": name, "terrain": terrain, "seed": int(seed),
                        **{k: _jsonable(d[k]) for k in JSON_KEYS},
@@ -390,11 +360,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.gif and Path(args.gif).suffix.lower() != ".gif":
         raise ToolkitInputError(f"--gif must name a .gif file, got {args.gif!r}")
     recorder = GifRecorder() if args.gif else None
-    with _c_stdout_to_stderr():
-        res = simulate(
-            robot, gains, terrain, seconds=args.seconds, seed=args.seed,
-            feedforward=args.feedforward, on_step=recorder,
-        )  # fmt: skip
+    res = simulate(
+        robot, gains, terrain, seconds=args.seconds, seed=args.seed,
+        feedforward=args.feedforward, on_step=recorder,
+    )  # fmt: skip
     values = res.as_dict()
     out = {k: _jsonable(values[k]) for k in JSON_KEYS}
     if recorder is not None:

@@ -108,7 +108,6 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     from toolkit import __version__
     from toolkit._io import atomic_write_text
-    from toolkit.commands.simulate import _c_stdout_to_stderr
     from toolkit.errors import ToolkitInputError
     from toolkit.robots import load_robot
     from toolkit.validation import ValidationConfig, validate
@@ -127,8 +126,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
         rotor_inertia=args.rotor_inertia,
     )
     started = _dt.datetime.now(_dt.UTC)
-    with _c_stdout_to_stderr():
-        result = validate(robot, config)
+    result = validate(robot, config)
     rows = summary_rows(result)
     argv = sys.argv[1:] if sys.argv[1:] and sys.argv[1] == "validate" else None
     command = "sacpid " + shlex.join(argv) if argv else f"sacpid validate --out {args.out}"

@@ -57,12 +57,9 @@ from __future__ import annotations
 
 __all__ = ["EPISODE_METRIC_KEYS", "Solo12GainTuningEnv"]
 
-import contextlib
 import functools
 import math
-import os
-import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -97,29 +94,6 @@ TorqueHook = Callable[[float, np.ndarray], np.ndarray]
 @functools.lru_cache(maxsize=16)
 def _floor(gait: TrotGait) -> float:
     return id_floor_power(gait)
-
-
-@contextlib.contextmanager
-def _quiet_c_stdout() -> Iterator[None]:
-    """Silence C-level writes to stdout (PyBullet prints ``argv[0]=`` on every connect, which
-    would land in training logs at every rough-terrain reset)."""
-    try:
-        sys.stdout.flush()
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
-        fd = 1
-    try:
-        saved, null = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
-    except OSError:  # no usable descriptor: leave the output alone
-        yield
-        return
-    try:
-        os.dup2(null, fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(null)
 
 
 class Solo12GainTuningEnv(gym.Env):
@@ -276,12 +250,11 @@ class Solo12GainTuningEnv(gym.Env):
             # after a blow-up (the solver's caches may hold NaN).
             self._close_sim()
             terrain = TerrainConfig(level=self.terrain_level, max_level=cfg.max_terrain_level)
-            with _quiet_c_stdout():
-                self.sim = TrotSimulation(
-                    self.robot, pid_gains, terrain, seed=terrain_seed,
-                    feedforward=cfg.feedforward, trot=self.trot, settle_s=cfg.settle_s,
-                    fall_height=cfg.fall_height, fall_angle=cfg.fall_angle,
-                )  # fmt: skip
+            self.sim = TrotSimulation(
+                self.robot, pid_gains, terrain, seed=terrain_seed,
+                feedforward=cfg.feedforward, trot=self.trot, settle_s=cfg.settle_s,
+                fall_height=cfg.fall_height, fall_angle=cfg.fall_angle,
+            )  # fmt: skip
             self._sim_key = key
         else:
             self.sim.pid.set_gains(pid_gains)

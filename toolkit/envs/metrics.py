@@ -35,12 +35,10 @@ import numpy as np
 
 from toolkit.robots import Robot
 from toolkit.sim.energy import cost_of_transport
+from toolkit.sim.runner import SIMULATE_KEYS
 
 #: Keys of ``info["episode_metrics"]``: ``sacpid simulate``'s JSON keys and four more.
-EPISODE_METRIC_KEYS = (
-    "avg_mech_power_w", "avg_elec_power_w", "cot", "tracking_rmse_rad", "roll_pitch_var",
-    "distance_m", "fell", "id_floor_power_w", "fallbacks", "gain_violations", "steps", "blowup",
-)  # fmt: skip
+EPISODE_METRIC_KEYS = (*SIMULATE_KEYS, "fallbacks", "gain_violations", "steps", "blowup")
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ import numpy as np
 
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT
+from toolkit.sim.runner import SIMULATE_KEYS
 
 __all__ = [
     "BASELINES",
@@ -61,20 +62,7 @@ __all__ = [
 ]
 
 #: Metric keys: those of ``sacpid simulate`` plus ``falls``, ``fallbacks``, ``gain_violations``.
-METRICS = (
-    "avg_mech_power_w",
-    "avg_elec_power_w",
-    "cot",
-    "tracking_rmse_rad",
-    "roll_pitch_var",
-    "distance_m",
-    "fell",
-    "id_floor_power_w",
-    "falls",
-    "fallbacks",
-    "gain_violations",
-    "torque_var",
-)
+METRICS = (*SIMULATE_KEYS, "falls", "fallbacks", "gain_violations", "torque_var")
 
 #: Fixed-gain baselines: ``name -> initial_gains`` of the env.
 BASELINES = ("hand", "nominal")

@@ -23,7 +23,7 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["SimResult", "StepRecord", "TrotSimulation", "simulate", "trot_gait"]
+__all__ = ["SIMULATE_KEYS", "SimResult", "StepRecord", "TrotSimulation", "simulate", "trot_gait"]
 
 import functools
 import math
@@ -70,6 +70,20 @@ class StepRecord:
     def done(self) -> bool:
         """Whether the episode must end here."""
         return self.fell or self.blowup
+
+
+#: The metrics every fixed-gain run reports, in order: the JSON keys of ``sacpid simulate``,
+#: and the first keys of the env's episode metrics and of ``sacpid evaluate``.
+SIMULATE_KEYS: tuple[str, ...] = (
+    "avg_mech_power_w",
+    "avg_elec_power_w",
+    "cot",
+    "tracking_rmse_rad",
+    "roll_pitch_var",
+    "distance_m",
+    "fell",
+    "id_floor_power_w",
+)
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ import numpy as np
 import pybullet as p
 from pybullet_utils import bullet_client
 
-from toolkit._io import atomic_write_text
+from toolkit._io import atomic_write_text, silence_c_stdout
 from toolkit.errors import ToolkitInputError
 from toolkit.robots import Robot
 from toolkit.sim.terrain import Terrain, TerrainConfig, make_terrain
@@ -234,7 +234,8 @@ class SimWorld:
                 f"rotor_inertia must be True, False, 'gear' or 'links', got {rotor_inertia!r}"
             )
         self.rotor_method: str | None = method
-        self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        with silence_c_stdout():  # PyBullet prints "argv[0]=" on connect
+            self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
         c = self.client
         c.setGravity(0.0, 0.0, -9.81)
         c.setTimeStep(self.dt)
