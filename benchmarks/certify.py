@@ -61,7 +61,8 @@ def main() -> None:
     ref = reference_rate(gs, families, args.reference)
     print(
         f"certify: {total:.1f} s for {len(gs.groups)} groups, {evals} evaluations -> "
-        f"{ours:,.0f} evaluations/s (design + growth + verification); python-control "
+        f"{ours:,.0f} evaluations/s (box growth and verification counted, design time "
+        f"included, so a lower bound); python-control "
         f"{ref:,.1f} evaluations/s -> ratio {ours / ref:,.0f}x"
     )
 
