@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["extension_brackets", "scan"]
+__all__ = ["extension_brackets", "scan", "scan_factored"]
 
 #: Grid block size: frequency_response is asked for ``max(b, 2**17 // K)`` frequencies at a
 #: time (b = 2 for frequency-major results, else 16), so a block holds ``max(b K, 2**17)``
@@ -31,7 +31,15 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
 
     Works on ``h.T`` (frequency-major); an implementation returning ``(K, G)`` as the transpose
     of a C-contiguous ``(G, K)`` array (as :class:`TransferFunctionLoops` does) is fastest.
+    Loops that factorise as ``L = C_n P_m`` (they have ``frequency_response_factors``, as
+    :class:`~toolkit.loops.PIDPlantLoops`) take :func:`scan_factored`.
     """
+    factors = getattr(loops, "frequency_response_factors", None)
+    if factors is not None:
+        c, p = factors(w)
+        with np.errstate(all="ignore"):
+            l0 = loops.frequency_response(np.zeros(1))[:, 0]
+        return scan_factored(c, p, discrete, l0)
     n_g = w.size
     k = max(math.prod(loops.shape), 1)
     # frequency-major results (h.T C-contiguous) run fastest in small cache-sized blocks;
@@ -111,6 +119,142 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         "l0": l0,
         "lnyq": lnyq,
     }
+
+
+# Codes of the quadrant index floor(2 angle / pi) + 4 (0..8), as scan's bits 1 (Im L > 0) and
+# 2 (Re L < 0): quadrant 0 -> Im > 0; 1 -> Im > 0, Re < 0; 2 -> Re < 0; 3 -> neither.
+_QUADRANT_CODE = np.array([2, 6, 4, 0] * 2 + [2], dtype=np.uint8)
+
+
+def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) -> dict[str, Any]:
+    """:func:`scan` for loops ``L[n * M + m] = c[n] p[m]`` given on the grid as factors.
+
+    ``c`` is ``(N, G)`` and ``p`` ``(M, G)`` complex, ``l0`` the ``(N*M,)`` loop values at
+    ``w = 0``. Each factor's squared magnitude, real and imaginary parts and quadrant angle
+    are computed once (``(N + M) G`` work), so that each grid point of each loop costs a few
+    real operations: ``|L|^2 = |c|^2 |p|^2``, ``Re L``, and the quadrant of ``L`` from the sum
+    of the factors' angles (which carries the signs of ``Re L`` and ``Im L``). The brackets
+    and peaks are those of :func:`scan` on ``c[n] p[m]`` up to rounding at exact ties.
+    """
+    n_c, n_g = c.shape
+    n_p = p.shape[0]
+    k = n_c * n_p
+    # frequency-major factor tables, (G, N) and (G, M)
+    ct, pt = np.ascontiguousarray(c.T), np.ascontiguousarray(p.T)
+    with np.errstate(all="ignore"):
+        mc, mp = np.abs(ct) ** 2, np.abs(pt) ** 2
+        cr, ci, pr, pi_ = ct.real.copy(), ct.imag.copy(), pt.real.copy(), pt.imag.copy()
+        # 2 angle / pi + 4 lies in (2, 6]: the integer part of a sum of two is 0..8 (mod 4
+        # the quadrant of L), found by truncation without a floor.
+        qc = np.angle(ct) * (2.0 / math.pi) + 4.0
+        qp = np.angle(pt) * (2.0 / math.pi)
+    blk = max(2, _BLOCK_ELEMS // max(k, 1))
+    gain_r: list[np.ndarray] = []
+    gain_c: list[np.ndarray] = []
+    ph_r: list[np.ndarray] = []
+    ph_c: list[np.ndarray] = []
+    prev = None
+    edge = {}
+    starts = range(0, n_g, blk)
+    blk_s, blk_t = np.empty((len(starts), k)), np.empty((len(starts), k))
+    for b, j0 in enumerate(starts):
+        j1 = min(j0 + blk, n_g)
+        g = j1 - j0
+        with np.errstate(all="ignore"):
+            m2 = (mc[j0:j1, :, None] * mp[j0:j1, None, :]).reshape(g, k)
+            hr = (cr[j0:j1, :, None] * pr[j0:j1, None, :]).reshape(g, k)
+            hr -= (ci[j0:j1, :, None] * pi_[j0:j1, None, :]).reshape(g, k)
+            s2 = hr * 2.0
+            s2 += m2
+            s2 += 1.0
+            t2 = m2 / s2
+            quad = (qc[j0:j1, :, None] + qp[j0:j1, None, :]).reshape(g, k)
+        code = np.empty((g + 1, k), dtype=np.uint8)
+        code[0] = prev if prev is not None else 0
+        body = code[1:]
+        np.take(_QUADRANT_CODE, quad.astype(np.uint8), out=body)
+        body |= m2 > 1.0
+        first = 0 if prev is not None else 1
+        flip = code[1 + first :] ^ code[first:-1]
+        fr, fk = np.nonzero(flip)
+        fc = flip[fr, fk]
+        ca, cb = code[first:-1][fr, fk], code[1 + first :][fr, fk]
+        gm = (fc & 1).astype(bool)
+        ph = ((fc & 2) != 0) & (((ca | cb) & 4) != 0)
+        left = fr + j0 - 1 + first
+        if discrete and j1 >= n_g:
+            ph &= left < n_g - 2  # Im L(-1) = 0: the Nyquist point is checked explicitly
+        gain_r.append(fk[gm])
+        gain_c.append(left[gm])
+        ph_r.append(fk[ph])
+        ph_c.append(left[ph])
+        prev = code[-1].copy()
+        # per-block peak values only (contiguous reductions); the grid index is recovered
+        # below inside each loop's best block
+        np.fmin.reduce(s2, axis=0, out=blk_s[b])
+        np.fmax.reduce(t2, axis=0, out=blk_t[b])  # fmax: a nan never wins
+        for e in (0, 1, n_g - 2, n_g - 1):
+            if j0 <= e < j1:
+                with np.errstate(divide="ignore"):
+                    edge[e] = 0.5 * np.log(m2[e - j0])
+    arg_s, best_s = _block_peak(blk_s, blk, n_g, n_p, mc, mp, cr, ci, pr, pi_, "s")
+    arg_t, best_t = _block_peak(blk_t, blk, n_g, n_p, mc, mp, cr, ci, pr, pi_, "t")
+    lnyq = (ct[-1][:, None] * pt[-1][None, :]).ravel() if discrete else None
+    return {
+        "gain": (np.concatenate(gain_r), np.concatenate(gain_c)),
+        "phase": (np.concatenate(ph_r), np.concatenate(ph_c)),
+        "arg_s": arg_s,
+        "arg_t": arg_t,
+        "best_s": 1.0 / best_s,
+        "best_t": best_t,
+        "edge": edge,
+        "l0": l0,
+        "lnyq": lnyq,
+    }
+
+
+def _block_peak(
+    blk_v: np.ndarray,
+    blk: int,
+    n_g: int,
+    n_p: int,
+    mc: np.ndarray,
+    mp: np.ndarray,
+    cr: np.ndarray,
+    ci: np.ndarray,
+    pr: np.ndarray,
+    pi_: np.ndarray,
+    which: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grid index and value of each loop's minimum |1 + L|^2 (``"s"``) or maximum |T|^2 (``"t"``).
+
+    ``blk_v`` holds the per-block extreme of every loop; the first best block is searched again
+    point by point (first point on ties), which is :func:`scan`'s lowest-frequency tie rule.
+    """
+    k = blk_v.shape[1]
+    if which == "s":
+        b = np.argmin(np.where(np.isnan(blk_v), np.inf, blk_v), axis=0)
+    else:
+        b = np.argmax(np.where(np.isnan(blk_v), -np.inf, blk_v), axis=0)
+    j = b[:, None] * blk + np.arange(blk)[None, :]  # (K, blk) grid points of the best block
+    inside = j < n_g
+    j = np.minimum(j, n_g - 1)
+    n, m = np.divmod(np.arange(k), n_p)
+    # flat indices into the (G, N) and (G, M) factor tables
+    jc, jp = j * mc.shape[1] + n[:, None], j * n_p + m[:, None]
+    with np.errstate(all="ignore"):
+        m2 = mc.take(jc) * mp.take(jp)
+        hr = cr.take(jc) * pr.take(jp) - ci.take(jc) * pi_.take(jp)
+        s2 = hr * 2.0 + m2 + 1.0
+        v = s2 if which == "s" else m2 / s2
+    if which == "s":
+        v = np.where(inside & ~np.isnan(v), v, np.inf)
+        i = np.argmin(v, axis=1)
+    else:
+        v = np.where(inside & ~np.isnan(v), v, -np.inf)
+        i = np.argmax(v, axis=1)
+    rows = np.arange(k)
+    return j[rows, i], v[rows, i]
 
 
 def extension_brackets(

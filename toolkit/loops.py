@@ -9,6 +9,7 @@ evaluating it costs one complex multiply per point. It implements the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -111,6 +112,14 @@ class PIDPlantLoops:
             self.inertia[:, None] * s**2 + self.damping[:, None] * s + self.stiffness[:, None]
         )
 
+    def frequency_response_factors(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The two factors of ``L = C P`` on a shared grid: ``C`` (N, G) and ``P`` (M, G).
+
+        Flattened loop ``n * M + m`` is ``C[n] * P[m]``; the margin engine's grid pass works on
+        the factors (:func:`toolkit._scan.scan_factored`).
+        """
+        return pid_frequency_response(self.gains, omega, self.config), self.plant_response(omega)
+
     def frequency_response(self, omega: np.ndarray) -> np.ndarray:
         """Loop response on a shared grid: (N*M, G) complex."""
         c = pid_frequency_response(self.gains, omega, self.config)  # (N, G)
@@ -120,10 +129,39 @@ class PIDPlantLoops:
         loop = c.T[:, :, None] * p.T[:, None, :]  # (G, N, M)
         return loop.reshape(np.size(omega), -1).T
 
+    @cached_property
+    def _continuous_loop_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-loop numerator and denominator of ``L(s)``: (n, K), row ``i`` the ``s^i`` terms."""
+        cn, cd = pid_polynomials(self.gains, self.config)
+        pn, pd = self._plant_polynomials()
+        num = _polymul(cn[:, None, :], pn[None, :, :]).reshape(-1, cn.shape[1] + 2)
+        den = _polymul(cd[:, None, :], pd[None, :, :]).reshape(-1, cd.shape[1] + 2)
+        return np.ascontiguousarray(num[:, ::-1].T), np.ascontiguousarray(den[:, ::-1].T)
+
+    def rows_response(self, index: np.ndarray):
+        """``omega -> L`` of the fixed loops ``index``, one frequency each (refinement loops).
+
+        Continuous loops gather their polynomial coefficients once; discrete ones evaluate
+        :meth:`frequency_response_at`.
+        """
+        index = np.asarray(index)
+        if self.config.discrete:
+            return lambda omega: self.frequency_response_at(index, omega)
+        num, den = self._continuous_loop_polynomials
+        num_rows, den_rows = num[:, index], den[:, index]
+        return lambda omega: _rational_jw(num_rows, den_rows, np.asarray(omega, dtype=float))
+
     def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Loop response of loops ``index`` at one frequency each: (P,) complex."""
         index = np.asarray(index)
         w = np.asarray(omega, dtype=float)
+        if not self.config.discrete:
+            # The refinement's hot path: L = N(jw) / D(jw) from each loop's real polynomials,
+            # in real arithmetic (s = jw is imaginary). Continuous coefficients are well
+            # scaled; discrete loops keep the factored form below, which stays accurate where
+            # the expanded z-polynomials' roots cluster near z = 1.
+            num, den = self._continuous_loop_polynomials
+            return _rational_jw(num[:, index], den[:, index], w)
         _n_cand, m = self.shape
         cand, plant = np.divmod(index, m)
         g = self.gains[cand]
@@ -141,6 +179,9 @@ class PIDPlantLoops:
 
     def characteristic_polynomial(self) -> np.ndarray:
         """Closed-loop characteristic polynomials (N*M, n+1), highest power first."""
+        if not self.config.discrete:  # N + D from the polynomials the refinement uses
+            num, den = self._continuous_loop_polynomials
+            return np.ascontiguousarray((num + den)[::-1].T)
         cn, cd = pid_polynomials(self.gains, self.config)  # (N, nc)
         pn, pd = self._plant_polynomials()  # (M, 3)
         num = _polymul(cn[:, None, :], pn[None, :, :])
@@ -209,6 +250,29 @@ def family_margins(
         if name != "dt"
     }
     return Margins(dt=parts[0].dt, **fields)
+
+
+def _horner_jw(coef: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Re and Im of ``sum_i coef[i] (j w)^i`` (``coef`` (n, P), one ``w`` per column)."""
+    if coef.shape[0] == 1:
+        return coef[0].copy(), np.zeros_like(coef[0])
+    re, im = coef[-2].copy(), coef[-1] * w  # the first step from (coef[-1] + 0j)
+    for c in coef[-3::-1]:
+        # (re + j im) (j w) + c = (c - im w) + j re w
+        re, im = c - im * w, re * w
+    return re, im
+
+
+def _rational_jw(num: np.ndarray, den: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``N(jw) / D(jw)`` per column of ascending coefficient rows ``num``, ``den``."""
+    nr, ni = _horner_jw(num, w)
+    dr, di = _horner_jw(den, w)
+    with np.errstate(all="ignore"):
+        d2 = dr * dr + di * di
+        out = np.empty(w.shape, dtype=complex)
+        out.real = (nr * dr + ni * di) / d2
+        out.imag = (ni * dr - nr * di) / d2
+    return out
 
 
 def _polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

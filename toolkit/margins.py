@@ -9,6 +9,7 @@ blocks and refinement iterations. Conventions follow :func:`control.stability_ma
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
@@ -97,9 +98,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     if not (np.isfinite(w_lo) and np.isfinite(w_hi) and 0 < w_lo <= w_hi):
         raise ToolkitInputError(f"frequency_band must be 0 < w_lo <= w_hi, got {(w_lo, w_hi)}")
     top = math.pi / dt if dt else w_hi * 100.0
-    bottom = min(w_lo / 100.0, top / 100.0)
-    n_grid = max(math.ceil(math.log10(top / bottom) * points_per_decade), 4) + 1
-    u = np.linspace(math.log(bottom), math.log(top), n_grid)
+    u = _log_grid(w_lo, w_hi, top, points_per_decade, bool(dt))
     w = np.exp(u)
     w[-1] = top
 
@@ -138,7 +137,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     dm = np.where(stable.ravel(), dm, 0.0)
 
     outside = (gu < u[0]) | (gu > u[-1])
-    ms, wms, mt = _peaks(ev, u, scan, k, gi[outside], gu[outside], bool(dt))
+    ms, wms, mt = _peaks(loops, u, scan, k, gi[outside], gu[outside], bool(dt))
     r = lambda a: np.asarray(a, dtype=float).reshape(shape)  # noqa: E731
     return Margins(r(gm), r(pm), r(dm), r(ms), r(mt), r(wgc), r(wpc), r(wms), stable, dt)
 
@@ -466,6 +465,46 @@ def _check_poly(c: Any) -> np.ndarray:
     return a.reshape(-1, a.shape[-1])
 
 
+def _log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bool) -> np.ndarray:
+    """``ln w`` grid: ``per_decade`` points per decade over the band ``[w_lo, w_hi]``.
+
+    The two decades of padding beyond the band (below ``w_lo``; above ``w_hi`` for continuous
+    loops) hold no pole or zero, so the response there is a smooth approach to its power-law
+    asymptote: a quarter of the density brackets its crossings and peaks alike. Discrete loops
+    keep the full density up to Nyquist, where the delay and the sampling fold the phase.
+    """
+    bottom = min(w_lo / 100.0, top / 100.0)
+    pad = max(per_decade // 4, 2)
+    band_lo = min(max(w_lo, bottom), top)
+    band_hi = top if discrete else min(max(w_hi, band_lo), top)
+    edges = [bottom, band_lo, band_hi, top]
+    dens = [pad, per_decade, pad]
+    parts = []
+    for (a, b), d in zip(itertools.pairwise(edges), dens, strict=True):
+        if b <= a:
+            continue
+        n = max(math.ceil(math.log10(b / a) * d), 1)
+        parts.append(np.linspace(math.log(a), math.log(b), n + 1)[:-1])
+    parts.append(np.array([math.log(top)]))
+    u = np.concatenate(parts)
+    if u.size < 5:  # a degenerate band: a plain grid of at least 5 points
+        u = np.linspace(math.log(bottom), math.log(top), 5)
+    return u
+
+
+def _bound(rows_response: Any) -> Any:
+    """``evaluate(idx, omega)`` for the fixed rows of ``rows_response`` (``idx`` ignored)."""
+    return lambda _idx, omega: rows_response(omega)
+
+
+def _sensitivity_sq(lv: np.ndarray) -> np.ndarray:
+    return 1.0 / np.abs(1.0 + lv) ** 2
+
+
+def _complementary_sq(lv: np.ndarray) -> np.ndarray:
+    return np.abs(lv) ** 2 / np.abs(1.0 + lv) ** 2
+
+
 def _log_abs(lv: np.ndarray) -> np.ndarray:
     return np.log(np.abs(lv))
 
@@ -492,7 +531,7 @@ def _select(
 
 
 def _peaks(
-    ev: Any,
+    loops: LoopBatch,
     u: np.ndarray,
     scan: dict[str, Any],
     k: int,
@@ -504,6 +543,7 @@ def _peaks(
 
     Loops with a gain crossover beyond the grid also get a local grid (+-3 in ln w) around it.
     """
+    ev = loops.frequency_response_at
     n_g = u.size
     rows = np.arange(k)
     js, jt = scan["arg_s"], scan["arg_t"]
@@ -526,17 +566,12 @@ def _peaks(
             best[ext_i[win]] = vals[r, j][win]
             ua[ext_i[win]] = ul[r, np.maximum(j - 1, 0)][win]
             ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
-    idx = np.concatenate([rows, rows])
-    ua, ub = np.concatenate([ua_s, ua_t]), np.concatenate([ub_s, ub_t])
-    which = np.concatenate([np.zeros(k, bool), np.ones(k, bool)])
-
-    def objective(lv: np.ndarray) -> np.ndarray:
-        s2 = np.abs(1.0 + lv) ** 2
-        return np.where(which, np.abs(lv) ** 2 / s2, 1.0 / s2)
-
-    best_u, best_v = golden_max(ev, objective, idx, ua, ub)
-    s_v, t_v = best_v[:k], best_v[k:]
-    wms = np.exp(best_u[:k])
+    # every loop's S and T peak searches evaluate the same rows: bind them once if possible
+    bind = getattr(loops, "rows_response", None)
+    ev_rows = ev if bind is None else _bound(bind(rows))
+    u_s, s_v = golden_max(ev_rows, _sensitivity_sq, rows, ua_s, ub_s)
+    _, t_v = golden_max(ev_rows, _complementary_sq, rows, ua_t, ub_t)
+    wms = np.exp(u_s)
     with np.errstate(all="ignore"):
         l0 = scan["l0"]
         s0 = 1.0 / np.abs(1.0 + l0) ** 2
