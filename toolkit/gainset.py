@@ -35,6 +35,7 @@ from toolkit.errors import ToolkitInputError
 from toolkit.spec import MarginSpec
 
 __all__ = [
+    "BOUND_TOL",
     "HAND_TUNED",
     "SCHEMA_VERSION",
     "GainSet",
@@ -46,7 +47,7 @@ SCHEMA_VERSION = 1
 #: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3.
 HAND_TUNED = (3.0, 0.0, 0.3)
 #: Bounds are compared with this slack, so that a value printed to JSON and read back stays in.
-_TOL = 1e-9
+BOUND_TOL = 1e-9
 
 
 def _triple(value: Any, what: str) -> np.ndarray:
@@ -116,7 +117,7 @@ class GainSet:
                 raise ToolkitInputError(f"lower bound of {g} exceeds its upper bound")
             bounds[g] = (lo, hi)
             nominal[g] = _triple(self.nominal[g], f"nominal gains of {g}")
-            if np.any(nominal[g] < lo - _TOL) or np.any(nominal[g] > hi + _TOL):
+            if np.any(nominal[g] < lo - BOUND_TOL) or np.any(nominal[g] > hi + BOUND_TOL):
                 raise ToolkitInputError(
                     f"nominal gains of {g} {nominal[g].tolist()} lie outside its bounds "
                     f"[{lo.tolist()}, {hi.tolist()}]"
@@ -176,7 +177,7 @@ class GainSet:
         (True, False)
         """
         arr = self.as_array(gains)
-        return bool(np.all(arr >= self.lower - _TOL) and np.all(arr <= self.upper + _TOL))
+        return bool(np.all(arr >= self.lower - BOUND_TOL) and np.all(arr <= self.upper + BOUND_TOL))
 
     def clip(self, gains: Mapping[str, Sequence[float]] | np.ndarray) -> np.ndarray:
         """Project gains onto the boxes (the nearest point, per axis); NaN becomes nominal.

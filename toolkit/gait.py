@@ -274,6 +274,36 @@ class TrotGait:
         f = x - k
         return (1 - f) * self._rate_table[k] + f * self._rate_table[k + 1]
 
+    def joint_references(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`joint_reference` and :meth:`joint_reference_rate` at many times at once.
+
+        The same arithmetic element by element (so the same floats), vectorised: a block of
+        control steps looks its references up once instead of twice per step.
+
+        Parameters
+        ----------
+        times : ndarray, shape (m,)
+            Times, s (non-negative).
+
+        Returns
+        -------
+        reference, rate : ndarray, shape (m, 12)
+
+        Examples
+        --------
+        >>> from toolkit.robots import load_robot
+        >>> gait = TrotGait(load_robot("solo12"))
+        >>> ref, rate = gait.joint_references(np.array([0.0, 0.1234]))
+        >>> bool((ref[1] == gait.joint_reference(0.1234)).all()), rate.shape
+        (True, (2, 12))
+        """
+        x = (np.asarray(times, dtype=float) / self.config.period) % 1.0 * self.samples_per_period
+        k = x.astype(np.intp)  # int() of each: x >= 0
+        f = (x - k)[:, None]
+        g = 1 - f
+        table, rates = self._table, self._rate_table
+        return g * table[k] + f * table[k + 1], g * rates[k] + f * rates[k + 1]
+
     @cached_property
     def _rate_table(self) -> np.ndarray:
         n = self.samples_per_period

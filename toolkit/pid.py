@@ -348,6 +348,11 @@ def pid_transfer_function(
     return control.tf(np.trim_zeros(num, "f") if num.any() else [0.0], np.trim_zeros(den, "f"), dt)
 
 
+# The ufuncs of DiscretePID.step, called by name (see there).
+_add, _sub, _mul, _gt = np.add, np.subtract, np.multiply, np.greater
+_min, _max = np.minimum, np.maximum
+
+
 class DiscretePID:
     """Vectorised discrete PID over ``n`` joints: the law described in the module docstring.
 
@@ -361,6 +366,13 @@ class DiscretePID:
         Symmetric saturation, N m.
     config : PIDConfig
         Must be discrete.
+
+    Attributes
+    ----------
+    integral : ndarray, shape (n,)
+        The integral state ``Ki * integral(e)``, N m.
+    error : ndarray, shape (n,)
+        ``reference - measurement`` of the last :meth:`step` (zeros after :meth:`reset`).
 
     Examples
     --------
@@ -392,7 +404,8 @@ class DiscretePID:
     def set_gains(self, gains: PIDGains) -> None:
         """Change the gains; bumpless because the integral state already holds ``Ki * int(e)``."""
         arr = gains.as_array() if isinstance(gains, PIDGains) else np.asarray(gains, float)
-        arr = np.broadcast_to(arr, (self.n, 3)).astype(float)
+        if arr.shape != (self.n, 3):  # broadcast_to costs more than the rest when not needed
+            arr = np.broadcast_to(arr, (self.n, 3))
         validate_gains(arr)
         self.kp, self.ki, self.kd = arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
         self._ki_dt = self.ki * float(self.config.dt)
@@ -410,11 +423,14 @@ class DiscretePID:
     def reset(self, y0: np.ndarray) -> None:
         """Clear the integral, filter and delay states; ``y0`` is the first measurement."""
         self._dt, self._pole = float(self.config.dt), float(self.config.filter_pole)
+        self._gain_v = (1.0 - self._pole) / self._dt  # the derivative filter's input gain
+        self._neg_limit = -self.torque_limit
         self._y_prev = np.asarray(y0, dtype=float).copy()
         self._v = np.zeros(self.n)
         self.integral = np.zeros(self.n)
         self._pending = [np.zeros(self.n) for _ in range(self.config.delay_samples)]
         self._u = np.zeros(self.n)
+        self.error = np.zeros(self.n)
 
     def step(
         self,
@@ -423,28 +439,34 @@ class DiscretePID:
         reference_rate: np.ndarray | None = None,
         feedforward: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Advance one sample and return the torque to apply now (after the delay)."""
-        # Hot path (1 kHz x every joint): constants are cached by reset(), and np.clip is
-        # replaced by minimum/maximum, which cost a fraction of its Python-level overhead.
-        dt, a, lim = self._dt, self._pole, self.torque_limit
+        """Advance one sample and return the torque to apply now (after the delay).
+
+        After the call, :attr:`error` holds this sample's ``reference - measurement``.
+        """
+        # Hot path (1 kHz x every joint): constants are cached by reset(); the ufuncs are
+        # called by name (np.multiply(x, y) rather than x * y: on 12 values the operators'
+        # dispatch costs half as much again), np.clip is minimum/maximum and np.where a
+        # copyto into a temporary. The same operations on the same values: the same floats.
+        lim, neg = self.torque_limit, self._neg_limit
         y = np.asarray(measurement, dtype=float)
-        e = np.asarray(reference, dtype=float) - y
-        self._v = a * self._v + (1.0 - a) / dt * (y - self._y_prev)
+        e = _sub(np.asarray(reference, dtype=float), y)
+        v = _add(_mul(self._pole, self._v), _mul(self._gain_v, _sub(y, self._y_prev)))
+        self._v = v
         self._y_prev = y.copy()
-        damping = -self._v if reference_rate is None else reference_rate - self._v
-        u_free = self.kp * e + self.kd * damping
+        damping = np.negative(v) if reference_rate is None else _sub(reference_rate, v)
+        u_free = _add(_mul(self.kp, e), _mul(self.kd, damping))
         if feedforward is not None:
-            u_free = u_free + feedforward
-        candidate = self.integral + self._ki_dt * e
-        u = u_free + candidate
+            u_free = _add(u_free, feedforward)
+        candidate = _add(self.integral, _mul(self._ki_dt, e))
+        u = _add(u_free, candidate)
         # Conditional integration: hold the integral while saturated in the error's direction.
-        winding = (np.abs(u) > lim) & (u * e > 0.0)
-        self.integral = np.minimum(
-            np.maximum(np.where(winding, self.integral, candidate), -lim), lim
-        )
-        u = u_free + self.integral
-        tau = np.minimum(np.maximum(u, -lim), lim)
+        winding = np.bitwise_and(_gt(np.absolute(u), lim), _gt(_mul(u, e), 0.0))
+        np.copyto(candidate, self.integral, where=winding)
+        self.integral = _min(_max(candidate, neg), lim)
+        u = _add(u_free, self.integral)
+        tau = _min(_max(u, neg), lim)
         self._u = u
+        self.error = e
         if self._pending:
             self._pending.append(tau)
             return self._pending.pop(0)

@@ -11,6 +11,7 @@ from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotGait
 from toolkit.pid import PIDGains
 from toolkit.sim import SimResult, TrotSimulation, id_floor_power, simulate
+from toolkit.sim.runner import StepLog
 
 KEYS = {
     "avg_mech_power_w",
@@ -99,3 +100,58 @@ def test_on_step_callback_sees_every_gait_step(solo12) -> None:
     )
     assert len(seen) == 150 and res.steps == 100
     assert seen[0] == pytest.approx(0.0) and seen[-1] == pytest.approx(0.149)
+
+
+def _step_log(sim: TrotSimulation, n: int) -> tuple[list[tuple], bool, bool]:
+    """What TrotSimulation.run logs, from step() records: rows, fell, blowup."""
+    rows = []
+    for _ in range(n):
+        rec = sim.step()
+        if rec.blowup:
+            return rows, False, True
+        e = rec.q_ref - rec.q
+        rows.append((rec.tau, rec.qdot, e @ e, rec.rpy[0], rec.rpy[1], rec.height))
+        if rec.fell:
+            return rows, True, False
+    return rows, False, False
+
+
+@pytest.mark.parametrize(
+    ("gains", "terrain", "feedforward", "hook"),
+    [
+        (PIDGains(3.0, 2.0, 0.3), "flat", None, None),
+        (HAND, "rough:2", "id", "push"),
+        (HAND, "flat", None, "nan"),  # a NaN torque at 0.2 s: a blow-up ends the run
+        (PIDGains(0.01, 0.0, 0.0), "flat", None, None),  # collapses: a fall ends the run
+    ],
+)
+def test_run_logs_what_step_records(solo12, gains, terrain, feedforward, hook) -> None:
+    """The block path gives the same floats as step() (references, PID, guards, hook)."""
+
+    hooks = {
+        "push": lambda t, tau: tau + 0.5 * math.sin(40.0 * t),
+        "nan": lambda t, tau: tau * np.nan if t >= 0.2 else tau,
+    }
+    kw = {"seed": 1, "feedforward": feedforward, "torque_hook": hooks.get(hook)}
+    a = TrotSimulation(solo12, gains, terrain, **kw)
+    b = TrotSimulation(solo12, gains, terrain, **kw)
+    with a, b:
+        a.reset()
+        b.reset()
+        log, seen = StepLog(25, 12), []
+        ended = False
+        for _ in range(60):
+            rows, fell, blowup = _step_log(a, 25)
+            seen.clear()
+            assert b.run(25, log, after=lambda *rph: seen.append(rph)) == (fell, blowup)
+            assert log.count == len(rows) and a.t == b.t
+            for i, (tau, qdot, err2, roll, pitch, height) in enumerate(rows):
+                assert np.array_equal(log.tau[i], tau) and np.array_equal(log.qdot[i], qdot)
+                assert log.err2[i] == err2 and tuple(log.rp[i]) == (roll, pitch)
+                assert log.height[i] == height
+            assert seen == [row[3:6] for row in rows[: len(rows) - fell]]
+            ended = fell or blowup
+            if ended:
+                break
+        assert np.array_equal(a.world.joint_states()[0], b.world.joint_states()[0])
+    assert ended == (gains.kp == 0.01 or hook == "nan")

@@ -35,7 +35,7 @@ import numpy as np
 
 from toolkit.envs.config import DEFAULT_GAIN_SET, GROUPINGS
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import HAND_TUNED, GainSet, load_gain_set
+from toolkit.gainset import BOUND_TOL, HAND_TUNED, GainSet, load_gain_set
 from toolkit.robots import Robot
 
 _REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -202,6 +202,10 @@ class GainActionMap:
         )
         self.nominal = gain_set.nominal_array[grouping.box_of]
         self.hand = gain_set.hand_tuned_array[grouping.box_of]
+        # GainSet.contains' bounds per action group, built once: project and contains run
+        # every decision and do GainSet.clip's and contains' arithmetic on all blocks at once.
+        self._inside_lower = self.lower - BOUND_TOL
+        self._inside_upper = self.upper + BOUND_TOL
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -231,6 +235,8 @@ class GainActionMap:
         if not self.project_gains:
             g = np.where(np.isfinite(g), g, self.nominal)
             return np.maximum(g, 0.0)
+        if g.shape == self.shape:  # every block at once: the same floats as GainSet.clip
+            return np.clip(np.where(np.isfinite(g), g, self.nominal), self.lower, self.upper)
         out = np.empty_like(g)
         for block in self.grouping.blocks:
             out[block] = self.gain_set.clip(g[block])
@@ -239,6 +245,8 @@ class GainActionMap:
     def contains(self, gains: np.ndarray) -> bool:
         """Whether the gains lie in the gain set (every block)."""
         g = np.asarray(gains, dtype=float)
+        if g.shape == self.shape:  # every block at once, as GainSet.contains compares
+            return bool((g >= self._inside_lower).all() and (g <= self._inside_upper).all())
         return all(self.gain_set.contains(g[block]) for block in self.grouping.blocks)
 
     def apply(self, current: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -77,7 +77,7 @@ from toolkit.gait import TrotConfig, TrotGait
 from toolkit.pid import PIDGains
 from toolkit.robots import load_robot
 from toolkit.sim.feedforward import id_floor_power
-from toolkit.sim.runner import TrotSimulation, trot_gait
+from toolkit.sim.runner import StepLog, TrotSimulation, trot_gait
 from toolkit.sim.terrain import TerrainConfig
 
 # Normalisation of the observation (divide by these).
@@ -179,13 +179,11 @@ class Solo12GainTuningEnv(gym.Env):
         size += self.action_map.action_size * cfg.obs_gains
         clip = float(cfg.obs_clip)
         self.observation_space = spaces.Box(-clip, clip, (size,), dtype=np.float32)
+        self._obs = np.zeros(size)  # float64 work buffer of _observation
         self.action_space = spaces.Box(-1.0, 1.0, (self.action_map.action_size,), np.float32)
-        # Per-decision buffers.
-        self._buf_tau = np.zeros((self.n_sub, n))
-        self._buf_qdot = np.zeros((self.n_sub, n))
-        self._buf_err2 = np.zeros(self.n_sub)
-        self._buf_rp = np.zeros((self.n_sub, 2))
-        self._buf_h = np.zeros(self.n_sub)
+        # Per-decision buffers, filled in place by TrotSimulation.run.
+        self._log = StepLog(self.n_sub, n)
+        self._watching = False
         self.sim: TrotSimulation | None = None
         self._sim_key: tuple[int, int | None] | None = None
         self._ref_height: float | None = None
@@ -297,12 +295,13 @@ class Solo12GainTuningEnv(gym.Env):
         self._apply_joint_gains(force=True)
         self._install_hook()
         k, fell, blowup, tripped = self._run_physics()
-        rp = self._buf_rp[:k]
+        log = self._log
+        rp = log.rp[:k]
         dec = self.stats.add_decision(
-            self._buf_tau[:k], self._buf_qdot[:k], self._buf_err2[:k], rp, self._x_last, self.dt
+            log.tau[:k], log.qdot[:k], log.err2[:k], rp, self._x_last, self.dt
         )
         if k:
-            height_dev = abs(float(self._buf_h[:k].mean()) - float(self._ref_height or 0.0))
+            height_dev = abs(float(log.height[:k].mean()) - float(self._ref_height or 0.0))
             stability = self.stability.update(rp[:, 0], rp[:, 1], height_dev)
         else:
             stability = 0.0
@@ -322,7 +321,8 @@ class Solo12GainTuningEnv(gym.Env):
             self.fallback.tick()
         terminated = bool(fell or blowup)
         self._done = self._done or terminated
-        self.stats.end_decision(violation=not amap.contains(applied), fell=fell, blowup=blowup)
+        inside = amap.contains(applied)
+        self.stats.end_decision(violation=not inside, fell=fell, blowup=blowup)
         d_gain = amap.change(prev, applied)
         reward, terms = self.reward_fn(
             power_w=dec.power_mech_w, energy_j=self.stats.mech_j,
@@ -333,6 +333,7 @@ class Solo12GainTuningEnv(gym.Env):
         info = self._info(
             requested=requested, decision=dec, terms=terms, blowup=blowup, fell=fell,
             projected=projected, stability=stability,
+            in_gain_set=inside if self._gains is applied else None,
         )  # fmt: skip
         return obs, reward, terminated, False, info
 
@@ -412,80 +413,63 @@ class Solo12GainTuningEnv(gym.Env):
         assert sim is not None
         if self._done:
             return 0, self.stats.fell, self.stats.blowup, False
-        cfg, mon = self.config, self.monitor
-        watch = cfg.fallback and not self.fallback.active
-        switching = self.grouping.contact_dependent
-        fell = blowup = tripped = False
-        k = 0
-        b_tau, b_qdot, b_err2, b_rp, b_h = (
-            self._buf_tau,
-            self._buf_qdot,
-            self._buf_err2,
-            self._buf_rp,
-            self._buf_h,
-        )
+        log = self._log
+        self._watching = self.config.fallback and not self.fallback.active
+        before = self._apply_joint_gains if self.grouping.contact_dependent else None
+        after = self._watch if self._watching else None
+        tripped = self._watching
         try:
-            for _ in range(self.n_sub):
-                if switching:
-                    self._apply_joint_gains()
-                rec = sim.step()
-                if rec.blowup:
-                    blowup = True
-                    break
-                b_tau[k] = rec.tau
-                b_qdot[k] = rec.qdot
-                e = rec.q_ref - rec.q
-                b_err2[k] = e @ e
-                roll, pitch = rec.rpy[0], rec.rpy[1]
-                b_rp[k, 0], b_rp[k, 1] = roll, pitch
-                b_h[k] = rec.height
-                self._x_last = float(rec.base_position[0])
-                self._last_tau = rec.tau
-                k += 1
-                if rec.fell:
-                    fell = True
-                    break
-                if watch and mon.tripped(roll, pitch, rec.height):
-                    tripped, watch = True, False
-                    self.fallback.trigger()
-                    self._gains = self.action_map.project(self.action_map.nominal)
-                    self._apply_joint_gains(force=True)
+            fell, blowup = sim.run(self.n_sub, log, before=before, after=after)
         except (ToolkitInputError, p.error, FloatingPointError, ValueError):
-            blowup = True
+            fell, blowup = False, True
+        tripped = tripped and not self._watching
+        k = log.count
+        if k:
+            self._x_last = float(log.x)
+            self._last_tau = log.tau[k - 1].copy()
         return k, fell, blowup, tripped
+
+    def _watch(self, roll: float, pitch: float, height: float) -> None:
+        """After each physics step: trip the fallback on attitude or height (once a decision)."""
+        if self._watching and self.monitor.tripped(roll, pitch, height):
+            self._watching = False
+            self.fallback.trigger()
+            self._gains = self.action_map.project(self.action_map.nominal)
+            self._apply_joint_gains(force=True)
 
     def _observation(self, power_w: float) -> np.ndarray:
         sim = self.sim
         assert sim is not None
-        cfg = self.config
-        q, qdot = sim.world.joint_states()
-        parts = [
-            (q - self._q_stand) / _Q_SCALE,
-            qdot / _QDOT_SCALE,
-            self._last_tau / self._tau_limit,
-            [power_w / _POWER_SCALE],
-        ]
+        cfg, world, obs = self.config, sim.world, self._obs
+        n = len(self._q_stand)
+        q, qdot = world.joint_states()
+        # Filled in place: the same floats as concatenating the parts.
+        obs[:n] = (q - self._q_stand) / _Q_SCALE
+        obs[n : 2 * n] = qdot / _QDOT_SCALE
+        obs[2 * n : 3 * n] = self._last_tau / self._tau_limit
+        obs[3 * n] = power_w / _POWER_SCALE
+        i = 3 * n + 1
         if cfg.obs_gait_phase:
             phi = 2.0 * math.pi * self.gait.phase(sim.t)
-            parts.append([math.sin(phi), math.cos(phi)])
+            obs[i], obs[i + 1] = math.sin(phi), math.cos(phi)
+            i += 2
         if cfg.obs_base:
-            _, orn, _, ang = sim.world.base_state()
-            if np.all(np.isfinite(orn)) and np.all(np.isfinite(ang)):
-                c = sim.world.client
-                roll, pitch, _ = c.getEulerFromQuaternion(orn.tolist())
-                rot = np.array(c.getMatrixFromQuaternion(orn.tolist())).reshape(3, 3)
-                rates = rot.T @ ang
+            _, orn, _, ang = world.base_state_tuples()
+            if all(map(math.isfinite, orn)) and all(map(math.isfinite, ang)):
+                roll, pitch, _ = p.getEulerFromQuaternion(orn)
+                rot = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+                rates = rot.T @ np.array(ang)
             else:
                 roll = pitch = 0.0
                 rates = np.zeros(3)
-            parts.append(
-                [roll / _ANGLE_SCALE, pitch / _ANGLE_SCALE, rates[0] / _RATE_SCALE,
-                 rates[1] / _RATE_SCALE]
+            obs[i : i + 4] = (
+                roll / _ANGLE_SCALE, pitch / _ANGLE_SCALE, rates[0] / _RATE_SCALE,
+                rates[1] / _RATE_SCALE,
             )  # fmt: skip
+            i += 4
         if cfg.obs_gains:
-            parts.append(self.action_map.normalised(self._gains).ravel())
-        obs = np.concatenate([np.asarray(x, dtype=float) for x in parts])
-        obs = np.nan_to_num(obs, nan=0.0, posinf=cfg.obs_clip, neginf=-cfg.obs_clip)
+            obs[i:] = self.action_map.normalised(self._gains).ravel()
+        obs[np.isnan(obs)] = 0.0  # then clipping maps +-inf to +-obs_clip
         return np.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
 
     def episode_metrics(self) -> dict[str, Any]:
@@ -503,15 +487,19 @@ class Solo12GainTuningEnv(gym.Env):
         fell: bool,
         projected: bool,
         stability: float,
+        in_gain_set: bool | None = None,
     ) -> dict[str, Any]:
+        # in_gain_set: whether the applied gains lie in the set, when the caller knows.
         sim = self.sim
         assert sim is not None
         gains = self._gains
+        if in_gain_set is None:
+            in_gain_set = self.action_map.contains(gains)
         return {
             "gains": np.array(gains, dtype=float),
             "requested_gains": np.array(requested, dtype=float),
             "projected": bool(projected),
-            "in_gain_set": bool(self.action_map.contains(gains)),
+            "in_gain_set": bool(in_gain_set),
             "power_mech_w": decision.power_mech_w,
             "power_pos_w": decision.power_pos_w,
             "power_elec_w": decision.power_elec_w,

@@ -23,7 +23,6 @@ from __future__ import annotations
 __all__ = ["Fallback", "StabilityIndex", "StabilityMonitor"]
 
 import math
-from collections import deque
 
 import numpy as np
 
@@ -48,18 +47,25 @@ class StabilityIndex:
 
     def reset(self) -> None:
         """Empty the window."""
-        # Per decision: (n, sum roll, sum roll^2, sum pitch, sum pitch^2).
-        self._stats: deque[np.ndarray] = deque(maxlen=self.window)
+        # Per decision, oldest first: (n, sum roll, sum roll^2, sum pitch, sum pitch^2). Rows
+        # in a fixed array, not a deque of arrays: summing them then needs no conversion.
+        self._stats = np.zeros((self.window, 5))
+        self._filled = 0
         self.variance = 0.0
 
     def update(self, roll: np.ndarray, pitch: np.ndarray, height_dev: float) -> float:
         """Add one decision's roll and pitch samples; return ``S``."""
         r, p = np.asarray(roll, dtype=float), np.asarray(pitch, dtype=float)
+        stats, m = self._stats, self._filled
         if r.size:
-            self._stats.append(np.array([r.size, r.sum(), r @ r, p.sum(), p @ p]))
-        if not self._stats:
+            if m == self.window:
+                stats[:-1] = stats[1:]  # drop the oldest
+                m -= 1
+            stats[m] = (r.size, r.sum(), r @ r, p.sum(), p @ p)
+            self._filled = m = m + 1
+        if not m:
             return 1.0
-        n, sr, srr, sp, spp = np.sum(self._stats, axis=0)
+        n, sr, srr, sp, spp = stats[:m].sum(axis=0)
         var = max(0.0, srr / n - (sr / n) ** 2) + max(0.0, spp / n - (sp / n) ** 2)
         self.variance = float(var)
         dev = float(height_dev) if math.isfinite(height_dev) else 1e3

@@ -153,6 +153,22 @@ class GaitTorqueTable:
         f = x - k
         return (1 - f) * self.torques[k] + f * self.torques[k + 1]
 
+    def at(self, times: np.ndarray) -> np.ndarray:
+        """Torques ``(m, 12)`` at many times: the same floats as calling the table at each.
+
+        Examples
+        --------
+        >>> from toolkit.gait import TrotGait
+        >>> from toolkit.robots import load_robot
+        >>> table = GaitTorqueTable(TrotGait(load_robot("solo12")), "static")
+        >>> bool((table.at(np.array([0.0, 0.3]))[1] == table(0.3)).all())
+        True
+        """
+        x = (np.asarray(times, dtype=float) / self.period) % 1.0 * self._n
+        k = np.minimum(x.astype(np.intp), self._n - 1)
+        f = (x - k)[:, None]
+        return (1 - f) * self.torques[k] + f * self.torques[k + 1]
+
 
 def id_floor_power(gait: TrotGait, table: GaitTorqueTable | None = None) -> float:
     """Period average of ``sum |tau_id qdot_ref|`` of the gait's inverse dynamics, W.

@@ -23,7 +23,15 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["SIMULATE_KEYS", "SimResult", "StepRecord", "TrotSimulation", "simulate", "trot_gait"]
+__all__ = [
+    "SIMULATE_KEYS",
+    "SimResult",
+    "StepLog",
+    "StepRecord",
+    "TrotSimulation",
+    "simulate",
+    "trot_gait",
+]
 
 import functools
 import math
@@ -71,6 +79,48 @@ class StepRecord:
         """Whether the episode must end here."""
         return self.fell or self.blowup
 
+
+class StepLog:
+    """Preallocated per-step buffers that :meth:`TrotSimulation.run` fills in place.
+
+    What a block of control steps leaves for its statistics (the gain-tuning env's decision),
+    without a :class:`StepRecord` per step. Row ``i < count`` holds logged step ``i``.
+
+    Parameters
+    ----------
+    capacity : int
+        Most steps one run logs.
+    n_joints : int
+
+    Attributes
+    ----------
+    tau, qdot : ndarray, shape (capacity, n_joints)
+        Applied torques and the joint velocities they acted at.
+    err2 : ndarray, shape (capacity,)
+        Squared tracking error ``|q_ref - q|^2`` summed over joints.
+    rp : ndarray, shape (capacity, 2)
+        Base roll and pitch, rad.
+    height : ndarray, shape (capacity,)
+        Base height above the ground, m.
+    count : int
+        Steps logged by the last run (kept current while it runs).
+    x : float
+        Base position along ``x`` after the last logged step (NaN before any), m.
+    """
+
+    def __init__(self, capacity: int, n_joints: int) -> None:
+        self.tau = np.zeros((capacity, n_joints))
+        self.qdot = np.zeros((capacity, n_joints))
+        self.err2 = np.zeros(capacity)
+        self.rp = np.zeros((capacity, 2))
+        self.height = np.zeros(capacity)
+        self.count = 0
+        self.x = math.nan
+
+
+#: ``before()`` and ``after(roll, pitch, height)`` of :meth:`TrotSimulation.run`.
+BeforeStep = Callable[[], None]
+AfterStep = Callable[[float, float, float], None]
 
 #: The metrics every fixed-gain run reports, in order: the JSON keys of ``sacpid simulate``,
 #: and the first keys of the env's episode metrics and of ``sacpid evaluate``.
@@ -242,6 +292,105 @@ class TrotSimulation:
         rec = self._step(self.t)
         self.t += self.dt
         return rec
+
+    def run(
+        self,
+        n: int,
+        log: StepLog,
+        *,
+        before: BeforeStep | None = None,
+        after: AfterStep | None = None,
+    ) -> tuple[bool, bool]:
+        """Up to ``n`` gait steps, each exactly as :meth:`step`, logged into ``log``.
+
+        The block path of the 1 kHz loop: the references of all ``n`` steps are looked up at
+        once (:meth:`toolkit.gait.TrotGait.joint_references`), the PID's clipped output goes
+        to PyBullet unclipped again, and only what ``log`` holds is kept (no record, no yaw).
+        A step that blows up is not logged and ends the run; one that falls is logged and
+        ends it. ``log.count`` stays current, so a raised error leaves the steps logged so
+        far (and, as with :meth:`step`, the time of a step that raised is not advanced).
+
+        Parameters
+        ----------
+        n : int
+            Most steps to run (at most ``len(log.err2)``).
+        log : StepLog
+            Buffers to fill from row 0.
+        before : callable or None
+            ``before()`` ahead of every step (it may change the gains, e.g. on contact).
+        after : callable or None
+            ``after(roll, pitch, height)`` after every logged step that did not fall (it may
+            change the gains).
+
+        Returns
+        -------
+        fell, blowup : bool
+        """
+        log.count = 0
+        if n <= 0:
+            return False, False
+        world, pid, hook = self.world, self.pid, self.torque_hook
+        dt = self.dt
+        times = [self.t]  # accumulated as step() does: t += dt
+        for _ in range(n):
+            times.append(times[-1] + dt)
+        stamps = np.array(times[:n])
+        refs, rates = self.gait.joint_references(stamps)
+        ffs = self.feedforward.at(stamps) if self.feedforward is not None else None
+        # The PID clips to the world's limits, so its output needs no second clip.
+        clipped = np.array_equal(pid.torque_limit, world.torque_limit)
+        height_at, speed = world.terrain.height_at, self._blowup_speed
+        fall_height, fall_angle = self.fall_height, self.fall_angle
+        tau_log, qdot_log, err2_log = log.tau, log.qdot, log.err2
+        rp_log, height_log = log.rp, log.height
+        isfinite, atan2, asin, add_reduce = math.isfinite, math.atan2, math.asin, np.add.reduce
+        k = 0
+        for i in range(n):
+            if before is not None:
+                before()
+            t, q_ref = times[i], refs[i]
+            q, qdot = world.joint_states()
+            # add.reduce is what ndarray.sum calls, without its Python wrapper.
+            if not isfinite(float(add_reduce(q) + add_reduce(qdot))):
+                self.t = times[i + 1]
+                return False, True
+            tau = pid.step(q_ref, q, rates[i], None if ffs is None else ffs[i])
+            if hook is not None:
+                tau = np.asarray(hook(t, tau), dtype=float)
+            if tau.shape != q.shape or not isfinite(float(add_reduce(tau))):
+                self.t = times[i + 1]
+                return False, True
+            tau = world.apply_torques(tau, checked=clipped and hook is None)
+            world.step()
+            blowup = bool((np.abs(qdot) > speed).any())
+            pos, orn, lin, ang = world.base_state_tuples()
+            finite = isfinite(sum(pos) + sum(orn))
+            if finite:
+                # _roll_pitch_yaw's roll and pitch, inline (no yaw, no array).
+                x, y, z, w = orn
+                roll = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+                pitch = asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+                height = pos[2] - height_at(pos[0], pos[1])
+            speed2 = lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2]
+            spin2 = ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2]
+            self.t = times[i + 1]
+            if blowup or not finite or not (speed2 < 2500.0 and spin2 < 250000.0):
+                return False, True
+            tau_log[k] = tau
+            qdot_log[k] = qdot
+            e = pid.error  # q_ref - q
+            err2_log[k] = e @ e
+            rp_log[k, 0] = roll
+            rp_log[k, 1] = pitch
+            height_log[k] = height
+            log.x = pos[0]
+            k += 1
+            log.count = k
+            if height < fall_height or max(abs(roll), abs(pitch)) > fall_angle:
+                return True, False
+            if after is not None:
+                after(roll, pitch, height)
+        return False, False
 
     def _step(self, t: float) -> StepRecord:
         q, qdot = self.world.joint_states()

@@ -451,8 +451,17 @@ class SimWorld:
         return np.array(self.client.getEulerFromQuaternion(self.base_state()[1]))
 
     # -- actuation ---------------------------------------------------------------------------
-    def apply_torques(self, tau: np.ndarray) -> np.ndarray:
+    def apply_torques(self, tau: np.ndarray, *, checked: bool = False) -> np.ndarray:
         """Command joint torques for the next :meth:`step`, clipped to the torque limits.
+
+        Parameters
+        ----------
+        tau : ndarray, shape (12,)
+            Joint torques, N m.
+        checked : bool
+            The caller guarantees a finite float array of shape (12,) already within the
+            torque limits (a PID's clipped output): it is sent as it is, without the checks
+            and the clip, which would leave it unchanged.
 
         Returns
         -------
@@ -464,6 +473,9 @@ class SimWorld:
         ToolkitInputError
             If ``tau`` has the wrong shape or is not finite.
         """
+        if checked:
+            self._set_torques(self.body, self._ids, p.TORQUE_CONTROL, forces=tau.tolist())
+            return tau
         tau = np.asarray(tau, dtype=float)
         # 1 kHz hot path: array methods and minimum/maximum avoid np.all/np.clip overhead.
         if tau.shape != (len(self._ids),) or not np.isfinite(tau).all():
