@@ -407,7 +407,8 @@ class DiscretePID:
         if arr.shape != (self.n, 3):  # broadcast_to costs more than the rest when not needed
             arr = np.broadcast_to(arr, (self.n, 3))
         validate_gains(arr)
-        self.kp, self.ki, self.kd = arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+        # One copy, transposed: three contiguous rows.
+        self.kp, self.ki, self.kd = np.array(arr.T, dtype=float, order="C")
         self._ki_dt = self.ki * float(self.config.dt)
 
     @property

@@ -200,6 +200,7 @@ class GainActionMap:
         self._inv_width = np.divide(
             1.0, self.width, out=np.zeros_like(self.width), where=self.width > 0
         )
+        self._has_width = self.width > 0
         self.nominal = gain_set.nominal_array[grouping.box_of]
         self.hand = gain_set.hand_tuned_array[grouping.box_of]
         # GainSet.contains' bounds per action group, built once: project and contains run
@@ -255,7 +256,8 @@ class GainActionMap:
         The action is clipped to ``[-1, 1]`` (non-finite entries count as 0).
         """
         a = np.asarray(action, dtype=float).reshape(self.shape)
-        a = np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
+        # minimum/maximum: np.clip's result here (no NaN left, nonzero bounds), less overhead.
+        a = np.minimum(np.maximum(np.where(np.isfinite(a), a, 0.0), -1.0), 1.0)
         if self.mode == "delta":
             requested = current + a * (self.max_delta_fraction * self.width)
         else:
@@ -264,8 +266,9 @@ class GainActionMap:
 
     def normalised(self, gains: np.ndarray) -> np.ndarray:
         """Gains mapped to ``[-1, 1]`` over their box (0 where a box has zero width)."""
-        return (2.0 * (gains - self.lower) * self._inv_width - 1.0) * (self.width > 0)
+        return (2.0 * (gains - self.lower) * self._inv_width - 1.0) * self._has_width
 
     def change(self, old: np.ndarray, new: np.ndarray) -> np.ndarray:
         """Mean absolute change per gain (Kp, Ki, Kd) over groups, in box widths."""
-        return np.mean(np.abs(new - old) * self._inv_width, axis=0)
+        # np.mean's arithmetic (sum over axis 0, then divide) without its Python wrapper.
+        return np.add.reduce(np.abs(new - old) * self._inv_width, axis=0) / len(new)

@@ -290,7 +290,7 @@ class Solo12GainTuningEnv(gym.Env):
             requested, applied = amap.nominal.copy(), amap.project(amap.nominal)
         else:
             requested, applied = amap.apply(prev, action)
-        projected = not np.array_equal(requested, applied)
+        projected = not bool((requested == applied).all())  # same shapes: array_equal
         self._gains = applied
         self._apply_joint_gains(force=True)
         self._install_hook()
@@ -301,7 +301,8 @@ class Solo12GainTuningEnv(gym.Env):
             log.tau[:k], log.qdot[:k], log.err2[:k], rp, self._x_last, self.dt
         )
         if k:
-            height_dev = abs(float(log.height[:k].mean()) - float(self._ref_height or 0.0))
+            mean_height = float(np.add.reduce(log.height[:k])) / k  # ndarray.mean's floats
+            height_dev = abs(mean_height - float(self._ref_height or 0.0))
             stability = self.stability.update(rp[:, 0], rp[:, 1], height_dev)
         else:
             stability = 0.0

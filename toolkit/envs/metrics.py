@@ -117,19 +117,21 @@ class EpisodeStats:
             self.x = float(x)
         if k == 0:
             return DecisionStats(0.0, 0.0, 0.0, 0.0, 0.0)
+        # add.reduce is what ndarray.sum calls (the same floats), without its Python wrapper.
+        total = np.add.reduce
         power = tau * qdot
-        mech = float(np.abs(power).sum()) * dt
-        pos = float(np.maximum(power, 0.0).sum()) * dt
-        joule = float(((tau * tau) @ self.joule).sum()) * dt
-        e2 = float(err2.sum())
+        mech = float(total(np.abs(power), axis=None)) * dt
+        pos = float(total(np.maximum(power, 0.0), axis=None)) * dt
+        joule = float(total((tau * tau) @ self.joule)) * dt
+        e2 = float(total(err2))
         self.time += k * dt
         self.mech_j += mech
         self.pos_j += pos
         self.joule_j += joule
         self.err2 += e2
         self.samples += k
-        self.rp += rp.sum(axis=0)
-        self.rp2 += (rp * rp).sum(axis=0)
+        self.rp += total(rp, axis=0)
+        self.rp2 += total(rp * rp, axis=0)
         t = k * dt
         tracking = math.sqrt(e2 / (k * self.n_joints))
         return DecisionStats(mech / t, pos / t, (pos + joule) / t, mech, tracking)

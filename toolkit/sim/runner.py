@@ -338,7 +338,7 @@ class TrotSimulation:
         refs, rates = self.gait.joint_references(stamps)
         ffs = self.feedforward.at(stamps) if self.feedforward is not None else None
         # The PID clips to the world's limits, so its output needs no second clip.
-        clipped = np.array_equal(pid.torque_limit, world.torque_limit)
+        clipped = bool((pid.torque_limit == world.torque_limit).all())
         height_at, speed = world.terrain.height_at, self._blowup_speed
         fall_height, fall_angle = self.fall_height, self.fall_angle
         tau_log, qdot_log, err2_log = log.tau, log.qdot, log.err2

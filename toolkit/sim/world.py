@@ -77,6 +77,7 @@ __all__ = ["ROTOR_METHODS", "ROTOR_SUFFIX", "SimWorld", "rotor_urdf"]
 import functools
 import hashlib
 import math
+import operator
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -101,6 +102,8 @@ ROTOR_METHODS = ("gear", "links")
 ROTOR_SUFFIX = "_ROTOR_JOINT"
 
 _ROTOR_MASS = 1e-4
+
+_first, _second = operator.itemgetter(0), operator.itemgetter(1)
 
 
 def rotor_urdf(robot: Robot) -> Path:
@@ -427,8 +430,9 @@ class SimWorld:
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles and velocities, each shape (12,), in ``robot.joint_names`` order."""
         states = self._get_states(self.body, self._ids)
-        q = np.fromiter((s[0] for s in states), float, len(states))
-        qdot = np.fromiter((s[1] for s in states), float, len(states))
+        # map(itemgetter) runs in C: half the cost of generator expressions (1 kHz path).
+        q = np.fromiter(map(_first, states), float, len(states))
+        qdot = np.fromiter(map(_second, states), float, len(states))
         return q, qdot
 
     def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
