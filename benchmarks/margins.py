@@ -3,7 +3,9 @@
 2,000 PID candidates x the Solo12 plant family of one joint group (KFE), continuous and
 discrete, in one run. python-control is timed on a random sample of the same loops (it takes
 ~0.5 ms per continuous and tens of ms per discrete loop, so looping over all of them would take
-hours); its per-loop time is measured, not assumed. The script prints the speed-up per loop,
+hours); its per-loop time is measured, not assumed. Both are timed in CPU seconds of this
+process (``time.process_time``), so that other jobs on a shared machine distort the ratio less.
+The script prints the speed-up per loop,
 the largest disagreement on the sample, and the peak memory of the engine at 100,000
 candidates (tracemalloc, chunked by ``toolkit.loops.family_margins``).
 
@@ -34,7 +36,7 @@ def _candidates(n: int, rng: np.random.Generator) -> np.ndarray:
 
 def _python_control(gains, family, cfg, pairs):
     out = []
-    start = time.perf_counter()
+    start = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for n, m in pairs:
@@ -48,7 +50,7 @@ def _python_control(gains, family, cfg, pairs):
             except Exception:  # its frd fallback raises on some loops; count as no answer
                 gm, pm = np.nan, np.nan
             out.append((gm, pm))
-    return (time.perf_counter() - start) / len(pairs), np.array(out)
+    return (time.process_time() - start) / len(pairs), np.array(out)
 
 
 def main() -> None:
@@ -64,9 +66,9 @@ def main() -> None:
     print(f"{args.candidates} candidates x {len(family)} KFE plants = {loops} loops per case")
     for name, cfg in (("continuous", PIDConfig(dt=0.0)), ("discrete", PIDConfig(dt=0.001))):
         family_margins(gains[:10], family, cfg)  # warm-up
-        start = time.perf_counter()
+        start = time.process_time()
         m = family_margins(gains, family, cfg)
-        ours = (time.perf_counter() - start) / loops
+        ours = (time.process_time() - start) / loops
         pairs = list(
             zip(
                 rng.integers(0, args.candidates, args.sample),
@@ -90,9 +92,9 @@ def main() -> None:
         )
     big = _candidates(args.memory_candidates, rng)
     tracemalloc.start()
-    start = time.perf_counter()
+    start = time.process_time()
     family_margins(big, family, PIDConfig(dt=0.001))
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     print(

@@ -50,6 +50,63 @@ def test_margins_fast_path_equal_generic_path(family):
     assert np.array_equal(m_fast.stable.ravel(), m_gen.stable)
 
 
+def _random_gains(rng, n):
+    return np.column_stack([rng.uniform(1, 10, n), rng.uniform(0, 20, n), rng.uniform(0, 0.5, n)])
+
+
+class _Unfactored:
+    """The same loops without ``frequency_response_factors``: the generic grid pass."""
+
+    def __init__(self, loops):
+        self.loops, self.shape = loops, loops.shape
+
+    def frequency_response(self, omega):
+        return self.loops.frequency_response(omega)
+
+
+@pytest.mark.parametrize("dt", [0.0, 0.001])
+def test_factored_grid_pass_equals_generic_pass(family, dt):
+    """scan_factored (per-factor tables) brackets and peaks exactly what scan does on C*P."""
+    from toolkit._scan import scan
+
+    loops = pid_loops(_random_gains(np.random.default_rng(2), 60), family, PIDConfig(dt=dt))
+    top = np.pi / dt if dt else 1e5
+    w = np.exp(np.linspace(np.log(1e-3), np.log(top), 300))
+    fast, generic = scan(loops, w, bool(dt)), scan(_Unfactored(loops), w, bool(dt))
+    for key in ("gain", "phase"):
+        assert set(zip(*fast[key], strict=True)) == set(zip(*generic[key], strict=True))
+        assert fast[key][0].size > 0
+    assert np.array_equal(fast["arg_s"], generic["arg_s"])
+    assert np.array_equal(fast["arg_t"], generic["arg_t"])
+    # |1 + L|^2 = 1 + 2 Re L + |L|^2 against (1 + Re L)^2 + (Im L)^2: rounding only
+    assert_allclose(fast["best_s"], generic["best_s"], rtol=1e-9)
+    assert_allclose(fast["best_t"], generic["best_t"], rtol=1e-9)
+    for e in fast["edge"]:
+        assert_allclose(fast["edge"][e], generic["edge"][e], rtol=1e-12, atol=1e-12)
+
+
+def test_continuous_refinement_polynomials_match_factored_response(family):
+    loops = pid_loops(_random_gains(np.random.default_rng(3), 20), family, PIDConfig(dt=0.0))
+    rng = np.random.default_rng(4)
+    idx = rng.integers(0, 20 * len(family), 500)
+    w = np.exp(rng.uniform(np.log(1e-3), np.log(1e5), 500))
+    direct = loops.frequency_response(w)[idx, np.arange(500)]
+    assert_allclose(loops.frequency_response_at(idx, w), direct, rtol=1e-12)
+    rows = np.arange(0, 500, 3)
+    assert_allclose(loops.rows_response(idx)(rows, w[rows]), direct[rows], rtol=1e-12)
+
+
+def test_results_follow_the_callers_order(family):
+    """Chunks are formed from candidates sorted by ki/kp; results come back in input order."""
+    gains = _random_gains(np.random.default_rng(5), 30)
+    perm = np.random.default_rng(6).permutation(30)
+    a = family_margins(gains, family, PIDConfig(dt=0.0), chunk=len(family) * 4)
+    b = family_margins(gains[perm], family, PIDConfig(dt=0.0), chunk=len(family) * 4)
+    assert_allclose(b.gain_margin_db, a.gain_margin_db[perm], rtol=1e-9)
+    assert_allclose(b.phase_margin_deg, a.phase_margin_deg[perm], rtol=1e-9)
+    assert np.array_equal(b.stable, a.stable[perm])
+
+
 def test_chunking_does_not_change_results(family):
     rng = np.random.default_rng(1)
     gains = np.column_stack([rng.uniform(1, 8, 40), rng.uniform(0, 5, 40), rng.uniform(0, 0.5, 40)])

@@ -278,3 +278,13 @@ def test_bad_input() -> None:
         is_stable(np.array([[1.0, np.nan]]), 0.0)
     with pytest.raises(ToolkitInputError, match="dt"):
         is_stable(np.array([[1.0, 1.0]]), -0.1)
+
+
+@pytest.mark.parametrize("k", [5.9, 5.99, 5.999])
+def test_sharp_sensitivity_peak_near_instability(k: float) -> None:
+    """Ms in the hundreds to thousands: the peak search must converge, not stop short."""
+    sys = k / (S * (S + 1) * (S + 2))  # gain margin 6 / k: unstable at k = 6
+    sm = ct.stability_margins(sys)[2]  # python-control: min |1 + L| from polynomial roots
+    m = _m(sys)
+    assert 1 / m.ms > 0 and m.ms > 50
+    assert_allclose(1 / m.ms, sm, rtol=1e-8)

@@ -121,11 +121,6 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
     }
 
 
-# Codes of the quadrant index floor(2 angle / pi) + 4 (0..8), as scan's bits 1 (Im L > 0) and
-# 2 (Re L < 0): quadrant 0 -> Im > 0; 1 -> Im > 0, Re < 0; 2 -> Re < 0; 3 -> neither.
-_QUADRANT_CODE = np.array([2, 6, 4, 0] * 2 + [2], dtype=np.uint8)
-
-
 def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) -> dict[str, Any]:
     """:func:`scan` for loops ``L[n * M + m] = c[n] p[m]`` given on the grid as factors.
 
@@ -146,6 +141,7 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         cr, ci, pr, pi_ = ct.real.copy(), ct.imag.copy(), pt.real.copy(), pt.imag.copy()
         # 2 angle / pi + 4 lies in (2, 6]: the integer part of a sum of two is 0..8 (mod 4
         # the quadrant of L), found by truncation without a floor.
+        cr2, ci2 = 2.0 * cr, 2.0 * ci
         qc = np.angle(ct) * (2.0 / math.pi) + 4.0
         qp = np.angle(pt) * (2.0 / math.pi)
     blk = max(2, _BLOCK_ELEMS // max(k, 1))
@@ -162,25 +158,29 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         g = j1 - j0
         with np.errstate(all="ignore"):
             m2 = (mc[j0:j1, :, None] * mp[j0:j1, None, :]).reshape(g, k)
-            hr = (cr[j0:j1, :, None] * pr[j0:j1, None, :]).reshape(g, k)
-            hr -= (ci[j0:j1, :, None] * pi_[j0:j1, None, :]).reshape(g, k)
-            s2 = hr * 2.0
+            # |1 + L|^2 = 1 + 2 Re L + |L|^2, with 2 Re L from the doubled C tables
+            s2 = (cr2[j0:j1, :, None] * pr[j0:j1, None, :]).reshape(g, k)
+            s2 -= (ci2[j0:j1, :, None] * pi_[j0:j1, None, :]).reshape(g, k)
             s2 += m2
             s2 += 1.0
             t2 = m2 / s2
             quad = (qc[j0:j1, :, None] + qp[j0:j1, None, :]).reshape(g, k)
+            np.add(quad, 16.0, out=quad, where=m2 > 1.0)  # bit 4: |L| > 1
+        # one code per point: the quadrant index (bits 0-3, 0..8, i.e. the quadrant mod 4) and
+        # |L| > 1 (bit 4); a change of code is classified sparsely below
         code = np.empty((g + 1, k), dtype=np.uint8)
         code[0] = prev if prev is not None else 0
         body = code[1:]
-        np.take(_QUADRANT_CODE, quad.astype(np.uint8), out=body)
-        body |= m2 > 1.0
+        np.copyto(body, quad, casting="unsafe")  # truncation = floor: quad > 0
         first = 0 if prev is not None else 1
         flip = code[1 + first :] ^ code[first:-1]
         fr, fk = np.nonzero(flip)
-        fc = flip[fr, fk]
         ca, cb = code[first:-1][fr, fk], code[1 + first :][fr, fk]
-        gm = (fc & 1).astype(bool)
-        ph = ((fc & 2) != 0) & (((ca | cb) & 4) != 0)
+        qa, qb = ca & 3, cb & 3
+        gm = ((ca ^ cb) & 16) != 0
+        # a crossing of the negative real axis: Im L (quadrants 0, 1 positive) changes sign
+        # with Re L < 0 (quadrants 1, 2) at either end, as in scan
+        ph = ((qa < 2) != (qb < 2)) & ((qa == 1) | (qa == 2) | (qb == 1) | (qb == 2))
         left = fr + j0 - 1 + first
         if discrete and j1 >= n_g:
             ph &= left < n_g - 2  # Im L(-1) = 0: the Nyquist point is checked explicitly

@@ -8,6 +8,7 @@ evaluating it costs one complex multiply per point. It implements the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -138,18 +139,26 @@ class PIDPlantLoops:
         den = _polymul(cd[:, None, :], pd[None, :, :]).reshape(-1, cd.shape[1] + 2)
         return np.ascontiguousarray(num[:, ::-1].T), np.ascontiguousarray(den[:, ::-1].T)
 
-    def rows_response(self, index: np.ndarray):
-        """``omega -> L`` of the fixed loops ``index``, one frequency each (refinement loops).
+    def rows_response(self, index: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """``(rows, omega) -> L`` of loops ``index[rows]``, one frequency each (refinement).
 
-        Continuous loops gather their polynomial coefficients once; discrete ones evaluate
-        :meth:`frequency_response_at`.
+        Continuous loops gather the polynomial coefficients of ``index`` once, so the
+        refinement's iterations over shrinking ``rows`` index small arrays; discrete ones
+        evaluate :meth:`frequency_response_at`.
         """
         index = np.asarray(index)
         if self.config.discrete:
-            return lambda omega: self.frequency_response_at(index, omega)
+            return lambda rows, omega: self.frequency_response_at(index[rows], omega)
         num, den = self._continuous_loop_polynomials
         num_rows, den_rows = num[:, index], den[:, index]
-        return lambda omega: _rational_jw(num_rows, den_rows, np.asarray(omega, dtype=float))
+
+        def response(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
+            w = np.asarray(omega, dtype=float)
+            if rows.size == index.size:  # all rows (the first iterations): no gather
+                return _rational_jw(num_rows, den_rows, w)
+            return _rational_jw(num_rows[:, rows], den_rows[:, rows], w)
+
+        return response
 
     def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Loop response of loops ``index`` at one frequency each: (P,) complex."""
@@ -206,8 +215,8 @@ class PIDPlantLoops:
             lo = min(lo, nyquist / 10)
         return float(lo), float(hi)
 
-    def take(self, rows: slice) -> PIDPlantLoops:
-        """The loops of a slice of candidates (used to bound memory)."""
+    def take(self, rows: slice | np.ndarray) -> PIDPlantLoops:
+        """The loops of a slice (or an index array) of candidates (used to bound memory)."""
         return PIDPlantLoops(
             self.gains[rows],
             self.inertia,
@@ -241,11 +250,21 @@ def family_margins(
     loops = pid_loops(gains, family, config)
     n, m = loops.shape
     step = max(1, (chunk or CHUNK_LOOPS) // max(m, 1))
-    parts = [margins(loops.take(slice(i, i + step))) for i in range(0, n, step)]
-    if len(parts) == 1:
-        return parts[0]
+    if n <= step:
+        return margins(loops)
+    # Each chunk's frequency grid spans the break frequencies of its candidates: chunks of
+    # candidates with similar integral corners (ki / kp, the lowest candidate break) get
+    # narrower grids. The results are put back in the callers' order.
+    g = loops.gains
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corner = np.where(g[:, 1] > 0, g[:, 1] / g[:, 0], np.inf)
+    order = np.argsort(corner, kind="stable")
+    ordered = loops.take(order)
+    parts = [margins(ordered.take(slice(i, i + step))) for i in range(0, n, step)]
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(n)
     fields = {
-        name: np.concatenate([getattr(p, name) for p in parts], axis=0)
+        name: np.concatenate([getattr(p, name) for p in parts], axis=0)[inverse]
         for name in Margins.__dataclass_fields__
         if name != "dt"
     }

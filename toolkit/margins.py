@@ -26,7 +26,7 @@ from toolkit._polyroots import (
     origin_order,
     schur_stable,
 )
-from toolkit._refine import golden_max, illinois
+from toolkit._refine import brent_max, illinois
 from toolkit._scan import extension_brackets
 from toolkit._scan import scan as grid_scan
 from toolkit.errors import ToolkitInputError
@@ -53,7 +53,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     bytes plus ``O(K)`` per crossing). Crossings of ``|L| = 1`` and of the negative real axis
     are bracketed on the grid, the asymptotic slope of ``|L|`` at each end predicts gain
     crossovers beyond it, and all brackets are refined at once (Illinois in ``ln w``, ~1e-10
-    relative). Ms and Mt are grid maxima refined by golden-section search in the neighbouring
+    relative). Ms and Mt are grid maxima refined by Brent's method in the neighbouring
     intervals (plus a local grid around gain crossovers found beyond the grid, and ``w -> inf``).
 
     Conventions (as :func:`control.stability_margins`): the reported gain margin is the crossing
@@ -107,14 +107,18 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     gain_u = [u[scan["gain"][1]], u[scan["gain"][1] + 1]]
     gain_i = scan["gain"][0]
     ext_i, ext_a, ext_b = extension_brackets(ev, u, scan["edge"], bool(dt))
+    gain_all = np.concatenate([gain_i, ext_i])
     gi, gu, gl, _ = illinois(
-        ev,
+        _rows_evaluator(loops, gain_all),
         _log_abs,
-        np.concatenate([gain_i, ext_i]),
+        gain_all,
         np.concatenate([gain_u[0], ext_a]),
         np.concatenate([gain_u[1], ext_b]),
     )
-    pi_, pu, pl, _ = illinois(ev, _sin_phase, scan["phase"][0], *_ends(u, scan["phase"][1]))
+    phase_i = scan["phase"][0]
+    pi_, pu, pl, _ = illinois(
+        _rows_evaluator(loops, phase_i), _sin_phase, phase_i, *_ends(u, scan["phase"][1])
+    )
     keep = pl.real < 0
     pi_, pw, pl = pi_[keep], np.exp(pu[keep]), pl[keep]
     # explicit crossings at w = 0 and (discrete) at the Nyquist frequency
@@ -492,21 +496,33 @@ def _log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: b
     return u
 
 
-def _bound(rows_response: Any) -> Any:
-    """``evaluate(idx, omega)`` for the fixed rows of ``rows_response`` (``idx`` ignored)."""
-    return lambda _idx, omega: rows_response(omega)
+def _rows_evaluator(loops: LoopBatch, idx: np.ndarray) -> Any:
+    """``(rows, omega) -> L`` of loops ``idx[rows]``: the refinement's evaluations.
+
+    Loops that can bind a fixed set of rows (``rows_response``, as
+    :class:`~toolkit.loops.PIDPlantLoops`) gather their data once for all iterations.
+    """
+    bind = getattr(loops, "rows_response", None)
+    if bind is not None:
+        return bind(idx)
+    ev = loops.frequency_response_at
+    return lambda rows, omega: ev(idx[rows], omega)
 
 
+# The refinement objectives, on squared magnitudes (no complex abs: it computes a hypot).
 def _sensitivity_sq(lv: np.ndarray) -> np.ndarray:
-    return 1.0 / np.abs(1.0 + lv) ** 2
+    re, im = lv.real + 1.0, lv.imag
+    return 1.0 / (re * re + im * im)
 
 
 def _complementary_sq(lv: np.ndarray) -> np.ndarray:
-    return np.abs(lv) ** 2 / np.abs(1.0 + lv) ** 2
+    re, im = lv.real, lv.imag
+    m2 = re * re + im * im
+    return m2 / (m2 + 2.0 * re + 1.0)
 
 
 def _log_abs(lv: np.ndarray) -> np.ndarray:
-    return np.log(np.abs(lv))
+    return np.log(np.abs(lv))  # the hypot keeps exact crossovers exact (|L| = 4/s: w = 4)
 
 
 def _sin_phase(lv: np.ndarray) -> np.ndarray:
@@ -547,8 +563,8 @@ def _peaks(
     n_g = u.size
     rows = np.arange(k)
     js, jt = scan["arg_s"], scan["arg_t"]
-    ua_s, ub_s = u[np.maximum(js - 1, 0)], u[np.minimum(js + 1, n_g - 1)]
-    ua_t, ub_t = u[np.maximum(jt - 1, 0)], u[np.minimum(jt + 1, n_g - 1)]
+    ua_s, uc_s, ub_s = u[np.maximum(js - 1, 0)], u[js], u[np.minimum(js + 1, n_g - 1)]
+    ua_t, uc_t, ub_t = u[np.maximum(jt - 1, 0)], u[jt], u[np.minimum(jt + 1, n_g - 1)]
     if ext_i.size:
         loc = np.linspace(-3.0, 3.0, 121)
         ul = ext_u[:, None] + loc
@@ -556,21 +572,20 @@ def _peaks(
             lv = ev(np.repeat(ext_i, loc.size), np.exp(ul.ravel())).reshape(ul.shape)
             sv = np.nan_to_num(1.0 / np.abs(1.0 + lv) ** 2, nan=-np.inf)
             tv = np.nan_to_num(np.abs(lv) ** 2 / np.abs(1.0 + lv) ** 2, nan=-np.inf)
-        for vals, ua, ub, best in (
-            (sv, ua_s, ub_s, scan["best_s"]),
-            (tv, ua_t, ub_t, scan["best_t"]),
+        for vals, ua, uc, ub, best in (
+            (sv, ua_s, uc_s, ub_s, scan["best_s"]),
+            (tv, ua_t, uc_t, ub_t, scan["best_t"]),
         ):
             j = vals.argmax(axis=1)
             r = np.arange(ext_i.size)
             win = vals[r, j] > best[ext_i]
             best[ext_i[win]] = vals[r, j][win]
             ua[ext_i[win]] = ul[r, np.maximum(j - 1, 0)][win]
+            uc[ext_i[win]] = ul[r, j][win]
             ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
-    # every loop's S and T peak searches evaluate the same rows: bind them once if possible
-    bind = getattr(loops, "rows_response", None)
-    ev_rows = ev if bind is None else _bound(bind(rows))
-    u_s, s_v = golden_max(ev_rows, _sensitivity_sq, rows, ua_s, ub_s)
-    _, t_v = golden_max(ev_rows, _complementary_sq, rows, ua_t, ub_t)
+    ev_rows = _rows_evaluator(loops, rows)
+    u_s, s_v = brent_max(ev_rows, _sensitivity_sq, ua_s, uc_s, ub_s)
+    _, t_v = brent_max(ev_rows, _complementary_sq, ua_t, uc_t, ub_t)
     wms = np.exp(u_s)
     with np.errstate(all="ignore"):
         l0 = scan["l0"]
