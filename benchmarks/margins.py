@@ -9,7 +9,7 @@ The script prints the speed-up per loop,
 the largest disagreement on the sample, and the peak memory of the engine at 100,000
 candidates (tracemalloc, chunked by ``toolkit.loops.family_margins``).
 
-Run: ``.venv/bin/python benchmarks/margins.py [--candidates 2000] [--sample 200]``
+Run: ``.venv/bin/python benchmarks/margins.py [--candidates 2000] [--sample 200] [--rounds 3]``
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ def main() -> None:
     parser.add_argument("--candidates", type=int, default=2000)
     parser.add_argument("--sample", type=int, default=200)
     parser.add_argument("--memory-candidates", type=int, default=100_000)
+    parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     family = linearize(load_robot("solo12"))["KFE"]
@@ -66,9 +67,6 @@ def main() -> None:
     print(f"{args.candidates} candidates x {len(family)} KFE plants = {loops} loops per case")
     for name, cfg in (("continuous", PIDConfig(dt=0.0)), ("discrete", PIDConfig(dt=0.001))):
         family_margins(gains[:10], family, cfg)  # warm-up
-        start = time.process_time()
-        m = family_margins(gains, family, cfg)
-        ours = (time.process_time() - start) / loops
         pairs = list(
             zip(
                 rng.integers(0, args.candidates, args.sample),
@@ -76,7 +74,16 @@ def main() -> None:
                 strict=True,
             )
         )
-        ref_time, ref = _python_control(gains, family, cfg, pairs)
+        # interleaved rounds: each times the engine on all loops, then python-control on the
+        # sample, so that a load change on a shared machine hits both alike
+        ours_t, ref_t = [], []
+        for _ in range(args.rounds):
+            start = time.process_time()
+            m = family_margins(gains, family, cfg)
+            ours_t.append((time.process_time() - start) / loops)
+            ref_time, ref = _python_control(gains, family, cfg, pairs)
+            ref_t.append(ref_time)
+        ratios = np.array(ref_t) / np.array(ours_t)
         gm_db = np.array([m.gain_margin_db[n, k] for n, k in pairs])
         pm = np.array([m.phase_margin_deg[n, k] for n, k in pairs])
         ref_db = 20 * np.log10(ref[:, 0])
@@ -85,8 +92,9 @@ def main() -> None:
         dgm = np.abs(gm_db[ok] - ref_db[ok]).max() if ok.any() else np.nan
         dpm = np.abs(pm[okp] - ref[okp, 1]).max() if okp.any() else np.nan
         print(
-            f"{name:10}: engine {ours * 1e6:8.2f} us/loop, python-control "
-            f"{ref_time * 1e6:9.1f} us/loop -> speed-up {ref_time / ours:7.1f}x; "
+            f"{name:10}: engine {np.median(ours_t) * 1e6:8.2f} us/loop, python-control "
+            f"{np.median(ref_t) * 1e6:9.1f} us/loop -> speed-up {np.median(ratios):7.1f}x "
+            f"(median of {args.rounds} rounds, range {ratios.min():.1f}-{ratios.max():.1f}x); "
             f"largest disagreement on {args.sample} sampled loops: {dgm:.3g} dB, {dpm:.3g} deg "
             f"({ok.sum()} gm / {okp.sum()} pm comparable)"
         )

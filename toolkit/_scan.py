@@ -173,8 +173,8 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         body = code[1:]
         np.copyto(body, quad, casting="unsafe")  # truncation = floor: quad > 0
         first = 0 if prev is not None else 1
-        flip = code[1 + first :] ^ code[first:-1]
-        fr, fk = np.nonzero(flip)
+        # a boolean mask: numpy's nonzero counts and fills bools fastest
+        fr, fk = np.nonzero(code[1 + first :] != code[first:-1])
         ca, cb = code[first:-1][fr, fk], code[1 + first :][fr, fk]
         qa, qb = ca & 3, cb & 3
         gm = ((ca ^ cb) & 16) != 0
