@@ -8,10 +8,11 @@ iterations. The variable is ``u = ln(omega)``.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-__all__ = ["brent_max", "illinois"]
+__all__ = ["brent_max", "illinois", "rows_evaluator"]
 
 #: Absolute tolerance in ``u = ln(omega)``, i.e. ~1e-10 relative in omega.
 U_TOL = 1e-10
@@ -22,6 +23,19 @@ _GOLD_SHORT = (3.0 - np.sqrt(5.0)) / 2.0
 U_PEAK_TOL = 1.5e-8
 
 Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def rows_evaluator(loops: Any, idx: np.ndarray) -> Evaluate:
+    """``(rows, omega) -> L`` of loops ``idx[rows]``: the refinement's evaluations.
+
+    Loops that can bind a fixed set of rows (``rows_response``, as
+    :class:`~toolkit.loops.PIDPlantLoops`) gather their data once for all iterations.
+    """
+    bind = getattr(loops, "rows_response", None)
+    if bind is not None:
+        return bind(idx)
+    ev = loops.frequency_response_at
+    return lambda rows, omega: ev(idx[rows], omega)
 
 
 def illinois(

@@ -10,12 +10,13 @@ then refined by :mod:`toolkit._refine`.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
 import numpy as np
 
-__all__ = ["extension_brackets", "scan", "scan_factored"]
+__all__ = ["extension_brackets", "log_grid", "scan", "scan_factored"]
 
 #: Grid block size: frequency_response is asked for ``max(b, 2**17 // K)`` frequencies at a
 #: time (b = 2 for frequency-major results, else 16), so a block holds ``max(b K, 2**17)``
@@ -24,6 +25,33 @@ _BLOCK_ELEMS = 2**17
 _MIN_BLOCK = 16
 #: Gain and phase crossings beyond the end of the grid are searched this many times (x e^3).
 _EXTEND_STEPS = 6
+
+
+def log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bool) -> np.ndarray:
+    """``ln w`` grid: ``per_decade`` points per decade over the band ``[w_lo, w_hi]``.
+
+    The two decades of padding beyond the band (below ``w_lo``; above ``w_hi`` for continuous
+    loops) hold no pole or zero, so the response there is a smooth approach to its power-law
+    asymptote: a quarter of the density brackets its crossings and peaks alike. Discrete loops
+    keep the full density up to Nyquist, where the delay and the sampling fold the phase.
+    """
+    bottom = min(w_lo / 100.0, top / 100.0)
+    pad = max(per_decade // 4, 2)
+    band_lo = min(max(w_lo, bottom), top)
+    band_hi = top if discrete else min(max(w_hi, band_lo), top)
+    edges = [bottom, band_lo, band_hi, top]
+    dens = [pad, per_decade, pad]
+    parts = []
+    for (a, b), d in zip(itertools.pairwise(edges), dens, strict=True):
+        if b <= a:
+            continue
+        n = max(math.ceil(math.log10(b / a) * d), 1)
+        parts.append(np.linspace(math.log(a), math.log(b), n + 1)[:-1])
+    parts.append(np.array([math.log(top)]))
+    u = np.concatenate(parts)
+    if u.size < 5:  # a degenerate band: a plain grid of at least 5 points
+        u = np.linspace(math.log(bottom), math.log(top), 5)
+    return u
 
 
 def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
@@ -47,10 +75,7 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
     probe = loops.frequency_response(w[:2])
     blk = _BLOCK_ELEMS // k
     blk = max(2 if probe.T.flags.c_contiguous else _MIN_BLOCK, blk)
-    gain_r: list[np.ndarray] = []
-    gain_c: list[np.ndarray] = []
-    ph_r: list[np.ndarray] = []
-    ph_c: list[np.ndarray] = []
+    brackets = _Brackets()
     prev = None
     best_s = best_t = arg_s = arg_t = lnyq = None
     edge = {}
@@ -78,13 +103,7 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         ca, cb = code[first:-1][c, r], code[1 + first :][c, r]
         g = (fc & 1).astype(bool)
         ph = ((fc & 2) != 0) & (((ca | cb) & 4) != 0)
-        left = c + j0 - 1 + first
-        if discrete and j0 + blk >= n_g:
-            ph &= left < n_g - 2  # Im L(-1) = 0: the Nyquist point is checked explicitly
-        gain_r.append(r[g])
-        gain_c.append(left[g])
-        ph_r.append(r[ph])
-        ph_c.append(left[ph])
+        brackets.add(r, c + j0 - 1 + first, g, ph, discrete and j0 + blk >= n_g, n_g)
         prev = code[-1].copy()
         # grid peaks of |S| (min |1 + L|^2) and |T| within the block, then across blocks;
         # strict comparisons keep the first (lowest-frequency) point on ties.
@@ -100,25 +119,12 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
             np.copyto(arg_s, i_s + j0, where=us)
             np.copyto(best_t, v_t, where=ut)
             np.copyto(arg_t, i_t + j0, where=ut)
-        for e in (0, 1, n_g - 2, n_g - 1):
-            if j0 <= e < j0 + ht.shape[0]:
-                with np.errstate(divide="ignore"):
-                    edge[e] = 0.5 * np.log(m2[e - j0])
+        _record_edges(edge, m2, j0, j0 + ht.shape[0], n_g)
         if discrete and j0 + blk >= n_g:
             lnyq = ht[-1].copy()
     with np.errstate(all="ignore"):
         l0 = loops.frequency_response(np.zeros(1))[:, 0]
-    return {
-        "gain": (np.concatenate(gain_r), np.concatenate(gain_c)),
-        "phase": (np.concatenate(ph_r), np.concatenate(ph_c)),
-        "arg_s": arg_s,
-        "arg_t": arg_t,
-        "best_s": 1.0 / best_s,
-        "best_t": best_t,
-        "edge": edge,
-        "l0": l0,
-        "lnyq": lnyq,
-    }
+    return brackets.result(arg_s, arg_t, 1.0 / best_s, best_t, edge, l0, lnyq)
 
 
 def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) -> dict[str, Any]:
@@ -145,10 +151,7 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         qc = np.angle(ct) * (2.0 / math.pi) + 4.0
         qp = np.angle(pt) * (2.0 / math.pi)
     blk = max(2, _BLOCK_ELEMS // max(k, 1))
-    gain_r: list[np.ndarray] = []
-    gain_c: list[np.ndarray] = []
-    ph_r: list[np.ndarray] = []
-    ph_c: list[np.ndarray] = []
+    brackets = _Brackets()
     prev = None
     edge = {}
     starts = range(0, n_g, blk)
@@ -181,36 +184,63 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         # a crossing of the negative real axis: Im L (quadrants 0, 1 positive) changes sign
         # with Re L < 0 (quadrants 1, 2) at either end, as in scan
         ph = ((qa < 2) != (qb < 2)) & ((qa == 1) | (qa == 2) | (qb == 1) | (qb == 2))
-        left = fr + j0 - 1 + first
-        if discrete and j1 >= n_g:
-            ph &= left < n_g - 2  # Im L(-1) = 0: the Nyquist point is checked explicitly
-        gain_r.append(fk[gm])
-        gain_c.append(left[gm])
-        ph_r.append(fk[ph])
-        ph_c.append(left[ph])
+        brackets.add(fk, fr + j0 - 1 + first, gm, ph, discrete and j1 >= n_g, n_g)
         prev = code[-1].copy()
         # per-block peak values only (contiguous reductions); the grid index is recovered
         # below inside each loop's best block
         np.fmin.reduce(s2, axis=0, out=blk_s[b])
         np.fmax.reduce(t2, axis=0, out=blk_t[b])  # fmax: a nan never wins
-        for e in (0, 1, n_g - 2, n_g - 1):
-            if j0 <= e < j1:
-                with np.errstate(divide="ignore"):
-                    edge[e] = 0.5 * np.log(m2[e - j0])
+        _record_edges(edge, m2, j0, j1, n_g)
     arg_s, best_s = _block_peak(blk_s, blk, n_g, n_p, mc, mp, cr, ci, pr, pi_, "s")
     arg_t, best_t = _block_peak(blk_t, blk, n_g, n_p, mc, mp, cr, ci, pr, pi_, "t")
     lnyq = (ct[-1][:, None] * pt[-1][None, :]).ravel() if discrete else None
-    return {
-        "gain": (np.concatenate(gain_r), np.concatenate(gain_c)),
-        "phase": (np.concatenate(ph_r), np.concatenate(ph_c)),
-        "arg_s": arg_s,
-        "arg_t": arg_t,
-        "best_s": 1.0 / best_s,
-        "best_t": best_t,
-        "edge": edge,
-        "l0": l0,
-        "lnyq": lnyq,
-    }
+    return brackets.result(arg_s, arg_t, 1.0 / best_s, best_t, edge, l0, lnyq)
+
+
+class _Brackets:
+    """The crossing brackets of a grid pass, collected block by block."""
+
+    def __init__(self) -> None:
+        self.parts: dict[str, list[np.ndarray]] = {"gr": [], "gc": [], "pr": [], "pc": []}
+
+    def add(
+        self,
+        loop: np.ndarray,
+        left: np.ndarray,
+        gain: np.ndarray,
+        phase: np.ndarray,
+        last_discrete_block: bool,
+        n_g: int,
+    ) -> None:
+        """Changes at grid interval ``left`` of ``loop``: gain (``|L| = 1``) or phase ones."""
+        if last_discrete_block:
+            phase = phase & (left < n_g - 2)  # Im L(-1) = 0: Nyquist is checked explicitly
+        for key, mask in (("g", gain), ("p", phase)):
+            self.parts[key + "r"].append(loop[mask])
+            self.parts[key + "c"].append(left[mask])
+
+    def result(self, arg_s, arg_t, best_s, best_t, edge, l0, lnyq) -> dict[str, Any]:
+        """The grid pass's output (see :func:`scan`)."""
+        cat = {k: np.concatenate(v) for k, v in self.parts.items()}
+        return {
+            "gain": (cat["gr"], cat["gc"]),
+            "phase": (cat["pr"], cat["pc"]),
+            "arg_s": arg_s,
+            "arg_t": arg_t,
+            "best_s": best_s,
+            "best_t": best_t,
+            "edge": edge,
+            "l0": l0,
+            "lnyq": lnyq,
+        }
+
+
+def _record_edges(edge: dict[int, np.ndarray], m2: np.ndarray, j0: int, j1: int, n_g: int) -> None:
+    """``ln |L|`` at the first two and last two grid points (the end slopes), from a block."""
+    for e in (0, 1, n_g - 2, n_g - 1):
+        if j0 <= e < j1:
+            with np.errstate(divide="ignore"):
+                edge[e] = 0.5 * np.log(m2[e - j0])
 
 
 def _block_peak(

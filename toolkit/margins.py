@@ -9,7 +9,6 @@ blocks and refinement iterations. Conventions follow :func:`control.stability_ma
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
@@ -26,8 +25,8 @@ from toolkit._polyroots import (
     origin_order,
     schur_stable,
 )
-from toolkit._refine import brent_max, illinois
-from toolkit._scan import extension_brackets
+from toolkit._refine import brent_max, illinois, rows_evaluator
+from toolkit._scan import extension_brackets, log_grid
 from toolkit._scan import scan as grid_scan
 from toolkit.errors import ToolkitInputError
 
@@ -98,7 +97,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     if not (np.isfinite(w_lo) and np.isfinite(w_hi) and 0 < w_lo <= w_hi):
         raise ToolkitInputError(f"frequency_band must be 0 < w_lo <= w_hi, got {(w_lo, w_hi)}")
     top = math.pi / dt if dt else w_hi * 100.0
-    u = _log_grid(w_lo, w_hi, top, points_per_decade, bool(dt))
+    u = log_grid(w_lo, w_hi, top, points_per_decade, bool(dt))
     w = np.exp(u)
     w[-1] = top
 
@@ -109,7 +108,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     ext_i, ext_a, ext_b = extension_brackets(ev, u, scan["edge"], bool(dt))
     gain_all = np.concatenate([gain_i, ext_i])
     gi, gu, gl, _ = illinois(
-        _rows_evaluator(loops, gain_all),
+        rows_evaluator(loops, gain_all),
         _log_abs,
         gain_all,
         np.concatenate([gain_u[0], ext_a]),
@@ -117,7 +116,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     )
     phase_i = scan["phase"][0]
     pi_, pu, pl, _ = illinois(
-        _rows_evaluator(loops, phase_i), _sin_phase, phase_i, *_ends(u, scan["phase"][1])
+        rows_evaluator(loops, phase_i), _sin_phase, phase_i, *_ends(u, scan["phase"][1])
     )
     keep = pl.real < 0
     pi_, pw, pl = pi_[keep], np.exp(pu[keep]), pl[keep]
@@ -469,46 +468,6 @@ def _check_poly(c: Any) -> np.ndarray:
     return a.reshape(-1, a.shape[-1])
 
 
-def _log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bool) -> np.ndarray:
-    """``ln w`` grid: ``per_decade`` points per decade over the band ``[w_lo, w_hi]``.
-
-    The two decades of padding beyond the band (below ``w_lo``; above ``w_hi`` for continuous
-    loops) hold no pole or zero, so the response there is a smooth approach to its power-law
-    asymptote: a quarter of the density brackets its crossings and peaks alike. Discrete loops
-    keep the full density up to Nyquist, where the delay and the sampling fold the phase.
-    """
-    bottom = min(w_lo / 100.0, top / 100.0)
-    pad = max(per_decade // 4, 2)
-    band_lo = min(max(w_lo, bottom), top)
-    band_hi = top if discrete else min(max(w_hi, band_lo), top)
-    edges = [bottom, band_lo, band_hi, top]
-    dens = [pad, per_decade, pad]
-    parts = []
-    for (a, b), d in zip(itertools.pairwise(edges), dens, strict=True):
-        if b <= a:
-            continue
-        n = max(math.ceil(math.log10(b / a) * d), 1)
-        parts.append(np.linspace(math.log(a), math.log(b), n + 1)[:-1])
-    parts.append(np.array([math.log(top)]))
-    u = np.concatenate(parts)
-    if u.size < 5:  # a degenerate band: a plain grid of at least 5 points
-        u = np.linspace(math.log(bottom), math.log(top), 5)
-    return u
-
-
-def _rows_evaluator(loops: LoopBatch, idx: np.ndarray) -> Any:
-    """``(rows, omega) -> L`` of loops ``idx[rows]``: the refinement's evaluations.
-
-    Loops that can bind a fixed set of rows (``rows_response``, as
-    :class:`~toolkit.loops.PIDPlantLoops`) gather their data once for all iterations.
-    """
-    bind = getattr(loops, "rows_response", None)
-    if bind is not None:
-        return bind(idx)
-    ev = loops.frequency_response_at
-    return lambda rows, omega: ev(idx[rows], omega)
-
-
 # The refinement objectives, on squared magnitudes (no complex abs: it computes a hypot).
 def _sensitivity_sq(lv: np.ndarray) -> np.ndarray:
     re, im = lv.real + 1.0, lv.imag
@@ -583,7 +542,7 @@ def _peaks(
             ua[ext_i[win]] = ul[r, np.maximum(j - 1, 0)][win]
             uc[ext_i[win]] = ul[r, j][win]
             ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
-    ev_rows = _rows_evaluator(loops, rows)
+    ev_rows = rows_evaluator(loops, rows)
     u_s, s_v = brent_max(ev_rows, _sensitivity_sq, ua_s, uc_s, ub_s)
     _, t_v = brent_max(ev_rows, _complementary_sq, ua_t, uc_t, ub_t)
     wms = np.exp(u_s)
