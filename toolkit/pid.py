@@ -176,9 +176,9 @@ def validate_gains(gains: np.ndarray, name: str = "gains") -> np.ndarray:
     toolkit.errors.ToolkitInputError: kd must be >= 0, got -2.0
     """
     arr = np.asarray(gains, dtype=float)
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        raise ToolkitInputError(f"{name} must be finite, got {arr[bad].flat[0]}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        raise ToolkitInputError(f"{name} must be finite, got {arr[~finite].flat[0]}")
     if (arr < 0).any():
         raise ToolkitInputError(f"{name} must be >= 0, got {arr[arr < 0].flat[0]}")
     return arr

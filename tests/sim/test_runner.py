@@ -138,7 +138,7 @@ def test_run_logs_what_step_records(solo12, gains, terrain, feedforward, hook) -
     with a, b:
         a.reset()
         b.reset()
-        log, seen = StepLog(25, 12), []
+        log, seen = StepLog(12), []
         ended = False
         for _ in range(60):
             rows, fell, blowup = _step_log(a, 25)

@@ -201,6 +201,7 @@ class GainActionMap:
             1.0, self.width, out=np.zeros_like(self.width), where=self.width > 0
         )
         self._has_width = self.width > 0
+        self._max_step = self.max_delta_fraction * self.width  # per decision, delta mode
         self.nominal = gain_set.nominal_array[grouping.box_of]
         self.hand = gain_set.hand_tuned_array[grouping.box_of]
         # GainSet.contains' bounds per action group, built once: project and contains run
@@ -259,7 +260,7 @@ class GainActionMap:
         # minimum/maximum: np.clip's result here (no NaN left, nonzero bounds), less overhead.
         a = np.minimum(np.maximum(np.where(np.isfinite(a), a, 0.0), -1.0), 1.0)
         if self.mode == "delta":
-            requested = current + a * (self.max_delta_fraction * self.width)
+            requested = current + a * self._max_step
         else:
             requested = self.lower + 0.5 * (a + 1.0) * self.width
         return requested, self.project(requested)

@@ -180,9 +180,12 @@ class Solo12GainTuningEnv(gym.Env):
         clip = float(cfg.obs_clip)
         self.observation_space = spaces.Box(-clip, clip, (size,), dtype=np.float32)
         self._obs = np.zeros(size)  # float64 work buffer of _observation
+        self._joint_scale = np.concatenate(
+            (np.full(n, _Q_SCALE), np.full(n, _QDOT_SCALE), self._tau_limit)
+        )
         self.action_space = spaces.Box(-1.0, 1.0, (self.action_map.action_size,), np.float32)
-        # Per-decision buffers, filled in place by TrotSimulation.run.
-        self._log = StepLog(self.n_sub, n)
+        # What TrotSimulation.run keeps of each decision's physics steps.
+        self._log = StepLog(n)
         self._watching = False
         self.sim: TrotSimulation | None = None
         self._sim_key: tuple[int, int | None] | None = None
@@ -296,12 +299,10 @@ class Solo12GainTuningEnv(gym.Env):
         self._install_hook()
         k, fell, blowup, tripped = self._run_physics()
         log = self._log
-        rp = log.rp[:k]
-        dec = self.stats.add_decision(
-            log.tau[:k], log.qdot[:k], log.err2[:k], rp, self._x_last, self.dt
-        )
+        rp = log.rp
+        dec = self.stats.add_decision(log.tau, log.qdot, log.err2, rp, self._x_last, self.dt)
         if k:
-            mean_height = float(np.add.reduce(log.height[:k])) / k  # ndarray.mean's floats
+            mean_height = float(np.add.reduce(log.height)) / k  # ndarray.mean's floats
             height_dev = abs(mean_height - float(self._ref_height or 0.0))
             stability = self.stability.update(rp[:, 0], rp[:, 1], height_dev)
         else:
@@ -427,7 +428,7 @@ class Solo12GainTuningEnv(gym.Env):
         k = log.count
         if k:
             self._x_last = float(log.x)
-            self._last_tau = log.tau[k - 1].copy()
+            self._last_tau = log.tau[k - 1]  # a fresh array every run
         return k, fell, blowup, tripped
 
     def _watch(self, roll: float, pitch: float, height: float) -> None:
@@ -444,10 +445,12 @@ class Solo12GainTuningEnv(gym.Env):
         cfg, world, obs = self.config, sim.world, self._obs
         n = len(self._q_stand)
         q, qdot = world.joint_states()
-        # Filled in place: the same floats as concatenating the parts.
-        obs[:n] = (q - self._q_stand) / _Q_SCALE
-        obs[n : 2 * n] = qdot / _QDOT_SCALE
-        obs[2 * n : 3 * n] = self._last_tau / self._tau_limit
+        # Filled in place: the same floats as concatenating the scaled parts (the joint
+        # parts in one division, each by its own scale).
+        np.divide(
+            np.concatenate((q - self._q_stand, qdot, self._last_tau)), self._joint_scale,
+            out=obs[: 3 * n],
+        )  # fmt: skip
         obs[3 * n] = power_w / _POWER_SCALE
         i = 3 * n + 1
         if cfg.obs_gait_phase:
@@ -497,8 +500,8 @@ class Solo12GainTuningEnv(gym.Env):
         if in_gain_set is None:
             in_gain_set = self.action_map.contains(gains)
         return {
-            "gains": np.array(gains, dtype=float),
-            "requested_gains": np.array(requested, dtype=float),
+            "gains": gains.copy(),
+            "requested_gains": requested.copy(),
             "projected": bool(projected),
             "in_gain_set": bool(in_gain_set),
             "power_mech_w": decision.power_mech_w,

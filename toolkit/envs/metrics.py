@@ -154,7 +154,7 @@ class EpisodeStats:
         distance = self.x - self.x0
         if n:
             mean, mean2 = self.rp / n, self.rp2 / n
-            rp_var = float(np.sum(np.maximum(mean2 - mean * mean, 0.0)))
+            rp_var = float(np.add.reduce(np.maximum(mean2 - mean * mean, 0.0)))  # np.sum
             cot = cost_of_transport(self.elec_j, self.mass, distance)
         else:
             rp_var, cot = 0.0, math.inf

@@ -61,11 +61,12 @@ class StabilityIndex:
             if m == self.window:
                 stats[:-1] = stats[1:]  # drop the oldest
                 m -= 1
-            stats[m] = (r.size, r.sum(), r @ r, p.sum(), p @ p)
+            # add.reduce: ndarray.sum's floats without its Python wrapper.
+            stats[m] = (r.size, np.add.reduce(r), r @ r, np.add.reduce(p), p @ p)
             self._filled = m = m + 1
         if not m:
             return 1.0
-        n, sr, srr, sp, spp = stats[:m].sum(axis=0)
+        n, sr, srr, sp, spp = np.add.reduce(stats[:m], axis=0)
         var = max(0.0, srr / n - (sr / n) ** 2) + max(0.0, spp / n - (sp / n) ** 2)
         self.variance = float(var)
         dev = float(height_dev) if math.isfinite(height_dev) else 1e3

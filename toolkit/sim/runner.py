@@ -81,41 +81,56 @@ class StepRecord:
 
 
 class StepLog:
-    """Preallocated per-step buffers that :meth:`TrotSimulation.run` fills in place.
+    """What :meth:`TrotSimulation.run` keeps of each step it logs, as arrays after the run.
 
     What a block of control steps leaves for its statistics (the gain-tuning env's decision),
-    without a :class:`StepRecord` per step. Row ``i < count`` holds logged step ``i``.
+    without a :class:`StepRecord` per step. While it runs, the rows go to lists (an append
+    costs less than a write into an array, every 1 kHz step); the arrays are built when the
+    run returns or raises, one per quantity, row ``i`` for logged step ``i``.
 
     Parameters
     ----------
-    capacity : int
-        Most steps one run logs.
     n_joints : int
 
     Attributes
     ----------
-    tau, qdot : ndarray, shape (capacity, n_joints)
+    tau, qdot : ndarray, shape (count, n_joints)
         Applied torques and the joint velocities they acted at.
-    err2 : ndarray, shape (capacity,)
+    err2 : ndarray, shape (count,)
         Squared tracking error ``|q_ref - q|^2`` summed over joints.
-    rp : ndarray, shape (capacity, 2)
+    rp : ndarray, shape (count, 2)
         Base roll and pitch, rad.
-    height : ndarray, shape (capacity,)
+    height : ndarray, shape (count,)
         Base height above the ground, m.
     count : int
-        Steps logged by the last run (kept current while it runs).
+        Steps logged by the last run.
     x : float
         Base position along ``x`` after the last logged step (NaN before any), m.
     """
 
-    def __init__(self, capacity: int, n_joints: int) -> None:
-        self.tau = np.zeros((capacity, n_joints))
-        self.qdot = np.zeros((capacity, n_joints))
-        self.err2 = np.zeros(capacity)
-        self.rp = np.zeros((capacity, 2))
-        self.height = np.zeros(capacity)
-        self.count = 0
+    def __init__(self, n_joints: int) -> None:
+        self.n_joints = int(n_joints)
         self.x = math.nan
+        self._begin()
+        self._end()
+
+    def _begin(self) -> None:
+        self._tau: list[np.ndarray] = []
+        self._qdot: list[np.ndarray] = []
+        self._error: list[np.ndarray] = []
+        self._rp: list[tuple[float, float]] = []
+        self._height: list[float] = []
+
+    def _end(self) -> None:
+        self.count = len(self._height)
+        if not self.count:
+            empty = np.zeros((0, self.n_joints))
+            self.tau, self.qdot, self.err2 = empty, empty.copy(), np.zeros(0)
+            self.rp, self.height = np.zeros((0, 2)), np.zeros(0)
+            return
+        self.tau, self.qdot = np.array(self._tau), np.array(self._qdot)
+        self.err2 = np.array([e @ e for e in self._error])  # e @ e as each step would
+        self.rp, self.height = np.array(self._rp), np.array(self._height)
 
 
 #: ``before()`` and ``after(roll, pitch, height)`` of :meth:`TrotSimulation.run`.
@@ -259,6 +274,9 @@ class TrotSimulation:
         self.fall_height, self.fall_angle = float(fall_height), float(fall_angle)
         self.torque_hook = torque_hook
         self._blowup_speed = 10.0 * robot.velocity_limits()
+        # One limit for all joints (Solo12): |qdot| beyond it anywhere = its maximum beyond it.
+        uniform = (self._blowup_speed == self._blowup_speed[0]).all()
+        self._top_speed = float(self._blowup_speed[0]) if uniform else None
         self.t = 0.0
 
     @property
@@ -307,15 +325,15 @@ class TrotSimulation:
         once (:meth:`toolkit.gait.TrotGait.joint_references`), the PID's clipped output goes
         to PyBullet unclipped again, and only what ``log`` holds is kept (no record, no yaw).
         A step that blows up is not logged and ends the run; one that falls is logged and
-        ends it. ``log.count`` stays current, so a raised error leaves the steps logged so
-        far (and, as with :meth:`step`, the time of a step that raised is not advanced).
+        ends it. A raised error leaves ``log`` with the steps logged so far (and, as with
+        :meth:`step`, the time of the step that raised not advanced).
 
         Parameters
         ----------
         n : int
-            Most steps to run (at most ``len(log.err2)``).
+            Most steps to run.
         log : StepLog
-            Buffers to fill from row 0.
+            Filled anew.
         before : callable or None
             ``before()`` ahead of every step (it may change the gains, e.g. on contact).
         after : callable or None
@@ -326,9 +344,15 @@ class TrotSimulation:
         -------
         fell, blowup : bool
         """
-        log.count = 0
-        if n <= 0:
-            return False, False
+        log._begin()
+        try:
+            return self._run(n, log, before, after) if n > 0 else (False, False)
+        finally:
+            log._end()
+
+    def _run(
+        self, n: int, log: StepLog, before: BeforeStep | None, after: AfterStep | None
+    ) -> tuple[bool, bool]:
         world, pid, hook = self.world, self.pid, self.torque_hook
         dt = self.dt
         times = [self.t]  # accumulated as step() does: t += dt
@@ -338,31 +362,35 @@ class TrotSimulation:
         refs, rates = self.gait.joint_references(stamps)
         ffs = self.feedforward.at(stamps) if self.feedforward is not None else None
         # The PID clips to the world's limits, so its output needs no second clip.
-        clipped = bool((pid.torque_limit == world.torque_limit).all())
-        height_at, speed = world.terrain.height_at, self._blowup_speed
+        checked = hook is None and bool((pid.torque_limit == world.torque_limit).all())
+        speed, top_speed = self._blowup_speed, self._top_speed
+        height_at = world.terrain.height_at
         fall_height, fall_angle = self.fall_height, self.fall_angle
-        tau_log, qdot_log, err2_log = log.tau, log.qdot, log.err2
-        rp_log, height_log = log.rp, log.height
-        isfinite, atan2, asin, add_reduce = math.isfinite, math.atan2, math.asin, np.add.reduce
-        k = 0
+        log_tau, log_qdot, log_error = log._tau.append, log._qdot.append, log._error.append
+        log_rp, log_height = log._rp.append, log._height.append
+        isfinite, atan2, asin = math.isfinite, math.atan2, math.asin
+        # add.reduce is what ndarray.sum calls, without its Python wrapper.
+        add_reduce, max_reduce, absolute = np.add.reduce, np.maximum.reduce, np.absolute
         for i in range(n):
             if before is not None:
                 before()
-            t, q_ref = times[i], refs[i]
+            t = times[i]
             q, qdot = world.joint_states()
-            # add.reduce is what ndarray.sum calls, without its Python wrapper.
             if not isfinite(float(add_reduce(q) + add_reduce(qdot))):
                 self.t = times[i + 1]
                 return False, True
-            tau = pid.step(q_ref, q, rates[i], None if ffs is None else ffs[i])
+            tau = pid.step(refs[i], q, rates[i], None if ffs is None else ffs[i])
             if hook is not None:
                 tau = np.asarray(hook(t, tau), dtype=float)
             if tau.shape != q.shape or not isfinite(float(add_reduce(tau))):
                 self.t = times[i + 1]
                 return False, True
-            tau = world.apply_torques(tau, checked=clipped and hook is None)
+            tau = world.apply_torques(tau, checked=checked)
             world.step()
-            blowup = bool((np.abs(qdot) > speed).any())
+            if top_speed is not None:  # qdot is finite here
+                blowup = float(max_reduce(absolute(qdot))) > top_speed
+            else:
+                blowup = bool((absolute(qdot) > speed).any())
             pos, orn, lin, ang = world.base_state_tuples()
             finite = isfinite(sum(pos) + sum(orn))
             if finite:
@@ -376,16 +404,12 @@ class TrotSimulation:
             self.t = times[i + 1]
             if blowup or not finite or not (speed2 < 2500.0 and spin2 < 250000.0):
                 return False, True
-            tau_log[k] = tau
-            qdot_log[k] = qdot
-            e = pid.error  # q_ref - q
-            err2_log[k] = e @ e
-            rp_log[k, 0] = roll
-            rp_log[k, 1] = pitch
-            height_log[k] = height
+            log_tau(tau)
+            log_qdot(qdot)
+            log_error(pid.error)  # q_ref - q, a fresh array every step
+            log_rp((roll, pitch))
+            log_height(height)
             log.x = pos[0]
-            k += 1
-            log.count = k
             if height < fall_height or max(abs(roll), abs(pitch)) > fall_angle:
                 return True, False
             if after is not None:
