@@ -146,20 +146,21 @@ def brent_max(
         if act.size == 0:
             break
         da, ea = d[sel], e[sel]
-        # the parabola through x, w, v: a step p / q from x
-        r = (xa - wa) * (fxa - fva)
-        q = (xa - va) * (fxa - fwa)
-        p = (xa - va) * q - (xa - wa) * r
-        q = 2.0 * (q - r)
-        p = np.where(q > 0, -p, p)
-        q = np.abs(q)
-        para = (
-            (np.abs(ea) > tol1)
-            & (np.abs(p) < np.abs(0.5 * q * ea))
-            & (p > q * (aa - xa))
-            & (p < q * (ba - xa))
-        )
+        # the parabola through x, w, v: a step p / q from x (nan where a point sits on a
+        # pole, f = inf: every comparison fails and the step is golden)
         with np.errstate(all="ignore"):
+            r = (xa - wa) * (fxa - fva)
+            q = (xa - va) * (fxa - fwa)
+            p = (xa - va) * q - (xa - wa) * r
+            q = 2.0 * (q - r)
+            p = np.where(q > 0, -p, p)
+            q = np.abs(q)
+            para = (
+                (np.abs(ea) > tol1)
+                & (np.abs(p) < np.abs(0.5 * q * ea))
+                & (p > q * (aa - xa))
+                & (p < q * (ba - xa))
+            )
             d_para = np.where(para, p / np.where(para, q, 1.0), 0.0)
         near_end = ((xa + d_para - aa) < 2.0 * tol1) | ((ba - xa - d_para) < 2.0 * tol1)
         d_para = np.where(near_end, np.where(xm >= xa, tol1, -tol1), d_para)
