@@ -99,3 +99,44 @@ def test_bad_config():
         PIDConfig(dt=0.001, derivative_cutoff_hz=600.0)
     with pytest.raises(ToolkitInputError, match="delay_samples"):
         PIDConfig(delay_samples=-1)
+
+
+def _scalar_law(g, lim, cfg, y0, refs, ys, rates):
+    """The module docstring's law for one joint in plain floats, in the same order."""
+    kp, ki, kd = g
+    a = cfg.filter_pole
+    c = (1.0 - a) / cfg.dt
+    v, integral, y_prev = 0.0, 0.0, y0
+    pending, out = [0.0] * cfg.delay_samples, []
+    for r, y, rdot in zip(refs, ys, rates, strict=True):
+        e = r - y
+        v = a * v + c * (y - y_prev)
+        y_prev = y
+        u_free = kp * e + kd * (rdot - v)
+        candidate = integral + ki * cfg.dt * e
+        u = u_free + candidate
+        held = integral if (abs(u) > lim and u * e > 0.0) else candidate
+        integral = min(max(held, -lim), lim)
+        tau = min(max(u_free + integral, -lim), lim)
+        pending.append(tau)
+        out.append(pending.pop(0))
+    return out
+
+
+def test_discrete_pid_is_the_scalar_law_to_the_bit():
+    """Saturated and unsaturated samples alike: the vectorised law is the scalar one."""
+    rng = np.random.default_rng(0)
+    n, steps, lim = 6, 400, 2.7
+    cfg = PIDConfig(dt=0.001, derivative_cutoff_hz=200.0, delay_samples=1)
+    gains = np.column_stack([rng.uniform(1, 20, n), rng.uniform(0, 50, n), rng.uniform(0, 1, n)])
+    refs = 0.3 * np.sin(np.linspace(0, 20, steps))[:, None] + 0.05 * rng.normal(size=(steps, n))
+    ys = np.cumsum(0.002 * rng.normal(size=(steps, n)), axis=0)
+    rates = rng.normal(size=(steps, n))
+    pid = DiscretePID(PIDGains(*gains.T), n, lim, cfg)
+    pid.reset(ys[0])
+    taus = np.array([pid.step(refs[k], ys[k], rates[k]) for k in range(steps)])
+    saturated = np.abs(taus) == lim
+    assert saturated.any() and not saturated.all()
+    for j in range(n):
+        law = _scalar_law(gains[j], lim, cfg, ys[0, j], refs[:, j], ys[:, j], rates[:, j])
+        assert taus[:, j].tolist() == law

@@ -350,7 +350,7 @@ def pid_transfer_function(
 
 # The ufuncs of DiscretePID.step, called by name (see there).
 _add, _sub, _mul, _gt = np.add, np.subtract, np.multiply, np.greater
-_min, _max = np.minimum, np.maximum
+_min, _max, _any = np.minimum, np.maximum, np.logical_or.reduce
 
 
 class DiscretePID:
@@ -460,9 +460,12 @@ class DiscretePID:
             u_free = _add(u_free, feedforward)
         candidate = _add(self.integral, _mul(self._ki_dt, e))
         u = _add(u_free, candidate)
-        # Conditional integration: hold the integral while saturated in the error's direction.
-        winding = np.bitwise_and(_gt(np.absolute(u), lim), _gt(_mul(u, e), 0.0))
-        np.copyto(candidate, self.integral, where=winding)
+        # Conditional integration: hold the integral while saturated in the error's direction
+        # (no joint saturated, the usual case: nothing to hold).
+        saturated = _gt(np.absolute(u), lim)
+        if _any(saturated):
+            winding = np.bitwise_and(saturated, _gt(_mul(u, e), 0.0))
+            np.copyto(candidate, self.integral, where=winding)
         self.integral = _min(_max(candidate, neg), lim)
         u = _add(u_free, self.integral)
         tau = _min(_max(u, neg), lim)
