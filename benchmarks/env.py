@@ -11,8 +11,9 @@ ground (a plane, or the same heightfield with ``--terrain rough:L``), in one run
   meter, fall/blow-up checks), set-up and settling included;
 - *env*: ``toolkit/Solo12GainTuning-v0`` stepping (50 Hz decisions x 20 physics steps; resets
   excluded), reported in physics steps/s; its cost against the bare trot loop is the median
-  over interleaved rounds of ``env time / bare time`` per physics step (the issue's target: at
-  most 1.25, i.e. 25% more);
+  over interleaved rounds of ``env time / bare time`` per physics step, the bare trot timed
+  half before and half after each env burst (the issue's target: at most 1.25, i.e. 25%
+  more);
 - *SubprocVecEnv*: two env workers (stable-baselines3), physics steps/s summed over workers.
 
 Single-process rates are per CPU second of this process (``time.process_time``), so that
@@ -183,11 +184,14 @@ def main() -> None:
     t_stand, t_trot, t_env, t_wall, ratios = 0.0, 0.0, 0.0, 0.0, []
     try:
         env.run(5)
-        # Interleaved bursts: a load change on a shared machine hits all three alike.
+        # Interleaved bursts: a load change on a shared machine hits all three alike. The
+        # bare trot runs half before and half after the env burst, so that a load drift
+        # within a round cancels in their ratio.
         for _ in range(args.rounds):
             t_stand += stand.run(n)
-            dt_trot = trot.run(n)
+            dt_trot = trot.run(n // 2)
             dt_env, dt_wall = env.run(decisions)
+            dt_trot += trot.run(n - n // 2)
             t_trot, t_env, t_wall = t_trot + dt_trot, t_env + dt_env, t_wall + dt_wall
             ratios.append(dt_env / dt_trot)
     finally:

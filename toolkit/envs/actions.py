@@ -248,7 +248,10 @@ class GainActionMap:
         """Whether the gains lie in the gain set (every block)."""
         g = np.asarray(gains, dtype=float)
         if g.shape == self.shape:  # every block at once, as GainSet.contains compares
-            return bool((g >= self._inside_lower).all() and (g <= self._inside_upper).all())
+            inside = np.logical_and.reduce  # ndarray.all without its Python wrapper
+            return bool(inside(g >= self._inside_lower, axis=None)) and bool(
+                inside(g <= self._inside_upper, axis=None)
+            )
         return all(self.gain_set.contains(g[block]) for block in self.grouping.blocks)
 
     def apply(self, current: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

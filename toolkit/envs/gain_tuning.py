@@ -474,7 +474,8 @@ class Solo12GainTuningEnv(gym.Env):
         if cfg.obs_gains:
             obs[i:] = self.action_map.normalised(self._gains).ravel()
         obs[np.isnan(obs)] = 0.0  # then clipping maps +-inf to +-obs_clip
-        return np.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
+        # minimum/maximum: np.clip's floats here (no NaN, obs_clip > 0), without its wrappers.
+        return np.minimum(np.maximum(obs, -cfg.obs_clip), cfg.obs_clip).astype(np.float32)
 
     def episode_metrics(self) -> dict[str, Any]:
         """Running aggregates of the episode (:data:`EPISODE_METRIC_KEYS`, see

@@ -364,7 +364,8 @@ class TrotSimulation:
         # The PID clips to the world's limits, so its output needs no second clip.
         checked = hook is None and bool((pid.torque_limit == world.torque_limit).all())
         speed, top_speed = self._blowup_speed, self._top_speed
-        height_at = world.terrain.height_at
+        # Flat ground: height_at is 0.0 everywhere, no call needed (x - 0.0 is x's float).
+        height_at = None if world.terrain.heights is None else world.terrain.height_at
         fall_height, fall_angle = self.fall_height, self.fall_angle
         log_tau, log_qdot, log_error = log._tau.append, log._qdot.append, log._error.append
         log_rp, log_height = log._rp.append, log._height.append
@@ -398,7 +399,7 @@ class TrotSimulation:
                 x, y, z, w = orn
                 roll = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
                 pitch = asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-                height = pos[2] - height_at(pos[0], pos[1])
+                height = pos[2] - (0.0 if height_at is None else height_at(pos[0], pos[1]))
             speed2 = lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2]
             spin2 = ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2]
             self.t = times[i + 1]
