@@ -260,15 +260,19 @@ def family_margins(
         corner = np.where(g[:, 1] > 0, g[:, 1] / g[:, 0], np.inf)
     order = np.argsort(corner, kind="stable")
     ordered = loops.take(order)
-    parts = [margins(ordered.take(slice(i, i + step))) for i in range(0, n, step)]
-    inverse = np.empty_like(order)
-    inverse[order] = np.arange(n)
-    fields = {
-        name: np.concatenate([getattr(p, name) for p in parts], axis=0)[inverse]
-        for name in Margins.__dataclass_fields__
-        if name != "dt"
-    }
-    return Margins(dt=parts[0].dt, **fields)
+    # each chunk's rows go straight to their place in preallocated outputs (no concatenation:
+    # the peak memory is the result plus one chunk)
+    names = [f for f in Margins.__dataclass_fields__ if f != "dt"]
+    fields: dict[str, np.ndarray] = {}
+    for i in range(0, n, step):
+        part = margins(ordered.take(slice(i, i + step)))
+        rows = order[i : i + step]
+        for name in names:
+            value = getattr(part, name)
+            if name not in fields:
+                fields[name] = np.empty((n, m), dtype=value.dtype)
+            fields[name][rows] = value
+    return Margins(dt=part.dt, **fields)
 
 
 def _horner_jw(coef: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
