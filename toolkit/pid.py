@@ -350,7 +350,7 @@ def pid_transfer_function(
 
 # The ufuncs of DiscretePID.step, called by name (see there).
 _add, _sub, _mul, _gt = np.add, np.subtract, np.multiply, np.greater
-_min, _max, _any = np.minimum, np.maximum, np.logical_or.reduce
+_min, _max = np.minimum, np.maximum
 
 
 class DiscretePID:
@@ -463,7 +463,7 @@ class DiscretePID:
         # Conditional integration: hold the integral while saturated in the error's direction
         # (no joint saturated, the usual case: nothing to hold).
         saturated = _gt(np.absolute(u), lim)
-        if _any(saturated):
+        if True in saturated.tolist():  # any(), cheaper than a reduction on 12 values
             winding = np.bitwise_and(saturated, _gt(_mul(u, e), 0.0))
             np.copyto(candidate, self.integral, where=winding)
         self.integral = _min(_max(candidate, neg), lim)

@@ -371,7 +371,7 @@ class TrotSimulation:
         log_rp, log_height = log._rp.append, log._height.append
         isfinite, atan2, asin = math.isfinite, math.atan2, math.asin
         # add.reduce is what ndarray.sum calls, without its Python wrapper.
-        add_reduce, max_reduce, absolute = np.add.reduce, np.maximum.reduce, np.absolute
+        add_reduce = np.add.reduce
         for i in range(n):
             if before is not None:
                 before()
@@ -383,15 +383,21 @@ class TrotSimulation:
             tau = pid.step(refs[i], q, rates[i], None if ffs is None else ffs[i])
             if hook is not None:
                 tau = np.asarray(hook(t, tau), dtype=float)
-            if tau.shape != q.shape or not isfinite(float(add_reduce(tau))):
+            if checked:
+                # Clipped, so each torque is finite or NaN: the plain sum is finite exactly
+                # when numpy's is (Python on 12 floats costs less than a reduction).
+                finite = tau.shape == q.shape and isfinite(sum(tau.tolist()))
+            else:
+                finite = tau.shape == q.shape and isfinite(float(add_reduce(tau)))
+            if not finite:
                 self.t = times[i + 1]
                 return False, True
             tau = world.apply_torques(tau, checked=checked)
             world.step()
-            if top_speed is not None:  # qdot is finite here
-                blowup = float(max_reduce(absolute(qdot))) > top_speed
+            if top_speed is not None:  # qdot is finite here: its largest |qdot| is exact
+                blowup = max(map(abs, qdot.tolist())) > top_speed
             else:
-                blowup = bool((absolute(qdot) > speed).any())
+                blowup = bool((np.absolute(qdot) > speed).any())
             pos, orn, lin, ang = world.base_state_tuples()
             finite = isfinite(sum(pos) + sum(orn))
             if finite:
