@@ -143,7 +143,8 @@ def test_run_logs_what_step_records(solo12, gains, terrain, feedforward, hook) -
         for _ in range(60):
             rows, fell, blowup = _step_log(a, 25)
             seen.clear()
-            assert b.run(25, log, after=lambda *rph: seen.append(rph)) == (fell, blowup)
+            never = lambda *rph: seen.append(rph) or False  # noqa: E731
+            assert b.run(25, log, trip=never) == (fell, blowup)
             assert log.count == len(rows) and a.t == b.t
             for i, (tau, qdot, err2, roll, pitch, height) in enumerate(rows):
                 assert np.array_equal(log.tau[i], tau) and np.array_equal(log.qdot[i], qdot)
@@ -155,3 +156,14 @@ def test_run_logs_what_step_records(solo12, gains, terrain, feedforward, hook) -
                 break
         assert np.array_equal(a.world.joint_states()[0], b.world.joint_states()[0])
     assert ended == (gains.kp == 0.01 or hook == "nan")
+
+
+def test_run_trips_once(solo12) -> None:
+    """``trip`` is asked after each step until it answers true, then ``on_trip`` runs once."""
+    asked, tripped = [], []
+    with TrotSimulation(solo12, HAND, "flat") as sim:
+        sim.reset()
+        log = StepLog(12)
+        sim.run(20, log, trip=lambda *rph: asked.append(rph) or len(asked) == 5,
+                on_trip=lambda: tripped.append(log))  # fmt: skip
+    assert len(asked) == 5 and len(tripped) == 1 and log.count == 20

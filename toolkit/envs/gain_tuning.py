@@ -418,10 +418,10 @@ class Solo12GainTuningEnv(gym.Env):
         log = self._log
         self._watching = self.config.fallback and not self.fallback.active
         before = self._apply_joint_gains if self.grouping.contact_dependent else None
-        after = self._watch if self._watching else None
+        trip = self.monitor.tripped if self._watching else None
         tripped = self._watching
         try:
-            fell, blowup = sim.run(self.n_sub, log, before=before, after=after)
+            fell, blowup = sim.run(self.n_sub, log, before=before, trip=trip, on_trip=self._on_trip)
         except (ToolkitInputError, p.error, FloatingPointError, ValueError):
             fell, blowup = False, True
         tripped = tripped and not self._watching
@@ -431,13 +431,12 @@ class Solo12GainTuningEnv(gym.Env):
             self._last_tau = log.tau[k - 1]  # a fresh array every run
         return k, fell, blowup, tripped
 
-    def _watch(self, roll: float, pitch: float, height: float) -> None:
-        """After each physics step: trip the fallback on attitude or height (once a decision)."""
-        if self._watching and self.monitor.tripped(roll, pitch, height):
-            self._watching = False
-            self.fallback.trigger()
-            self._gains = self.action_map.project(self.action_map.nominal)
-            self._apply_joint_gains(force=True)
+    def _on_trip(self) -> None:
+        """The monitor tripped on a physics step's attitude or height: fall back at once."""
+        self._watching = False
+        self.fallback.trigger()
+        self._gains = self.action_map.project(self.action_map.nominal)
+        self._apply_joint_gains(force=True)
 
     def _observation(self, power_w: float) -> np.ndarray:
         sim = self.sim
@@ -473,7 +472,7 @@ class Solo12GainTuningEnv(gym.Env):
             i += 4
         if cfg.obs_gains:
             obs[i:] = self.action_map.normalised(self._gains).ravel()
-        obs[np.isnan(obs)] = 0.0  # then clipping maps +-inf to +-obs_clip
+        np.copyto(obs, 0.0, where=np.isnan(obs))  # then clipping maps +-inf to +-obs_clip
         # minimum/maximum: np.clip's floats here (no NaN, obs_clip > 0), without its wrappers.
         return np.minimum(np.maximum(obs, -cfg.obs_clip), cfg.obs_clip).astype(np.float32)
 

@@ -133,9 +133,10 @@ class StepLog:
         self.rp, self.height = np.array(self._rp), np.array(self._height)
 
 
-#: ``before()`` and ``after(roll, pitch, height)`` of :meth:`TrotSimulation.run`.
+#: ``before()``, ``trip(roll, pitch, height) -> bool`` and ``on_trip()`` of
+#: :meth:`TrotSimulation.run`.
 BeforeStep = Callable[[], None]
-AfterStep = Callable[[float, float, float], None]
+TripTest = Callable[[float, float, float], bool]
 
 #: The metrics every fixed-gain run reports, in order: the JSON keys of ``sacpid simulate``,
 #: and the first keys of the env's episode metrics and of ``sacpid evaluate``.
@@ -317,7 +318,8 @@ class TrotSimulation:
         log: StepLog,
         *,
         before: BeforeStep | None = None,
-        after: AfterStep | None = None,
+        trip: TripTest | None = None,
+        on_trip: BeforeStep | None = None,
     ) -> tuple[bool, bool]:
         """Up to ``n`` gait steps, each exactly as :meth:`step`, logged into ``log``.
 
@@ -336,9 +338,11 @@ class TrotSimulation:
             Filled anew.
         before : callable or None
             ``before()`` ahead of every step (it may change the gains, e.g. on contact).
-        after : callable or None
-            ``after(roll, pitch, height)`` after every logged step that did not fall (it may
-            change the gains).
+        trip : callable or None
+            ``trip(roll, pitch, height) -> bool``, asked after every logged step that did not
+            fall until it first answers true (a safety monitor).
+        on_trip : callable or None
+            ``on_trip()`` then, once (it may change the gains).
 
         Returns
         -------
@@ -346,12 +350,17 @@ class TrotSimulation:
         """
         log._begin()
         try:
-            return self._run(n, log, before, after) if n > 0 else (False, False)
+            return self._run(n, log, before, trip, on_trip) if n > 0 else (False, False)
         finally:
             log._end()
 
     def _run(
-        self, n: int, log: StepLog, before: BeforeStep | None, after: AfterStep | None
+        self,
+        n: int,
+        log: StepLog,
+        before: BeforeStep | None,
+        trip: TripTest | None,
+        on_trip: BeforeStep | None,
     ) -> tuple[bool, bool]:
         world, pid, hook = self.world, self.pid, self.torque_hook
         dt = self.dt
@@ -419,8 +428,10 @@ class TrotSimulation:
             log.x = pos[0]
             if height < fall_height or max(abs(roll), abs(pitch)) > fall_angle:
                 return True, False
-            if after is not None:
-                after(roll, pitch, height)
+            if trip is not None and trip(roll, pitch, height):
+                trip = None
+                if on_trip is not None:
+                    on_trip()
         return False, False
 
     def _step(self, t: float) -> StepRecord:
