@@ -10,8 +10,7 @@ import pytest
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotGait
 from toolkit.pid import PIDGains
-from toolkit.sim import SimResult, TrotSimulation, id_floor_power, simulate
-from toolkit.sim.runner import StepLog
+from toolkit.sim import SimResult, StepLog, TrotSimulation, id_floor_power, simulate
 
 KEYS = {
     "avg_mech_power_w",

@@ -77,7 +77,8 @@ from toolkit.gait import TrotConfig, TrotGait
 from toolkit.pid import PIDGains
 from toolkit.robots import load_robot
 from toolkit.sim.feedforward import id_floor_power
-from toolkit.sim.runner import StepLog, TrotSimulation, trot_gait
+from toolkit.sim.runner import TrotSimulation, trot_gait
+from toolkit.sim.steplog import StepLog
 from toolkit.sim.terrain import TerrainConfig
 
 # Normalisation of the observation (divide by these).

@@ -10,6 +10,7 @@ Examples
 from toolkit.sim.energy import EnergyMeter, EnergySnapshot, EnergySummary, cost_of_transport
 from toolkit.sim.feedforward import FEEDFORWARDS, GaitTorqueTable, id_floor_power, stance_torques
 from toolkit.sim.runner import SimResult, StepRecord, TrotSimulation, simulate
+from toolkit.sim.steplog import StepLog
 from toolkit.sim.terrain import Terrain, TerrainConfig, height_grid, make_terrain, parse_terrain
 from toolkit.sim.world import SimWorld
 
@@ -21,6 +22,7 @@ __all__ = [
     "GaitTorqueTable",
     "SimResult",
     "SimWorld",
+    "StepLog",
     "StepRecord",
     "Terrain",
     "TerrainConfig",

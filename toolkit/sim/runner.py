@@ -26,7 +26,6 @@ from __future__ import annotations
 __all__ = [
     "SIMULATE_KEYS",
     "SimResult",
-    "StepLog",
     "StepRecord",
     "TrotSimulation",
     "simulate",
@@ -47,6 +46,7 @@ from toolkit.pid import DiscretePID, PIDConfig, PIDGains
 from toolkit.robots import Robot
 from toolkit.sim.energy import EnergyMeter
 from toolkit.sim.feedforward import FEEDFORWARDS, GaitTorqueTable, id_floor_power
+from toolkit.sim.steplog import StepLog
 from toolkit.sim.terrain import TerrainConfig, parse_terrain
 from toolkit.sim.world import SimWorld
 
@@ -78,59 +78,6 @@ class StepRecord:
     def done(self) -> bool:
         """Whether the episode must end here."""
         return self.fell or self.blowup
-
-
-class StepLog:
-    """What :meth:`TrotSimulation.run` keeps of each step it logs, as arrays after the run.
-
-    What a block of control steps leaves for its statistics (the gain-tuning env's decision),
-    without a :class:`StepRecord` per step. While it runs, the rows go to lists (an append
-    costs less than a write into an array, every 1 kHz step); the arrays are built when the
-    run returns or raises, one per quantity, row ``i`` for logged step ``i``.
-
-    Parameters
-    ----------
-    n_joints : int
-
-    Attributes
-    ----------
-    tau, qdot : ndarray, shape (count, n_joints)
-        Applied torques and the joint velocities they acted at.
-    err2 : ndarray, shape (count,)
-        Squared tracking error ``|q_ref - q|^2`` summed over joints.
-    rp : ndarray, shape (count, 2)
-        Base roll and pitch, rad.
-    height : ndarray, shape (count,)
-        Base height above the ground, m.
-    count : int
-        Steps logged by the last run.
-    x : float
-        Base position along ``x`` after the last logged step (NaN before any), m.
-    """
-
-    def __init__(self, n_joints: int) -> None:
-        self.n_joints = int(n_joints)
-        self.x = math.nan
-        self._begin()
-        self._end()
-
-    def _begin(self) -> None:
-        self._tau: list[np.ndarray] = []
-        self._qdot: list[np.ndarray] = []
-        self._error: list[np.ndarray] = []
-        self._rp: list[tuple[float, float]] = []
-        self._height: list[float] = []
-
-    def _end(self) -> None:
-        self.count = len(self._height)
-        if not self.count:
-            empty = np.zeros((0, self.n_joints))
-            self.tau, self.qdot, self.err2 = empty, empty.copy(), np.zeros(0)
-            self.rp, self.height = np.zeros((0, 2)), np.zeros(0)
-            return
-        self.tau, self.qdot = np.array(self._tau), np.array(self._qdot)
-        self.err2 = np.array([e @ e for e in self._error])  # e @ e as each step would
-        self.rp, self.height = np.array(self._rp), np.array(self._height)
 
 
 #: ``before()``, ``trip(roll, pitch, height) -> bool`` and ``on_trip()`` of
