@@ -328,7 +328,8 @@ class TrotSimulation:
         isfinite, atan2, asin = math.isfinite, math.atan2, math.asin
         # add.reduce is what ndarray.sum calls, without its Python wrapper.
         add_reduce = np.add.reduce
-        for i in range(n):
+        # Row views from iterating the arrays: cheaper than indexing them every step.
+        for i, (q_ref, rate) in enumerate(zip(refs, rates, strict=True)):
             if before is not None:
                 before()
             t = times[i]
@@ -336,7 +337,7 @@ class TrotSimulation:
             if not isfinite(float(add_reduce(q) + add_reduce(qdot))):
                 self.t = times[i + 1]
                 return False, True
-            tau = pid.step(refs[i], q, rates[i], None if ffs is None else ffs[i])
+            tau = pid.step(q_ref, q, rate, None if ffs is None else ffs[i])
             if hook is not None:
                 tau = np.asarray(hook(t, tau), dtype=float)
             if checked:
@@ -370,7 +371,8 @@ class TrotSimulation:
             log_tau(tau)
             log_qdot(qdot)
             log_error(pid.error)  # q_ref - q, a fresh array every step
-            log_rp((roll, pitch))
+            log_rp(roll)
+            log_rp(pitch)
             log_height(height)
             log.x = pos[0]
             if height < fall_height or max(abs(roll), abs(pitch)) > fall_angle:

@@ -57,7 +57,7 @@ class StepLog:
         self._tau: list[np.ndarray] = []
         self._qdot: list[np.ndarray] = []
         self._error: list[np.ndarray] = []
-        self._rp: list[tuple[float, float]] = []
+        self._rp: list[float] = []  # roll, pitch, roll, pitch, ...
         self._height: list[float] = []
 
     def _end(self) -> None:
@@ -69,4 +69,5 @@ class StepLog:
             return
         self.tau, self.qdot = np.array(self._tau), np.array(self._qdot)
         self.err2 = np.array([e @ e for e in self._error])  # e @ e as each step would
-        self.rp, self.height = np.array(self._rp), np.array(self._height)
+        self.rp = np.array(self._rp).reshape(self.count, 2)
+        self.height = np.array(self._height)
