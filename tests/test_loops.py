@@ -94,6 +94,11 @@ def test_continuous_refinement_polynomials_match_factored_response(family):
     assert_allclose(loops.frequency_response_at(idx, w), direct, rtol=1e-12)
     rows = np.arange(0, 500, 3)
     assert_allclose(loops.rows_response(idx)(rows, w[rows]), direct[rows], rtol=1e-12)
+    s2, t2 = loops.rows_peak_objectives(idx)
+    assert_allclose(s2(rows, w[rows]), 1 / np.abs(1 + direct[rows]) ** 2, rtol=1e-10)
+    t_ref = np.abs(direct[rows] / (1 + direct[rows])) ** 2
+    assert_allclose(t2(np.arange(500), w), np.abs(direct / (1 + direct)) ** 2, rtol=1e-10)
+    assert_allclose(t2(rows, w[rows]), t_ref, rtol=1e-10)
 
 
 def test_results_follow_the_callers_order(family):

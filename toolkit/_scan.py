@@ -36,7 +36,7 @@ def log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bo
     keep the full density up to Nyquist, where the delay and the sampling fold the phase.
     """
     bottom = min(w_lo / 100.0, top / 100.0)
-    pad = max(per_decade // 4, 2)
+    pad = max(per_decade // 8, 2)
     band_lo = min(max(w_lo, bottom), top)
     band_hi = top if discrete else min(max(w_hi, band_lo), top)
     edges = [bottom, band_lo, band_hi, top]

@@ -160,6 +160,40 @@ class PIDPlantLoops:
 
         return response
 
+    def rows_peak_objectives(self, index: np.ndarray) -> tuple[Callable, Callable] | None:
+        """``(rows, omega) -> |S|^2`` and ``-> |T|^2`` of loops ``index[rows]`` (peak search).
+
+        Continuous loops only (else None): with ``L = N / D``, ``|S|^2 = |D|^2 / |N + D|^2`` and
+        ``|T|^2 = |N|^2 / |N + D|^2``, each a couple of real Horner evaluations.
+        """
+        if self.config.discrete:
+            return None
+        index = np.asarray(index)
+        num, den = self._continuous_loop_polynomials
+        num, den = num[:, index], den[:, index]
+        padded = np.zeros_like(den)
+        padded[: num.shape[0]] = num
+        char = padded + den
+
+        def pick(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
+            return a if rows.size == index.size else a[:, rows]
+
+        def squared(coef: np.ndarray, w: np.ndarray) -> np.ndarray:
+            re, im = _horner_jw(coef, w)
+            return re * re + im * im
+
+        def sensitivity(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
+            w = np.asarray(omega, dtype=float)
+            with np.errstate(all="ignore"):
+                return squared(pick(den, rows), w) / squared(pick(char, rows), w)
+
+        def complementary(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
+            w = np.asarray(omega, dtype=float)
+            with np.errstate(all="ignore"):
+                return squared(pick(num, rows), w) / squared(pick(char, rows), w)
+
+        return sensitivity, complementary
+
     def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Loop response of loops ``index`` at one frequency each: (P,) complex."""
         index = np.asarray(index)

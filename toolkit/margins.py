@@ -468,6 +468,10 @@ def _check_poly(c: Any) -> np.ndarray:
     return a.reshape(-1, a.shape[-1])
 
 
+def _identity(v: np.ndarray) -> np.ndarray:
+    return v
+
+
 # The refinement objectives, on squared magnitudes (no complex abs: it computes a hypot).
 def _sensitivity_sq(lv: np.ndarray) -> np.ndarray:
     re, im = lv.real + 1.0, lv.imag
@@ -542,9 +546,16 @@ def _peaks(
             ua[ext_i[win]] = ul[r, np.maximum(j - 1, 0)][win]
             uc[ext_i[win]] = ul[r, j][win]
             ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
-    ev_rows = rows_evaluator(loops, rows)
-    u_s, s_v = brent_max(ev_rows, _sensitivity_sq, ua_s, uc_s, ub_s)
-    _, t_v = brent_max(ev_rows, _complementary_sq, ua_t, uc_t, ub_t)
+    peaks = getattr(loops, "rows_peak_objectives", None)
+    fast = peaks(rows) if peaks is not None else None
+    if fast is not None:  # |S|^2 and |T|^2 straight from the loops' polynomials
+        ev_s, ev_t = fast
+        obj_s = obj_t = _identity
+    else:
+        ev_s = ev_t = rows_evaluator(loops, rows)
+        obj_s, obj_t = _sensitivity_sq, _complementary_sq
+    u_s, s_v = brent_max(ev_s, obj_s, ua_s, uc_s, ub_s)
+    _, t_v = brent_max(ev_t, obj_t, ua_t, uc_t, ub_t)
     wms = np.exp(u_s)
     with np.errstate(all="ignore"):
         l0 = scan["l0"]
