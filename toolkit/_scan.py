@@ -32,8 +32,9 @@ def log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bo
 
     The two decades of padding beyond the band (below ``w_lo``; above ``w_hi`` for continuous
     loops) hold no pole or zero, so the response there is a smooth approach to its power-law
-    asymptote: a quarter of the density brackets its crossings and peaks alike. Discrete loops
-    keep the full density up to Nyquist, where the delay and the sampling fold the phase.
+    asymptote: an eighth of the density (5 per decade by default) brackets its crossings and
+    peaks alike. Discrete loops keep the full density up to Nyquist, where the delay and the
+    sampling fold the phase.
     """
     bottom = min(w_lo / 100.0, top / 100.0)
     pad = max(per_decade // 8, 2)
