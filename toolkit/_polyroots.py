@@ -11,6 +11,7 @@ import numpy as np
 
 __all__ = [
     "batched_roots",
+    "complex_ratio",
     "deflate_origin",
     "horner_complex",
     "horner_jw",
@@ -206,19 +207,53 @@ def modulus_bounds(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def horner_jw(c: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Re and Im of ``p(j w)``, ``(G, K)``, by real Horner in ``x = -w^2``; ``c`` is ``(n, K)``."""
+    """Re and Im of ``p(j w)`` by real Horner in ``x = -w^2``; ``c`` is ``(n, ...)``.
+
+    ``w`` broadcasts against a coefficient row ``c[i]``: ``w[:, None]`` with ``(n, K)``
+    coefficients gives ``(G, K)`` values on a grid, ``w`` of shape ``(P,)`` with ``(n, P)``
+    coefficients one frequency per polynomial.
+
+    >>> re, im = horner_jw(np.array([[1.0], [2.0], [5.0]]), np.array([[1.0]]))  # s^2 + 2s + 5
+    >>> float(re[0, 0]), float(im[0, 0])
+    (4.0, 2.0)
+    """
     n = c.shape[0]
-    x = -(w * w)[:, None]
+    x = -(w * w)
+    shape = np.broadcast_shapes(np.shape(w), c.shape[1:])
     parts = []
     for parity in (0, 1):  # power n-1-i even -> real part, odd -> imaginary part / w
-        acc = np.zeros((w.size, c.shape[1]))
-        for i in range(n):
-            if (n - 1 - i) % 2 == parity:
-                acc *= x
-                acc += c[i]
+        rows = [i for i in range(n) if (n - 1 - i) % 2 == parity]
+        if not rows:
+            parts.append(np.zeros(shape))
+            continue
+        acc = np.array(np.broadcast_to(c[rows[0]], shape))  # the leading term, no 0 * x
+        for i in rows[1:]:
+            acc *= x
+            acc += c[i]
         parts.append(acc)
-    parts[1] *= w[:, None]
+    parts[1] *= w
     return parts[0], parts[1]
+
+
+def complex_ratio(nr: np.ndarray, ni: np.ndarray, dr: np.ndarray, di: np.ndarray) -> np.ndarray:
+    """``(nr + j ni) / (dr + j di)`` in real arithmetic (a pole gives inf/nan, silently).
+
+    >>> complex(complex_ratio(np.array(1.0), np.array(1.0), np.array(0.0), np.array(2.0)))
+    (0.5-0.5j)
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = dr * dr
+        d2 += di * di
+        out = np.empty(np.shape(nr), dtype=complex)
+        re = nr * dr
+        re += ni * di
+        re /= d2
+        out.real = re
+        im = ni * dr
+        im -= nr * di
+        im /= d2
+        out.imag = im
+    return out
 
 
 def horner_complex(c: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

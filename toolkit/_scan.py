@@ -63,12 +63,11 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
     Loops that factorise as ``L = C_n P_m`` (they have ``frequency_response_factors``, as
     :class:`~toolkit.loops.PIDPlantLoops`) take :func:`scan_factored`.
     """
+    with np.errstate(all="ignore"):
+        l0 = loops.frequency_response(np.zeros(1))[:, 0]
     factors = getattr(loops, "frequency_response_factors", None)
     if factors is not None:
-        c, p = factors(w)
-        with np.errstate(all="ignore"):
-            l0 = loops.frequency_response(np.zeros(1))[:, 0]
-        return scan_factored(c, p, discrete, l0)
+        return scan_factored(*factors(w), discrete, l0)
     n_g = w.size
     k = max(math.prod(loops.shape), 1)
     # frequency-major results (h.T C-contiguous) run fastest in small cache-sized blocks;
@@ -123,8 +122,6 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         _record_edges(edge, m2, j0, j0 + ht.shape[0], n_g)
         if discrete and j0 + blk >= n_g:
             lnyq = ht[-1].copy()
-    with np.errstate(all="ignore"):
-        l0 = loops.frequency_response(np.zeros(1))[:, 0]
     return brackets.result(arg_s, arg_t, 1.0 / best_s, best_t, edge, l0, lnyq)
 
 
@@ -146,9 +143,9 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
     with np.errstate(all="ignore"):
         mc, mp = np.abs(ct) ** 2, np.abs(pt) ** 2
         cr, ci, pr, pi_ = ct.real.copy(), ct.imag.copy(), pt.real.copy(), pt.imag.copy()
+        cr2, ci2 = 2.0 * cr, 2.0 * ci
         # 2 angle / pi + 4 lies in (2, 6]: the integer part of a sum of two is 0..8 (mod 4
         # the quadrant of L), found by truncation without a floor.
-        cr2, ci2 = 2.0 * cr, 2.0 * ci
         qc = np.angle(ct) * (2.0 / math.pi) + 4.0
         qp = np.angle(pt) * (2.0 / math.pi)
     blk = max(2, _BLOCK_ELEMS // max(k, 1))

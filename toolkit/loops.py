@@ -14,6 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
+from toolkit._polyroots import complex_ratio, horner_jw
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import (
     PIDConfig,
@@ -132,12 +133,15 @@ class PIDPlantLoops:
 
     @cached_property
     def _continuous_loop_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-loop numerator and denominator of ``L(s)``: (n, K), row ``i`` the ``s^i`` terms."""
+        """Per-loop numerator and denominator of ``L(s)``: (n, K), highest power first.
+
+        Both have the same length (the PID's numerator and denominator are padded alike).
+        """
         cn, cd = pid_polynomials(self.gains, self.config)
         pn, pd = self._plant_polynomials()
         num = _polymul(cn[:, None, :], pn[None, :, :]).reshape(-1, cn.shape[1] + 2)
         den = _polymul(cd[:, None, :], pd[None, :, :]).reshape(-1, cd.shape[1] + 2)
-        return np.ascontiguousarray(num[:, ::-1].T), np.ascontiguousarray(den[:, ::-1].T)
+        return np.ascontiguousarray(num.T), np.ascontiguousarray(den.T)
 
     def rows_response(self, index: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """``(rows, omega) -> L`` of loops ``index[rows]``, one frequency each (refinement).
@@ -149,14 +153,10 @@ class PIDPlantLoops:
         index = np.asarray(index)
         if self.config.discrete:
             return lambda rows, omega: self.frequency_response_at(index[rows], omega)
-        num, den = self._continuous_loop_polynomials
-        num_rows, den_rows = num[:, index], den[:, index]
+        num, den = (c[:, index] for c in self._continuous_loop_polynomials)
 
         def response(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
-            w = np.asarray(omega, dtype=float)
-            if rows.size == index.size:  # all rows (the first iterations): no gather
-                return _rational_jw(num_rows, den_rows, w)
-            return _rational_jw(num_rows[:, rows], den_rows[:, rows], w)
+            return _response_jw(_columns(num, rows), _columns(den, rows), omega)
 
         return response
 
@@ -168,31 +168,20 @@ class PIDPlantLoops:
         """
         if self.config.discrete:
             return None
-        index = np.asarray(index)
-        num, den = self._continuous_loop_polynomials
-        num, den = num[:, index], den[:, index]
-        padded = np.zeros_like(den)
-        padded[: num.shape[0]] = num
-        char = padded + den
+        num, den = (c[:, np.asarray(index)] for c in self._continuous_loop_polynomials)
+        char = num + den
 
-        def pick(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
-            return a if rows.size == index.size else a[:, rows]
+        def ratio(top: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+            def objective(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
+                w = np.asarray(omega, dtype=float)
+                with np.errstate(all="ignore"):
+                    return _squared_jw(_columns(top, rows), w) / _squared_jw(
+                        _columns(char, rows), w
+                    )
 
-        def squared(coef: np.ndarray, w: np.ndarray) -> np.ndarray:
-            re, im = _horner_jw(coef, w)
-            return re * re + im * im
+            return objective
 
-        def sensitivity(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
-            w = np.asarray(omega, dtype=float)
-            with np.errstate(all="ignore"):
-                return squared(pick(den, rows), w) / squared(pick(char, rows), w)
-
-        def complementary(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
-            w = np.asarray(omega, dtype=float)
-            with np.errstate(all="ignore"):
-                return squared(pick(num, rows), w) / squared(pick(char, rows), w)
-
-        return sensitivity, complementary
+        return ratio(den), ratio(num)
 
     def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Loop response of loops ``index`` at one frequency each: (P,) complex."""
@@ -204,7 +193,7 @@ class PIDPlantLoops:
             # scaled; discrete loops keep the factored form below, which stays accurate where
             # the expanded z-polynomials' roots cluster near z = 1.
             num, den = self._continuous_loop_polynomials
-            return _rational_jw(num[:, index], den[:, index], w)
+            return _response_jw(num[:, index], den[:, index], w)
         _n_cand, m = self.shape
         cand, plant = np.divmod(index, m)
         g = self.gains[cand]
@@ -224,7 +213,7 @@ class PIDPlantLoops:
         """Closed-loop characteristic polynomials (N*M, n+1), highest power first."""
         if not self.config.discrete:  # N + D from the polynomials the refinement uses
             num, den = self._continuous_loop_polynomials
-            return np.ascontiguousarray((num + den)[::-1].T)
+            return np.ascontiguousarray((num + den).T)
         cn, cd = pid_polynomials(self.gains, self.config)  # (N, nc)
         pn, pd = self._plant_polynomials()  # (M, 3)
         num = _polymul(cn[:, None, :], pn[None, :, :])
@@ -309,27 +298,21 @@ def family_margins(
     return Margins(dt=part.dt, **fields)
 
 
-def _horner_jw(coef: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Re and Im of ``sum_i coef[i] (j w)^i`` (``coef`` (n, P), one ``w`` per column)."""
-    if coef.shape[0] == 1:
-        return coef[0].copy(), np.zeros_like(coef[0])
-    re, im = coef[-2].copy(), coef[-1] * w  # the first step from (coef[-1] + 0j)
-    for c in coef[-3::-1]:
-        # (re + j im) (j w) + c = (c - im w) + j re w
-        re, im = c - im * w, re * w
-    return re, im
+def _columns(coef: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Columns ``rows`` of bound coefficients; all of them without a gather."""
+    return coef if rows.size == coef.shape[1] else coef[:, rows]
 
 
-def _rational_jw(num: np.ndarray, den: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``N(jw) / D(jw)`` per column of ascending coefficient rows ``num``, ``den``."""
-    nr, ni = _horner_jw(num, w)
-    dr, di = _horner_jw(den, w)
-    with np.errstate(all="ignore"):
-        d2 = dr * dr + di * di
-        out = np.empty(w.shape, dtype=complex)
-        out.real = (nr * dr + ni * di) / d2
-        out.imag = (ni * dr - nr * di) / d2
-    return out
+def _response_jw(num: np.ndarray, den: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """``N(jw) / D(jw)`` per column of ``(n, P)`` coefficients, one ``w`` per column."""
+    w = np.asarray(omega, dtype=float)
+    return complex_ratio(*horner_jw(num, w), *horner_jw(den, w))
+
+
+def _squared_jw(coef: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``|p(jw)|^2`` per column."""
+    re, im = horner_jw(coef, w)
+    return re * re + im * im
 
 
 def _polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ import numpy as np
 
 from toolkit._polyroots import (
     batched_roots,
+    complex_ratio,
     deflate_origin,
     horner_complex,
     horner_jw,
@@ -302,21 +303,9 @@ class TransferFunctionLoops:
             nr, ni = horner_complex(num, z)
             dr, di = horner_complex(den, z)
         else:
-            nr, ni = horner_jw(num, omega)
-            dr, di = horner_jw(den, omega)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            d2 = dr * dr
-            d2 += di * di
-            out = np.empty(nr.shape, dtype=complex)
-            re = nr * dr
-            re += ni * di
-            re /= d2
-            out.real = re
-            ni *= dr
-            nr *= di
-            ni -= nr
-            ni /= d2
-            out.imag = ni
+            nr, ni = horner_jw(num, omega[:, None])
+            dr, di = horner_jw(den, omega[:, None])
+        out = complex_ratio(nr, ni, dr, di)
         return out.T
 
     def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray:
