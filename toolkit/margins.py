@@ -522,8 +522,9 @@ def _peaks(
         ul = ext_u[:, None] + loc
         with np.errstate(all="ignore"):
             lv = ev(np.repeat(ext_i, loc.size), np.exp(ul.ravel())).reshape(ul.shape)
-            sv = np.nan_to_num(1.0 / np.abs(1.0 + lv) ** 2, nan=-np.inf)
-            tv = np.nan_to_num(np.abs(lv) ** 2 / np.abs(1.0 + lv) ** 2, nan=-np.inf)
+            # near a gain crossover (|L| ~ 1): the refinement's own objectives
+            sv = np.nan_to_num(_sensitivity_sq(lv), nan=-np.inf)
+            tv = np.nan_to_num(_complementary_sq(lv), nan=-np.inf)
         for vals, ua, uc, ub, best in (
             (sv, ua_s, uc_s, ub_s, scan["best_s"]),
             (tv, ua_t, uc_t, ub_t, scan["best_t"]),
