@@ -80,6 +80,18 @@ class StepRecord:
         return self.fell or self.blowup
 
 
+#: Base speed (m/s) and angular speed (rad/s) beyond which a step counts as a blow-up.
+_MAX_BASE_SPEED, _MAX_BASE_SPIN = 50.0, 500.0
+
+
+def _base_exploded(lin: tuple[float, ...], ang: tuple[float, ...]) -> bool:
+    """The base moves or spins impossibly fast (or its velocity is NaN)."""
+    speed2 = lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2]
+    spin2 = ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2]
+    # NaN compares False: `not (x < limit)` catches both NaN and explosion.
+    return not (speed2 < _MAX_BASE_SPEED**2 and spin2 < _MAX_BASE_SPIN**2)
+
+
 #: ``before()``, ``trip(roll, pitch, height) -> bool`` and ``on_trip()`` of
 #: :meth:`TrotSimulation.run`.
 BeforeStep = Callable[[], None]
@@ -363,10 +375,8 @@ class TrotSimulation:
                 roll = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
                 pitch = asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
                 height = pos[2] - (0.0 if height_at is None else height_at(pos[0], pos[1]))
-            speed2 = lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2]
-            spin2 = ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2]
             self.t = times[i + 1]
-            if blowup or not finite or not (speed2 < 2500.0 and spin2 < 250000.0):
+            if blowup or not finite or _base_exploded(lin, ang):
                 return False, True
             log_tau(tau)
             log_qdot(qdot)
@@ -417,10 +427,7 @@ class TrotSimulation:
             height = pos[2] - self.world.terrain.height_at(pos[0], pos[1])
         else:
             rpy, height = np.full(3, np.nan), math.nan
-        speed2 = lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2]
-        spin2 = ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2]
-        # NaN compares False: `not (x < limit)` catches both NaN and explosion.
-        blowup = blowup or not finite or not (speed2 < 2500.0 and spin2 < 250000.0)
+        blowup = blowup or not finite or _base_exploded(lin, ang)
         fell = not blowup and (
             height < self.fall_height or max(abs(rpy[0]), abs(rpy[1])) > self.fall_angle
         )
