@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -80,3 +82,57 @@ def test_malformed_documents_name_the_problem():
         GainSet.from_dict(doc)
     with pytest.raises(ToolkitInputError, match="JSON object"):
         GainSet.from_dict([1, 2])
+
+
+def _scheduled():
+    schedule = {
+        "stance": {"A": ((1.2, 0, 0.12), (2, 1, 0.4)), "B": ((3, 0, 0.3), (4, 0, 0.6))},
+        "swing": {"A": ((0.5, 0, 0.05), (1.8, 0.8, 0.2)), "B": ((1, 0, 0.1), (4, 0, 0.4))},
+    }
+    return GainSet(
+        robot="solo12",
+        groups=("A", "B"),
+        bounds={"A": ((1, 0, 0.1), (2, 1, 0.2)), "B": ((3, 0, 0.3), (4, 0, 0.4))},
+        nominal={"A": (1.5, 0.5, 0.15), "B": (3.5, 0, 0.35)},
+        hand_tuned={},
+        schedule=schedule,
+    )
+
+
+def test_schedule_selects_the_phase_boxes():
+    gs = _scheduled()
+    assert gs.scheduled and not _gs().scheduled
+    np.testing.assert_allclose(gs.phase_lower("swing"), [[0.5, 0, 0.05], [1, 0, 0.1]])
+    np.testing.assert_allclose(gs.phase_upper("stance"), [[2, 1, 0.4], [4, 0, 0.6]])
+    np.testing.assert_allclose(gs.phase_lower(None), gs.lower)  # None: the common boxes
+    low_swing = np.array([[0.6, 0, 0.06], [1.5, 0, 0.15]])
+    assert gs.contains(low_swing, "swing")
+    assert not gs.contains(low_swing, "stance") and not gs.contains(low_swing)
+    np.testing.assert_allclose(
+        gs.clip(np.array([[0.0, 0, 0.0], [9, 0, 9]]), "swing"), [[0.5, 0, 0.05], [4, 0, 0.4]]
+    )
+    # An unscheduled set answers every phase with its common boxes.
+    np.testing.assert_allclose(_gs().phase_upper("swing"), _gs().upper)
+    with pytest.raises(ToolkitInputError, match="phase must be one of"):
+        gs.phase_lower("flight")
+
+
+def test_schedule_round_trips_and_is_validated():
+    gs = _scheduled()
+    back = GainSet.from_dict(json.loads(json.dumps(gs.to_dict())))
+    for phase in ("stance", "swing"):
+        np.testing.assert_array_equal(back.phase_lower(phase), gs.phase_lower(phase))
+        np.testing.assert_array_equal(back.phase_upper(phase), gs.phase_upper(phase))
+    assert "schedule" not in _gs().to_dict()
+    d = gs.to_dict()
+    d["schedule"]["swing"]["A"]["lower"] = [1.6, 0, 0.05]  # excludes the nominal Kp 1.5
+    with pytest.raises(ToolkitInputError, match="outside its swing box"):
+        GainSet.from_dict(d, source="f.json")
+    d = gs.to_dict()
+    del d["schedule"]["stance"]
+    with pytest.raises(ToolkitInputError, match="phases"):
+        GainSet.from_dict(d, source="f.json")
+    d = gs.to_dict()
+    del d["schedule"]["stance"]["B"]
+    with pytest.raises(ToolkitInputError, match="stance lacks group 'B'"):
+        GainSet.from_dict(d, source="f.json")

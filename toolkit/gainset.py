@@ -8,6 +8,13 @@ rejects a wrong schema, bounds that no longer contain the nominal gains, a box t
 verify against the spec (``verify=True``), and a plant-family hash that does not match the
 robot's linearisation (``check_plants=True``).
 
+A *scheduled* gain set also holds one box per gait phase and group (``schedule``): the stance
+box is certified against the stance plants of its group and the swing box against the swing
+plants, both grown from the same nominal gains (:func:`toolkit.schedule.schedule_gain_set`).
+The env's ``"stance_swing"`` grouping then projects each phase's gains into that phase's box;
+every other use (and every reader that ignores ``schedule``) keeps the common ``bounds``, which
+hold for every plant.
+
 Examples
 --------
 >>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"), lower=(2, 0, 0.2),
@@ -32,6 +39,7 @@ import numpy as np
 
 from toolkit._io import atomic_write_text
 from toolkit.errors import ToolkitInputError
+from toolkit.plants import PHASES
 from toolkit.spec import MarginSpec
 
 __all__ = [
@@ -88,6 +96,10 @@ class GainSet:
         Toolkit version, command, seed, date, seconds.
     certified : bool
         ``False`` for a :meth:`provisional` box that was never verified.
+    schedule : mapping, optional
+        ``phase -> group -> (lower, upper)`` for the phases ``"stance"`` and ``"swing"``: boxes
+        certified against that phase's plants only, each containing the nominal gains.
+        ``None`` (default): one box per group for every phase.
     """
 
     robot: str
@@ -100,6 +112,7 @@ class GainSet:
     evidence: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
     certified: bool = True
+    schedule: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None
 
     def __post_init__(self) -> None:
         groups = tuple(str(g) for g in self.groups)
@@ -126,6 +139,32 @@ class GainSet:
         object.__setattr__(self, "bounds", bounds)
         object.__setattr__(self, "nominal", nominal)
         object.__setattr__(self, "hand_tuned", hand)
+        if self.schedule is not None:
+            object.__setattr__(self, "schedule", self._checked_schedule(self.schedule))
+
+    def _checked_schedule(self, schedule: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        if not isinstance(schedule, Mapping) or sorted(schedule) != sorted(PHASES):
+            got = sorted(schedule) if isinstance(schedule, Mapping) else type(schedule).__name__
+            raise ToolkitInputError(f"gain set schedule must have the phases {PHASES}, got {got}")
+        out: dict[str, dict[str, Any]] = {}
+        for phase in PHASES:
+            table = schedule[phase]
+            out[phase] = {}
+            for g in self.groups:
+                if g not in table:
+                    raise ToolkitInputError(f"gain set schedule {phase} lacks group {g!r}")
+                lo = _triple(table[g][0], f"{phase} lower bound of {g}")
+                hi = _triple(table[g][1], f"{phase} upper bound of {g}")
+                if np.any(lo > hi):
+                    raise ToolkitInputError(f"{phase} lower bound of {g} exceeds its upper bound")
+                nom = self.nominal[g]
+                if np.any(nom < lo - BOUND_TOL) or np.any(nom > hi + BOUND_TOL):
+                    raise ToolkitInputError(
+                        f"nominal gains of {g} {nom.tolist()} lie outside its {phase} box "
+                        f"[{lo.tolist()}, {hi.tolist()}]"
+                    )
+                out[phase][g] = (lo, hi)
+        return out
 
     # ------------------------------------------------------------------ array views
     @property
@@ -137,6 +176,31 @@ class GainSet:
     def upper(self) -> np.ndarray:
         """Upper bounds, ``(len(groups), 3)``."""
         return np.array([self.bounds[g][1] for g in self.groups])
+
+    @property
+    def scheduled(self) -> bool:
+        """Whether the set has one box per gait phase (``schedule``)."""
+        return self.schedule is not None
+
+    def phase_lower(self, phase: str | None = None) -> np.ndarray:
+        """Lower bounds ``(len(groups), 3)`` of a phase's boxes (the common ones when the set
+        is not scheduled or ``phase`` is ``None``).
+
+        >>> GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1)).phase_lower(
+        ...     "swing").tolist()
+        [[1.0, 0.0, 0.0]]
+        """
+        return self._phase_bounds(phase, 0)
+
+    def phase_upper(self, phase: str | None = None) -> np.ndarray:
+        """Upper bounds ``(len(groups), 3)`` of a phase's boxes (see :meth:`phase_lower`)."""
+        return self._phase_bounds(phase, 1)
+
+    def _phase_bounds(self, phase: str | None, side: int) -> np.ndarray:
+        if phase is not None and phase not in PHASES:
+            raise ToolkitInputError(f"phase must be one of {', '.join(PHASES)}, got {phase!r}")
+        table = self.bounds if phase is None or self.schedule is None else self.schedule[phase]
+        return np.array([table[g][side] for g in self.groups])
 
     @property
     def nominal_array(self) -> np.ndarray:
@@ -169,18 +233,25 @@ class GainSet:
         return arr
 
     # ------------------------------------------------------------------ what the env uses
-    def contains(self, gains: Mapping[str, Sequence[float]] | np.ndarray) -> bool:
-        """Whether every group's gains lie in its box (NaN is never inside).
+    def contains(
+        self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None
+    ) -> bool:
+        """Whether every group's gains lie in its box (NaN is never inside); ``phase`` selects
+        that phase's boxes of a scheduled set.
 
         >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
         >>> gs.contains([[1.5, 0, 0.5]]), gs.contains([[2.5, 0, 0.5]])
         (True, False)
         """
         arr = self.as_array(gains)
-        return bool(np.all(arr >= self.lower - BOUND_TOL) and np.all(arr <= self.upper + BOUND_TOL))
+        lo, hi = self.phase_lower(phase), self.phase_upper(phase)
+        return bool(np.all(arr >= lo - BOUND_TOL) and np.all(arr <= hi + BOUND_TOL))
 
-    def clip(self, gains: Mapping[str, Sequence[float]] | np.ndarray) -> np.ndarray:
-        """Project gains onto the boxes (the nearest point, per axis); NaN becomes nominal.
+    def clip(
+        self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None
+    ) -> np.ndarray:
+        """Project gains onto the boxes (the nearest point, per axis); NaN becomes nominal;
+        ``phase`` selects that phase's boxes of a scheduled set.
 
         >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
         >>> gs.clip([[3.0, float("nan"), -1.0]]).tolist()
@@ -188,7 +259,7 @@ class GainSet:
         """
         arr = self.as_array(gains)
         arr = np.where(np.isfinite(arr), arr, self.nominal_array)
-        return np.clip(arr, self.lower, self.upper)
+        return np.clip(arr, self.phase_lower(phase), self.phase_upper(phase))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -220,7 +291,7 @@ class GainSet:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (schema :data:`SCHEMA_VERSION`)."""
-        return {
+        out = {
             "schema_version": SCHEMA_VERSION,
             "robot": self.robot,
             "certified": self.certified,
@@ -236,6 +307,15 @@ class GainSet:
             "evidence": _jsonable(dict(self.evidence)),
             "provenance": _jsonable(dict(self.provenance)),
         }
+        if self.schedule is not None:
+            out["schedule"] = {
+                phase: {
+                    g: {"lower": lo.tolist(), "upper": hi.tolist()}
+                    for g, (lo, hi) in self.schedule[phase].items()
+                }
+                for phase in PHASES
+            }
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "gain set") -> GainSet:
@@ -253,6 +333,12 @@ class GainSet:
             raise ToolkitInputError(f"{source}: missing key(s) {', '.join(missing)}")
         try:
             bounds = {g: (b["lower"], b["upper"]) for g, b in dict(data["bounds"]).items()}
+            schedule = data.get("schedule")
+            if schedule is not None:
+                schedule = {
+                    phase: {g: (b["lower"], b["upper"]) for g, b in dict(table).items()}
+                    for phase, table in dict(schedule).items()
+                }
             return cls(
                 robot=str(data["robot"]),
                 groups=tuple(data["groups"]),
@@ -264,6 +350,7 @@ class GainSet:
                 evidence=dict(data.get("evidence", {})),
                 provenance=dict(data.get("provenance", {})),
                 certified=bool(data.get("certified", True)),
+                schedule=schedule,
             )
         except ToolkitInputError as exc:
             msg = str(exc)
@@ -367,19 +454,23 @@ def _verify_boxes(gs: GainSet, families, samples: int, source: str) -> None:
     for g in gs.groups:
         if g not in families:
             raise ToolkitInputError(f"{source}: group {g!r} is not a joint group of {gs.robot}")
-        lo, hi = gs.bounds[g]
         limit = gs.spec.limit_for(float(robot.actuators[g].torque_limit))
-        checker = FamilyChecker(families[g], gs.spec, limit)
-        pts = np.vstack([box_points(lo, hi, samples, rng), gs.nominal[g][None]])
-        chk, _, _ = checker.check(pts)
-        bad = ~chk.passed.all(axis=-1)
-        if bad.any():
-            i = int(np.argmax(bad))
-            failing = chk.failing((i, int(np.argmin(chk.passed[i]))))
-            raise ToolkitInputError(
-                f"{source}: the box of group {g} does not verify: gains "
-                f"{np.round(pts[i], 6).tolist()} fail {', '.join(failing)}"
-            )
+        # The common box against every plant; a schedule's boxes against their phase's plants.
+        boxes = [("box", gs.bounds[g], families[g])]
+        if gs.schedule is not None:
+            boxes += [(f"{p} box", gs.schedule[p][g], families[g].phase(p)) for p in PHASES]
+        for what, (lo, hi), family in boxes:
+            checker = FamilyChecker(family, gs.spec, limit)
+            pts = np.vstack([box_points(lo, hi, samples, rng), gs.nominal[g][None]])
+            chk, _, _ = checker.check(pts)
+            bad = ~chk.passed.all(axis=-1)
+            if bad.any():
+                i = int(np.argmax(bad))
+                failing = chk.failing((i, int(np.argmin(chk.passed[i]))))
+                raise ToolkitInputError(
+                    f"{source}: the {what} of group {g} does not verify: gains "
+                    f"{np.round(pts[i], 6).tolist()} fail {', '.join(failing)}"
+                )
 
 
 def _jsonable(obj: Any) -> Any:

@@ -38,6 +38,7 @@ from toolkit.gait import TrotConfig, TrotGait
 from toolkit.robots import Robot
 
 __all__ = [
+    "PHASES",
     "JointPlant",
     "LinearizationConfig",
     "PlantFamilies",
@@ -48,6 +49,9 @@ __all__ = [
     "static_joint_torque",
     "zoh_joint_plant",
 ]
+
+#: Gait phases of a joint: its foot on the ground (``in_contact``) or in the air.
+PHASES = ("stance", "swing")
 
 
 @dataclass(frozen=True)
@@ -184,6 +188,23 @@ class PlantFamily:
     def labels(self) -> tuple[str, ...]:
         """``joint@operating_point`` for each plant."""
         return tuple(f"{p.joint}@{p.operating_point}" for p in self.plants)
+
+    def phase(self, name: str) -> PlantFamily:
+        """The plants of one gait phase: ``"stance"`` (foot in contact) or ``"swing"``.
+
+        A scheduled gain set certifies one box per phase against these sub-families.
+
+        >>> fam = PlantFamily("KFE", (JointPlant("KFE", "j", "swing", 1e-3, 0.0, 1e-3, 3.6e-4,
+        ...                                      0.001),), dt=0.001)
+        >>> len(fam.phase("swing")), len(fam.phase("stance"))
+        (1, 0)
+        """
+        if name not in PHASES:
+            raise ToolkitInputError(f"phase must be one of {', '.join(PHASES)}, got {name!r}")
+        stance = name == "stance"
+        return PlantFamily(
+            self.group, tuple(p for p in self.plants if p.in_contact == stance), self.dt
+        )
 
 
 class PlantFamilies(Mapping[str, PlantFamily]):

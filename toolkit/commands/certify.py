@@ -3,6 +3,8 @@
 Prints a summary table (nominal gains, box, worst margins found in the box, evidence) and
 writes the gain-set JSON atomically; with ``--json`` the summary is also printed as JSON. An
 infeasible spec exits with status 2, naming the group and the best Ms, and writes nothing.
+``--scheduled`` adds one certified box per gait phase (stance, swing) and group, with a
+dwell-time certificate for switching between them (:mod:`toolkit.schedule`).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import shlex
 import sys
 from typing import Any
 
-__all__ = ["cmd_certify", "register", "summary_rows"]
+__all__ = ["cmd_certify", "register", "schedule_rows", "summary_rows"]
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -40,6 +42,18 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random samples (0)")
     p.add_argument("--out", required=True, help="gain-set JSON, e.g. data/gainsets/solo12.json")
     p.add_argument("--json", action="store_true", help="also print the summary as JSON")
+    p.add_argument(
+        "--scheduled",
+        action="store_true",
+        help="also certify a stance box and a swing box per group, against that phase's "
+        "plants, with a dwell-time certificate for switching between them",
+    )
+    p.add_argument(
+        "--decision-hz",
+        type=float,
+        default=50.0,
+        help="agent decision rate the schedule's dwell is compared with (50)",
+    )
     p.set_defaults(handler=cmd_certify)
     return p
 
@@ -67,16 +81,69 @@ def cmd_certify(args: argparse.Namespace) -> int:
         adversarial_starts=args.adversarial_starts, command=command,
         progress=None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)),
     )  # fmt: skip
+    if args.scheduled:
+        from toolkit.schedule import schedule_gain_set
+
+        gain_set = schedule_gain_set(
+            gain_set, robot, samples=args.samples, seed=args.seed,
+            adversarial_starts=args.adversarial_starts, decision_hz=args.decision_hz,
+            progress=None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)),
+        )  # fmt: skip
     if args.spec:
         gain_set = _with_spec_path(gain_set, args.spec)
     path = save_gain_set(gain_set, args.out)
     rows = summary_rows(gain_set)
+    schedule = schedule_rows(gain_set)
     if args.json:
-        print(json.dumps({"out": str(path), "groups": rows}, indent=2, allow_nan=False))
+        doc = {"out": str(path), "groups": rows}
+        if schedule:
+            doc["schedule"] = schedule
+        print(json.dumps(doc, indent=2, allow_nan=False))
     else:
         print(_table(rows))
+        if schedule:
+            print()
+            print(_schedule_table(schedule))
         print(f"wrote {path}")
     return 0
+
+
+def schedule_rows(gain_set) -> list[dict[str, Any]]:
+    """One row per group and phase of a scheduled set (empty when not scheduled)."""
+    if not gain_set.scheduled:
+        return []
+    dwell = gain_set.evidence.get("schedule", {}).get("dwell", {})
+    rows = []
+    for g in gain_set.groups:
+        cert = dwell.get(g, {})
+        for phase, (lo, hi) in ((p, gain_set.schedule[p][g]) for p in gain_set.schedule):
+            rows.append(
+                {
+                    "group": g,
+                    "phase": phase,
+                    "lower": lo.tolist(),
+                    "upper": hi.tolist(),
+                    "max_dwell_samples": cert.get("max_dwell_samples"),
+                    "decision_updates_certified": cert.get("decision_updates_certified"),
+                }
+            )
+    return rows
+
+
+def _schedule_table(rows: list[dict[str, Any]]) -> str:
+    head = (
+        f"{'group':<5} {'phase':<6} {'Kp box':<15} {'Ki box':<15} {'Kd box':<15} "
+        f"{'dwell':>6} {'per-decision':>12}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        box = [f"{lo:.4g}-{hi:.4g}" for lo, hi in zip(r["lower"], r["upper"], strict=True)]
+        per_decision = {True: "yes", False: "no", None: "-"}[r["decision_updates_certified"]]
+        lines.append(
+            f"{r['group']:<5} {r['phase']:<6} {box[0]:<15} {box[1]:<15} {box[2]:<15} "
+            f"{r['max_dwell_samples'] or '-':>6} {per_decision:>12}"
+        )
+    return "\n".join(lines)
 
 
 def summary_rows(gain_set) -> list[dict[str, Any]]:

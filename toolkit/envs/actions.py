@@ -9,6 +9,9 @@ the gain set each action group lives in. :class:`GainActionMap` turns an action 
 - ``"absolute"``: ``g = lower + (a + 1) / 2 * (upper - lower)``;
 
 then projects them into the gain set (:meth:`toolkit.gainset.GainSet.clip`, box by box).
+With a *scheduled* gain set (one certified box per gait phase) and the ``"stance_swing"``
+grouping, the stance groups live in the stance boxes and the swing groups in the swing boxes;
+every other grouping uses the common boxes, which hold for every plant.
 
 Examples
 --------
@@ -25,7 +28,7 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["GainActionMap", "GainGrouping", "resolve_gain_set"]
+__all__ = ["GainActionMap", "GainGrouping", "block_phases", "resolve_gain_set"]
 
 import math
 from dataclasses import dataclass
@@ -36,6 +39,7 @@ import numpy as np
 from toolkit.envs.config import DEFAULT_GAIN_SET, GROUPINGS
 from toolkit.errors import ToolkitInputError
 from toolkit.gainset import BOUND_TOL, HAND_TUNED, GainSet, load_gain_set
+from toolkit.plants import PHASES
 from toolkit.robots import Robot
 
 _REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -82,6 +86,27 @@ def resolve_gain_set(path: str | None, robot: Robot) -> GainSet:
     return GainSet.provisional(robot.name, groups, center=HAND_TUNED)
 
 
+def block_phases(gain_set: GainSet, grouping: str) -> tuple[str | None, ...]:
+    """Per block of a grouping (one row per joint type each), the gait phase whose boxes it
+    lives in: ``("stance", "swing")`` for ``"stance_swing"`` over a scheduled set, else
+    ``None`` (the common boxes) for every block.
+
+    >>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"))
+    >>> block_phases(gs, "stance_swing"), block_phases(gs, "joint_type")
+    ((None, None), (None,))
+    """
+    n_blocks = {"joint_type": 1, "stance_swing": 2}.get(grouping)
+    if n_blocks is None:
+        if grouping not in GROUPINGS:
+            raise ToolkitInputError(
+                f"grouping must be one of {', '.join(GROUPINGS)}, got {grouping!r}"
+            )
+        n_blocks = 4  # leg_joint: one block per leg
+    if grouping == "stance_swing" and gain_set.scheduled:
+        return PHASES
+    return (None,) * n_blocks
+
+
 @dataclass(frozen=True)
 class GainGrouping:
     """Which joints share one set of ``(Kp, Ki, Kd)``.
@@ -101,6 +126,9 @@ class GainGrouping:
         Action group driving each joint, row 0 in stance (or always), row 1 in swing.
     leg_of_joint : ndarray of int, shape (n_joints,)
         Leg index of each joint (for the stance/swing switch).
+    block_phases : tuple of str or None
+        Per block, the gait phase whose boxes it lives in (``"stance"``, ``"swing"``), or
+        ``None`` for the common boxes. Phases only when the gain set is scheduled.
     """
 
     name: str
@@ -109,6 +137,7 @@ class GainGrouping:
     blocks: tuple[np.ndarray, ...]
     joint_group: np.ndarray
     leg_of_joint: np.ndarray
+    block_phases: tuple[str | None, ...] = ()
 
     @property
     def n_groups(self) -> int:
@@ -145,7 +174,17 @@ class GainGrouping:
             box_of = np.tile(np.arange(n_types), 2)
         n_blocks = len(labels) // n_types
         blocks = tuple(np.arange(b * n_types, (b + 1) * n_types) for b in range(n_blocks))
-        return cls(name, tuple(labels), box_of, blocks, joint_group, leg_of)
+        phases = block_phases(gain_set, name)
+        return cls(name, tuple(labels), box_of, blocks, joint_group, leg_of, phases)
+
+    def phase_of_group(self) -> tuple[str | None, ...]:
+        """Per action group, the phase of the boxes it lives in (see ``block_phases``)."""
+        phases = self.block_phases or (None,) * len(self.blocks)
+        out: list[str | None] = [None] * self.n_groups
+        for block, phase in zip(self.blocks, phases, strict=True):
+            for i in block:
+                out[int(i)] = phase
+        return tuple(out)
 
     def joint_gains(self, gains: np.ndarray, contacts: np.ndarray | None = None) -> np.ndarray:
         """Per-joint gains ``(n_joints, 3)`` from action-group gains ``(n_groups, 3)``.
@@ -194,8 +233,15 @@ class GainActionMap:
             )
         self.gain_set, self.grouping, self.mode = gain_set, grouping, mode
         self.max_delta_fraction, self.project_gains = float(max_delta_fraction), bool(project)
-        self.lower = gain_set.lower[grouping.box_of]
-        self.upper = gain_set.upper[grouping.box_of]
+        # Each action group's box: its phase's box of a scheduled set, else the common one.
+        phases = grouping.phase_of_group()
+        self.lower = np.array(
+            [gain_set.phase_lower(p)[b] for p, b in zip(phases, grouping.box_of, strict=True)]
+        )
+        self.upper = np.array(
+            [gain_set.phase_upper(p)[b] for p, b in zip(phases, grouping.box_of, strict=True)]
+        )
+        self._block_phases = grouping.block_phases or (None,) * len(grouping.blocks)
         self.width = self.upper - self.lower
         self._inv_width = np.divide(
             1.0, self.width, out=np.zeros_like(self.width), where=self.width > 0
@@ -240,8 +286,8 @@ class GainActionMap:
         if g.shape == self.shape:  # every block at once: the same floats as GainSet.clip
             return np.clip(np.where(np.isfinite(g), g, self.nominal), self.lower, self.upper)
         out = np.empty_like(g)
-        for block in self.grouping.blocks:
-            out[block] = self.gain_set.clip(g[block])
+        for block, phase in zip(self.grouping.blocks, self._block_phases, strict=True):
+            out[block] = self.gain_set.clip(g[block], phase)
         return out
 
     def contains(self, gains: np.ndarray) -> bool:
@@ -252,7 +298,10 @@ class GainActionMap:
             return bool(inside(g >= self._inside_lower, axis=None)) and bool(
                 inside(g <= self._inside_upper, axis=None)
             )
-        return all(self.gain_set.contains(g[block]) for block in self.grouping.blocks)
+        return all(
+            self.gain_set.contains(g[block], phase)
+            for block, phase in zip(self.grouping.blocks, self._block_phases, strict=True)
+        )
 
     def apply(self, current: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(requested, applied)`` gains for ``action`` from the ``current`` gains.

@@ -36,6 +36,7 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,22 +173,29 @@ def _gain_guard(config: SACConfig) -> GainGuard:
     cfg = env_config(config.env)
     if cfg is None:
         return GainGuard(None)
-    from toolkit.envs.actions import resolve_gain_set
+    from toolkit.envs.actions import block_phases, resolve_gain_set
     from toolkit.robots import load_robot
 
-    return GainGuard(gain_set_checker(resolve_gain_set(cfg.gain_set, load_robot(cfg.robot))))
+    gain_set = resolve_gain_set(cfg.gain_set, load_robot(cfg.robot))
+    return GainGuard(gain_set_checker(gain_set, block_phases(gain_set, cfg.grouping)))
 
 
-def gain_set_checker(gain_set: Any):
+def gain_set_checker(gain_set: Any, phases: Sequence[str | None] | None = None):
     """``contains(gains)`` for action-group gains ``(n_groups, 3)``: every consecutive block of
-    ``len(gain_set.groups)`` rows (one per joint type) must lie in the set."""
+    ``len(gain_set.groups)`` rows (one per joint type) must lie in the set; ``phases`` (one
+    per block, from :func:`toolkit.envs.actions.block_phases`) selects the phase boxes of a
+    scheduled set, ``None`` the common boxes for every block."""
     n = len(gain_set.groups)
 
     def contains(gains: np.ndarray) -> bool:
         g = np.asarray(gains, dtype=float).reshape(-1, 3)
         if g.shape[0] % n:
             return False
-        return all(gain_set.contains(g[i : i + n]) for i in range(0, g.shape[0], n))
+        blocks = [g[i : i + n] for i in range(0, g.shape[0], n)]
+        per_block = list(phases) if phases is not None else [None] * len(blocks)
+        if len(per_block) != len(blocks):
+            return False
+        return all(gain_set.contains(b, p) for b, p in zip(blocks, per_block, strict=True))
 
     return contains
 
