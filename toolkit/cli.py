@@ -29,6 +29,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "certify",
     "report",
     "train",
+    "tune",
     "evaluate",
     "simulate",
     "validate",

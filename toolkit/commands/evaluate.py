@@ -1,11 +1,13 @@
 """``sacpid evaluate``: fixed baselines and trained policies on held-out terrain seeds.
 
-``sacpid evaluate --policy PATH [--policy NAME=PATH ...] [--baselines hand,nominal]
+``sacpid evaluate --policy PATH [--policy NAME=PATH ...] [--baselines hand,nominal[,NAME=FILE]]
 --episodes 20 --seed 10000 --terrain flat,rough:1,rough:2 [--feedforward] --json FILE
 --plots DIR``. Policies given under the same name (training seeds) are evaluated one by one
-and aggregated over seeds. Prints a comparison table; the JSON holds every metric as
-``{mean, ci_low, ci_high}`` per controller, relative changes against each baseline, and the
-provenance (command, seeds, policies, version, date, commit).
+and aggregated over seeds. A ``NAME=FILE`` entry of ``--baselines`` is a tuned fixed-gain
+baseline written by ``sacpid tune`` (e.g. ``tuned=runs/tuned.json``). Prints a comparison
+table; the JSON holds every metric as ``{mean, ci_low, ci_high}`` per controller, relative
+changes against each baseline (tuned ones included), and the provenance (command, seeds,
+policies, tuned baselines, version, date, commit).
 """
 
 from __future__ import annotations
@@ -44,7 +46,11 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--policy", action="append", default=[], metavar="[NAME=]PATH",
         help="SB3 policy zip with its .json metadata (repeatable; same NAME = training seeds)",
     )  # fmt: skip
-    p.add_argument("--baselines", default="hand,nominal", help="fixed baselines (hand,nominal)")
+    p.add_argument(
+        "--baselines", default="hand,nominal",
+        help="fixed baselines: hand, nominal and NAME=FILE tuned gains of sacpid tune "
+        "(default hand,nominal)",
+    )  # fmt: skip
     p.add_argument("--episodes", type=int, default=20, help="episodes per terrain (20)")
     p.add_argument("--seed", type=int, default=10000, help="first held-out seed (>= 10000)")
     p.add_argument("--terrain", default="flat,rough:1,rough:2", help="terrain levels")
@@ -67,11 +73,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         fixed_controller,
         load_policy,
         parse_terrains,
+        tuned_controller,
     )
 
     feedforward = "static" if args.feedforward else None
     baselines = [b.strip() for b in args.baselines.split(",") if b.strip()]
-    controllers = [fixed_controller(b) for b in baselines]
+    controllers = []
+    for b in baselines:
+        name, eq, path = b.partition("=")
+        if eq:
+            controllers.append(
+                tuned_controller(name.strip(), path.strip(), feedforward=feedforward)
+            )
+        else:
+            controllers.append(fixed_controller(b))
     controllers += [load_policy(spec, feedforward=feedforward) for spec in args.policy]
     if not controllers:
         raise ToolkitInputError("nothing to evaluate: give --policy and/or --baselines")
@@ -108,6 +123,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             for c in controllers
             if c.is_policy
         },
+        **_tuned_provenance(controllers),
         "version": __version__,
         "commit": _commit(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -124,6 +140,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if not args.quiet:
         print_table(summary)
     return 0
+
+
+def _tuned_provenance(controllers) -> dict:
+    """``{"tuned_baselines": {name: {path, score, ...}}}`` when there are any, else ``{}``."""
+    tuned = {
+        c.name: {
+            "path": c.meta["tuned"],
+            "labels": list(c.meta.get("labels", ())),
+            "gains": [list(row) for row in c.initial_gains],
+            "gain_set": c.meta["env_config"].get("gain_set"),
+            "grouping": c.meta["env_config"].get("grouping"),
+        }
+        for c in controllers
+        if c.is_tuned
+    }
+    return {"tuned_baselines": tuned} if tuned else {}
 
 
 def _argv(args: argparse.Namespace) -> list[str]:

@@ -31,6 +31,7 @@ from __future__ import annotations
 __all__ = ["GainActionMap", "GainGrouping", "block_phases", "resolve_gain_set"]
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -265,15 +266,51 @@ class GainActionMap:
         """Length of the flat action vector."""
         return 3 * self.grouping.n_groups
 
-    def initial(self, spec: str | tuple[float, float, float]) -> np.ndarray:
-        """Gains at reset: ``"nominal"``, ``"hand"`` or one ``(kp, ki, kd)`` for every group
-        (projected when projection is on)."""
+    def initial(self, spec: str | Sequence[float] | Sequence[Sequence[float]]) -> np.ndarray:
+        """Gains at reset (projected when projection is on).
+
+        Parameters
+        ----------
+        spec : "nominal", "hand", (kp, ki, kd) or array_like of shape (n_groups, 3)
+            A named gain set, one triple for every action group, or one triple per action
+            group (in :attr:`GainGrouping.labels` order), used as is.
+
+        Raises
+        ------
+        ToolkitInputError
+            On an unknown name or a shape other than ``(3,)`` or ``(n_groups, 3)``.
+
+        Examples
+        --------
+        >>> from toolkit.gainset import GainSet
+        >>> from toolkit.robots import load_robot
+        >>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"))
+        >>> amap = GainActionMap(gs, GainGrouping.build(load_robot("solo12"), gs, "joint_type"))
+        >>> amap.initial("hand")[:, 0].tolist(), amap.initial((3.0, 0.0, 0.3)).shape
+        ([3.0, 3.0, 3.0], (3, 3))
+        >>> amap.initial([[3.0, 0.0, 0.3], [3.1, 0.0, 0.3], [3.2, 0.0, 0.3]])[:, 0].tolist()
+        [3.0, 3.1, 3.2]
+        >>> amap.initial([[3.0, 0.0, 0.3]])  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        toolkit.errors.ToolkitInputError: initial_gains must be one (kp, ki, kd) or ... (3, 3)...
+        """
         if isinstance(spec, str):
             if spec not in ("nominal", "hand"):
                 raise ToolkitInputError(f"initial_gains must be nominal or hand, got {spec!r}")
             gains = (self.nominal if spec == "nominal" else self.hand).copy()
         else:
-            gains = np.broadcast_to(np.asarray(spec, dtype=float), self.shape).copy()
+            arr = np.asarray(spec, dtype=float)
+            if arr.shape == (3,):
+                gains = np.broadcast_to(arr, self.shape).copy()
+            elif arr.shape == self.shape:
+                gains = arr.copy()
+            else:
+                raise ToolkitInputError(
+                    "initial_gains must be one (kp, ki, kd) or one per action group, shape "
+                    f"{self.shape} for grouping {self.grouping.name!r} "
+                    f"({', '.join(self.grouping.labels)}), got shape {arr.shape}"
+                )
         return self.project(gains)
 
     def project(self, gains: np.ndarray) -> np.ndarray:

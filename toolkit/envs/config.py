@@ -72,8 +72,10 @@ class EnvConfig:
         Actions are bounded gain changes, or absolute gains mapped onto the box.
     max_delta_fraction : float
         Largest change per decision in delta mode, as a fraction of the box width.
-    initial_gains : "nominal", "hand" or (kp, ki, kd)
-        Gains at reset.
+    initial_gains : "nominal", "hand", (kp, ki, kd) or one (kp, ki, kd) per action group
+        Gains at reset: one triple for every action group, or a nested sequence of shape
+        ``(n_groups, 3)`` in the grouping's label order (lists from TOML or JSON are stored as
+        tuples; the shape is checked against the grouping when the env is built).
     project_gains : bool
         Project gains into the gain set (``False`` only to evaluate out-of-set fixed gains;
         ``info["in_gain_set"]`` then says truthfully whether they are inside).
@@ -120,7 +122,9 @@ class EnvConfig:
     grouping: str = "joint_type"
     action_mode: str = "delta"
     max_delta_fraction: float = 0.05
-    initial_gains: str | tuple[float, float, float] = "nominal"
+    initial_gains: str | tuple[float, float, float] | tuple[tuple[float, float, float], ...] = (
+        "nominal"
+    )
     project_gains: bool = True
     trot_speed: float = 0.25
     trot_period: float = 0.45
@@ -206,9 +210,7 @@ class EnvConfig:
             raise ToolkitInputError(
                 f"max_delta_fraction must be in (0, 1], got {self.max_delta_fraction}"
             )
-        _check_initial_gains(self.initial_gains)
-        if isinstance(self.initial_gains, list):
-            object.__setattr__(self, "initial_gains", tuple(float(g) for g in self.initial_gains))
+        object.__setattr__(self, "initial_gains", _check_initial_gains(self.initial_gains))
 
     @property
     def physics_steps_per_decision(self) -> int:
@@ -283,20 +285,35 @@ def _check_choice(name: str, value: Any, choices: tuple[Any, ...]) -> None:
         raise ToolkitInputError(f"{name} must be one of {shown}, got {value!r}")
 
 
-def _check_initial_gains(value: Any) -> None:
+_INITIAL_GAINS_FORMS = "'nominal', 'hand', (kp, ki, kd) or one (kp, ki, kd) per action group"
+
+
+def _check_initial_gains(value: Any) -> str | tuple:
+    """The validated ``initial_gains``: a name, a triple or a tuple of triples (floats)."""
     if isinstance(value, str):
         if value not in ("nominal", "hand"):
+            raise ToolkitInputError(f"initial_gains must be {_INITIAL_GAINS_FORMS}, got {value!r}")
+        return value
+    if not isinstance(value, tuple | list) or not value:
+        raise ToolkitInputError(f"initial_gains must be {_INITIAL_GAINS_FORMS}, got {value!r}")
+    if all(isinstance(row, tuple | list) for row in value):
+        bad = [i for i, row in enumerate(value) if len(row) != 3]
+        if bad:
             raise ToolkitInputError(
-                f"initial_gains must be 'nominal', 'hand' or (kp, ki, kd), got {value!r}"
+                f"initial_gains per action group must have shape (n_groups, 3): row {bad[0]} "
+                f"has {len(value[bad[0]])} entries, got {value!r}"
             )
-        return
-    if not isinstance(value, tuple | list) or len(value) != 3:
-        raise ToolkitInputError(
-            f"initial_gains must be 'nominal', 'hand' or (kp, ki, kd), got {value!r}"
-        )
-    for g in value:
+        return tuple(_gain_triple(row, value) for row in value)
+    if len(value) != 3:
+        raise ToolkitInputError(f"initial_gains must be {_INITIAL_GAINS_FORMS}, got {value!r}")
+    return _gain_triple(value, value)
+
+
+def _gain_triple(row: Any, whole: Any) -> tuple[float, float, float]:
+    for g in row:
         if isinstance(g, bool) or not isinstance(g, int | float) or not math.isfinite(g) or g < 0:
-            raise ToolkitInputError(f"initial_gains must be finite and >= 0, got {value!r}")
+            raise ToolkitInputError(f"initial_gains must be finite and >= 0, got {whole!r}")
+    return (float(row[0]), float(row[1]), float(row[2]))
 
 
 def config_from_mapping(data: dict[str, Any], *, source: str = "config") -> EnvConfig:

@@ -7,6 +7,12 @@ Every controller runs through the very same env and metrics (``info["episode_met
   actions of zero, gains not projected (they may lie outside the certified set, and the
   ``gain_violations`` count then says so), stability fallback off (a fixed PID);
 - ``nominal``: the certified margin-optimal fixed PID, likewise;
+- tuned baselines (``NAME=FILE`` of ``sacpid tune``, :func:`tuned_controller`): the best fixed
+  gains found inside the agent's gain set on its reward, one triple per action group (a fixed
+  stance/swing schedule with ``stance_swing``), run in the tuned file's gain set and grouping
+  under the evaluation's setting (gait, reward, feedforward, terrains), delta actions of zero,
+  gains projected (they are inside the set: a no-op), fallback off. A file tuned with another
+  feedforward setting than the evaluation's is refused, like policies;
 - policies: SB3 zips with their ``.json`` metadata sidecar; deterministic actions, gains
   projected, fallback as trained. The metadata's training setting (feedforward or not) must
   match the evaluation's, or evaluation is refused.
@@ -18,7 +24,8 @@ episodes - 1`` with ``seed >= 10000``, the same for every controller and terrain
 **Statistics.** Each metric is the mean over episodes (all terrains together) with a 95%
 Student-t interval. Policies trained with several seeds are evaluated seed by seed (each
 ``name/seedN``) and aggregated over the seeds' means (t-interval over seeds). Relative changes
-are ``100 (mean - baseline mean) / |baseline mean|``.
+are ``100 (mean - baseline mean) / |baseline mean|``, against every fixed baseline evaluated
+(``vs_hand``, ``vs_nominal``, ``vs_NAME`` of each tuned baseline).
 
 Examples
 --------
@@ -59,6 +66,7 @@ __all__ = [
     "relative_change",
     "run_episode",
     "summarize",
+    "tuned_controller",
 ]
 
 #: Metric keys: those of ``sacpid simulate`` plus ``falls``, ``fallbacks``, ``gain_violations``.
@@ -86,17 +94,19 @@ class Controller:
         (training seeds), told apart by ``label``.
     label : str
         Unique label (``sac/seed0``).
-    initial_gains : str
-        Env ``initial_gains`` (``"nominal"`` for policies: they start there).
+    initial_gains : str or tuple
+        Env ``initial_gains`` (``"nominal"`` for policies: they start there; one triple per
+        action group for a tuned baseline).
     policy_path : Path or None
         The SB3 zip of a policy.
     meta : dict
-        A policy's metadata sidecar (empty for baselines).
+        A policy's metadata sidecar (empty for ``hand`` and ``nominal``); for a tuned baseline
+        ``{"tuned": path, "env_config": the tuned env config}``.
     """
 
     name: str
     label: str
-    initial_gains: str = "nominal"
+    initial_gains: str | tuple = "nominal"
     policy_path: Path | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -104,6 +114,11 @@ class Controller:
     def is_policy(self) -> bool:
         """Whether actions come from a trained policy."""
         return self.policy_path is not None
+
+    @property
+    def is_tuned(self) -> bool:
+        """Whether this is a tuned fixed-gain baseline (``sacpid tune``)."""
+        return "tuned" in self.meta
 
 
 def fixed_controller(name: str) -> Controller:
@@ -117,6 +132,56 @@ def fixed_controller(name: str) -> Controller:
     if name not in BASELINES:
         raise ToolkitInputError(f"unknown baseline {name!r}; known: {', '.join(BASELINES)}")
     return Controller(name, name, initial_gains=name)
+
+
+def tuned_controller(name: str, path: str | Path, *, feedforward: str | None) -> Controller:
+    """A tuned fixed-gain baseline from a ``sacpid tune`` file, setting checked.
+
+    Raises
+    ------
+    ToolkitInputError
+        On a bad name (empty, ``hand``/``nominal``), a missing or malformed file, or a file
+        tuned with another feedforward setting than the evaluation's.
+    """
+    from toolkit.rl.tune import load_tuned_gains
+
+    if not name or name in BASELINES or "/" in name:
+        raise ToolkitInputError(
+            f"tuned baseline name {name!r} must be non-empty, without '/', and not "
+            f"{' or '.join(BASELINES)} (use NAME=FILE, e.g. tuned=FILE)"
+        )
+    tuned = load_tuned_gains(path)
+    if tuned.feedforward != feedforward:
+        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
+        have = f"feedforward={tuned.feedforward!r}" if tuned.feedforward else "without feedforward"
+        raise ToolkitInputError(
+            f"tuned gains {path} were tuned {have}; refusing to evaluate them {want}: "
+            f"{'drop' if tuned.feedforward is None else 'add'} --feedforward"
+        )
+    gains = tuple(tuple(float(g) for g in row) for row in tuned.gains)
+    meta = {"tuned": str(path), "env_config": dict(tuned.env_config), "labels": tuned.labels}
+    controller = Controller(name, name, initial_gains=gains, meta=meta)
+    _check_tuned_inside(controller, path)
+    return controller
+
+
+def _check_tuned_inside(controller: Controller, path: str | Path) -> None:
+    """Refuse tuned gains that do not fit their grouping or lie outside their gain set (a
+    re-certified set, say): projecting them would silently evaluate other gains."""
+    from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
+    from toolkit.robots import load_robot
+
+    cfg = _policy_env_config(controller)
+    robot = load_robot(cfg.robot)
+    gain_set = resolve_gain_set(cfg.gain_set, robot)
+    amap = GainActionMap(gain_set, GainGrouping.build(robot, gain_set, cfg.grouping))
+    gains = np.asarray(controller.initial_gains, dtype=float)
+    if gains.shape != amap.shape or not amap.contains(gains):
+        raise ToolkitInputError(
+            f"tuned gains {path} ({gains.shape[0]} groups) do not lie inside the gain set "
+            f"{cfg.gain_set or 'provisional'} with grouping {cfg.grouping!r} "
+            f"({amap.shape[0]} groups); tune again against the current gain set"
+        )
 
 
 def load_policy(spec: str, *, feedforward: str | None) -> Controller:
@@ -190,6 +255,17 @@ def _env_for(controller: Controller, base: Any, level: int) -> Any:
     if controller.is_policy:
         cfg = _policy_env_config(controller)
         return dataclasses.replace(cfg, terrain_level=level)
+    if controller.is_tuned:
+        tuned = _policy_env_config(controller)
+        return dataclasses.replace(
+            base,
+            gain_set=tuned.gain_set,
+            grouping=tuned.grouping,
+            initial_gains=controller.initial_gains,
+            project_gains=True,
+            fallback=False,
+            terrain_level=level,
+        )
     return dataclasses.replace(
         base,
         initial_gains=controller.initial_gains,
@@ -478,5 +554,6 @@ def evaluate(
         results = [_run_task(t) for t in tasks]
     summary = aggregate(controllers, results)
     present = [b for b in BASELINES if b in summary["controllers"]]
+    present += list(dict.fromkeys(c.name for c in controllers if c.is_tuned))
     summary["relative_change"] = relative_change(summary, present)
     return summary, results
