@@ -6,10 +6,12 @@ when the gain set is scheduled) for the fixed gains of highest mean episode retu
 env's own reward, the objective the agent maximises. With the ``stance_swing`` grouping the
 result is a fixed stance/swing gain schedule.
 
-**Search.** Random search: ``candidates`` points uniform in the box, candidate 0 being the
-nominal (certified margin-optimal) gains, then ``refine`` Gaussian perturbations (sigma 10%
-of the box width, clipped into the box) around the best so far. The best score is therefore
-never below the nominal's.
+**Search.** ``candidates`` points: first the nominal (certified margin-optimal) gains, then
+the points an engineer would try first (:func:`structured_candidates`: the nominal without its
+integral action, the box's lowest corner, each block's lowest corner with the other blocks at
+nominal, the box centre), then points uniform in the box; then ``refine`` Gaussian
+perturbations (sigma 10% of the box width, clipped into the box) around the best so far. The
+best score is therefore never below the nominal's.
 
 **Episodes.** Every candidate runs the same ``seeds`` episodes (common random numbers): the
 env is the training env (the config's env id, ``[env.overrides]``), its gains held fixed
@@ -52,6 +54,7 @@ __all__ = [
     "TunedGains",
     "load_tuned_gains",
     "save_tuned_gains",
+    "structured_candidates",
     "training_levels",
     "tune_fixed_gains",
 ]
@@ -159,9 +162,10 @@ def tune_fixed_gains(
     total = candidates + refine
     rows: list[dict[str, Any]] = []
     best = 0
+    first = structured_candidates(nominal, lower, upper, amap.grouping.blocks)
     for i in range(total):
-        if i == 0:
-            g = nominal
+        if i < min(candidates, len(first)):
+            g = first[i]
         elif i < candidates:
             g = rng.uniform(lower, upper)
         else:
@@ -199,6 +203,36 @@ def tune_fixed_gains(
         env_config=_jsonable(env_cfg),
         provenance=provenance,
     )
+
+
+def structured_candidates(
+    nominal: np.ndarray, lower: np.ndarray, upper: np.ndarray, blocks: Any = ()
+) -> list[np.ndarray]:
+    """The first candidates of the search, each ``(n_groups, 3)`` inside the box.
+
+    The nominal gains; the nominal without integral action (Ki at its lower bound); the box's
+    lowest corner (least stiffness, damping and integral action: the least power a fixed
+    controller can spend here); for each block of groups (e.g. stance, swing), that block's
+    lowest corner with the others at nominal; the box centre. Duplicates are dropped.
+
+    >>> lo, hi = np.zeros((2, 3)), np.ones((2, 3))
+    >>> c = structured_candidates(np.full((2, 3), 0.5), lo, hi, blocks=[[0], [1]])
+    >>> len(c), c[2].tolist()
+    (5, [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    """
+    no_integral = nominal.copy()
+    no_integral[:, 1] = lower[:, 1]
+    out = [nominal, no_integral, lower.copy()]
+    for block in blocks:
+        g = nominal.copy()
+        g[np.asarray(block)] = lower[np.asarray(block)]
+        out.append(g)
+    out.append(0.5 * (lower + upper))
+    unique: list[np.ndarray] = []
+    for g in out:
+        if not any(np.array_equal(g, u) for u in unique):
+            unique.append(g)
+    return unique
 
 
 def save_tuned_gains(tuned: TunedGains, path: str | os.PathLike[str]) -> Path:
