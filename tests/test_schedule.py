@@ -126,3 +126,19 @@ def test_phase_samples_follow_the_gait(small):
     _, fams, _, _ = small
     trot = fams.config.trot
     assert phase_samples(fams) == round(min(trot.duty, 1 - trot.duty) * trot.period / 1e-3)
+
+
+def test_committed_scheduled_gain_set_loads_and_verifies():
+    from toolkit.gainset import load_gain_set
+
+    gs = load_gain_set("data/gainsets/solo12_scheduled.json")  # phase boxes re-verified
+    assert gs.certified and gs.scheduled and gs.provenance["command"].startswith("sacpid certify")
+    common = load_gain_set("data/gainsets/solo12.json")
+    np.testing.assert_array_equal(gs.nominal_array, common.nominal_array)
+    np.testing.assert_array_equal(gs.lower, common.lower)
+    np.testing.assert_array_equal(gs.upper, common.upper)
+    for phase in PHASES:
+        assert gs.contains(gs.nominal, phase)
+    assert np.all(gs.phase_lower("swing")[:, 0] < gs.lower[:, 0])  # wider where it pays
+    for g, cert in gs.evidence["schedule"]["dwell"].items():
+        assert cert["switching_certified"], g
