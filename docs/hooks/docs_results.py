@@ -36,7 +36,9 @@ CLAIMS: tuple[tuple[str, str, str], ...] = (
 #: The sample-efficiency claim has no single metric: it needs SAC and DDPG learning curves.
 SAMPLE_EFFICIENCY = "better sample efficiency and convergence than DDPG"
 NOT_MEASURED = "not measured yet"
-BASELINES = ("hand", "nominal")
+#: Fixed-gain baselines: relative-change tables are made against each one present; `tuned`
+#: is the `sacpid tune` fixed schedule of the evaluation files that have one.
+BASELINES = ("hand", "nominal", "tuned")
 #: Metric keys in table order (the ``sacpid simulate`` keys plus the evaluation counters).
 METRIC_ORDER = (
     "avg_mech_power_w",
