@@ -25,8 +25,10 @@ $(BIN)/.installed: pyproject.toml constraints.txt
 demo: $(BIN)/.installed
 	$(BIN)/sacpid demo
 	@echo
-	@echo "Shipped SAC policy (paper setting) against both fixed-gain baselines, held-out seeds:"
-	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_paper.zip --baselines hand,nominal \
+	@echo "Shipped SAC policy (paper setting) against the fixed-gain baselines (hand-tuned,"
+	@echo "certified nominal, tuned fixed stance/swing schedule), held-out seeds:"
+	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_paper.zip \
+		--baselines hand,nominal,tuned=data/baselines/tuned_paper_scheduled.json \
 		--episodes 1 --seed 10000 --terrain flat,rough:1 --seconds 5
 
 test: $(BIN)/.installed
