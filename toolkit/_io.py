@@ -16,13 +16,17 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "silence_c_stdout"]
+import numpy as np
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "plain_json", "silence_c_stdout"]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int = 0o644) -> Path:
@@ -87,3 +91,25 @@ def silence_c_stdout() -> Iterator[None]:
         os.dup2(saved, fd)
         os.close(saved)
         os.close(null)
+
+
+def plain_json(obj: Any) -> Any:
+    """Plain JSON types for a nested value: mappings, lists, tuples, arrays and numpy scalars
+    converted, paths as strings, non-finite floats as ``None`` (JSON has no NaN).
+
+    >>> plain_json({"a": np.array([1.0, float("nan")]), 2: (np.int64(3), Path("x"))})
+    {'a': [1.0, None], '2': [3, 'x']}
+    """
+    if isinstance(obj, Mapping):
+        return {str(k): plain_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [plain_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        return plain_json(obj.item())
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

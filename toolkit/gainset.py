@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from toolkit._io import atomic_write_text
+from toolkit._io import atomic_write_text, plain_json
 from toolkit.errors import ToolkitInputError
 from toolkit.plants import PHASES
 from toolkit.spec import MarginSpec
@@ -304,8 +303,8 @@ class GainSet:
             },
             "nominal": {g: self.nominal[g].tolist() for g in self.groups},
             "hand_tuned": {g: self.hand_tuned[g].tolist() for g in self.groups},
-            "evidence": _jsonable(dict(self.evidence)),
-            "provenance": _jsonable(dict(self.provenance)),
+            "evidence": plain_json(dict(self.evidence)),
+            "provenance": plain_json(dict(self.provenance)),
         }
         if self.schedule is not None:
             out["schedule"] = {
@@ -471,18 +470,3 @@ def _verify_boxes(gs: GainSet, families, samples: int, source: str) -> None:
                     f"{source}: the {what} of group {g} does not verify: gains "
                     f"{np.round(pts[i], 6).tolist()} fail {', '.join(failing)}"
                 )
-
-
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON types; non-finite floats become ``None``."""
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

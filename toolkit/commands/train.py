@@ -74,14 +74,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         for k in ("algo", "steps", "seed", "workers")
         if getattr(args, k) is not None
     }
-    overrides = dict(config.env.overrides)
-    for item in args.env_override:
-        key, eq, value = item.partition("=")
-        if not eq or not key:
-            raise ToolkitInputError(f"--env-override needs FIELD=VALUE, got {item!r}")
-        overrides[key.strip()] = _toml_value(value.strip())
-    if args.feedforward:
-        overrides["feedforward"] = "static"
+    overrides = env_overrides(config, args.env_override, feedforward=args.feedforward)
     if overrides != config.env.overrides:
         changes["env"] = dataclasses.replace(config.env, overrides=overrides)
     config = dataclasses.replace(config, **changes)
@@ -108,6 +101,26 @@ def cmd_train(args: argparse.Namespace) -> int:
         )
         print(f"policy: {res.policy_path}")
     return 0
+
+
+def env_overrides(config, items, *, feedforward: bool = False) -> dict:
+    """The config's ``[env.overrides]`` with ``--env-override FIELD=VALUE`` items (values read
+    as TOML) and ``--feedforward`` applied; shared by ``train`` and ``tune`` so both build the
+    same env from the same command line.
+
+    >>> from toolkit.rl.config import SACConfig
+    >>> env_overrides(SACConfig(), ["w_power=1.0"], feedforward=True)
+    {'w_power': 1.0, 'feedforward': 'static'}
+    """
+    overrides = dict(config.env.overrides)
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ToolkitInputError(f"--env-override needs FIELD=VALUE, got {item!r}")
+        overrides[key.strip()] = _toml_value(value.strip())
+    if feedforward:
+        overrides["feedforward"] = "static"
+    return overrides
 
 
 def _toml_value(text: str):

@@ -16,8 +16,6 @@ import math
 import shlex
 import sys
 
-from toolkit.errors import ToolkitInputError
-
 __all__ = ["cmd_tune", "print_tuned", "register"]
 
 #: Candidates shown in the table (best first), besides the nominal.
@@ -64,19 +62,12 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Handler of ``sacpid tune``; returns the exit status."""
-    from toolkit.commands.train import _toml_value
+    from toolkit.commands.train import env_overrides
     from toolkit.rl.config import load_config
     from toolkit.rl.tune import save_tuned_gains, tune_fixed_gains
 
     config = load_config(args.config)
-    overrides = dict(config.env.overrides)
-    for item in args.env_override:
-        key, eq, value = item.partition("=")
-        if not eq or not key:
-            raise ToolkitInputError(f"--env-override needs FIELD=VALUE, got {item!r}")
-        overrides[key.strip()] = _toml_value(value.strip())
-    if args.feedforward:
-        overrides["feedforward"] = "static"
+    overrides = env_overrides(config, args.env_override, feedforward=args.feedforward)
     if overrides != config.env.overrides:
         config = dataclasses.replace(
             config, env=dataclasses.replace(config.env, overrides=overrides)

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit._io import plain_json
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT, SACConfig
 
@@ -200,7 +201,7 @@ def tune_fixed_gains(
         power_w=b["power_w"],
         tracking_rmse_rad=b["tracking_rmse_rad"],
         candidates=[{**r, "gains": np.asarray(r["gains"]).tolist()} for r in rows],
-        env_config=_jsonable(env_cfg),
+        env_config=plain_json(env_cfg),
         provenance=provenance,
     )
 
@@ -251,7 +252,7 @@ def save_tuned_gains(tuned: TunedGains, path: str | os.PathLike[str]) -> Path:
         "candidates": tuned.candidates,
     }
     p = Path(path)
-    atomic_write_text(p, json.dumps(_jsonable(doc), indent=2) + "\n")
+    atomic_write_text(p, json.dumps(plain_json(doc), indent=2) + "\n")
     return p
 
 
@@ -379,22 +380,6 @@ def _score(
 
 def _as_tuple(gains: np.ndarray) -> tuple[tuple[float, float, float], ...]:
     return tuple((float(r[0]), float(r[1]), float(r[2])) for r in np.asarray(gains, float))
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    return obj
 
 
 def _version() -> str:
