@@ -142,3 +142,18 @@ def test_committed_scheduled_gain_set_loads_and_verifies():
     assert np.all(gs.phase_lower("swing")[:, 0] < gs.lower[:, 0])  # wider where it pays
     for g, cert in gs.evidence["schedule"]["dwell"].items():
         assert cert["switching_certified"], g
+
+
+def test_certify_command_tables_the_schedule(small):
+    from toolkit.commands.certify import _schedule_table, schedule_rows
+
+    _, _, gs, sched = small
+    assert schedule_rows(gs) == []  # an unscheduled set has no schedule table
+    rows = schedule_rows(sched)
+    assert [(r["group"], r["phase"]) for r in rows] == [("KFE", "stance"), ("KFE", "swing")]
+    swing = rows[1]
+    np.testing.assert_allclose(swing["lower"], sched.schedule["swing"]["KFE"][0])
+    cert = sched.evidence["schedule"]["dwell"]["KFE"]
+    assert swing["max_dwell_samples"] == cert["max_dwell_samples"]
+    text = _schedule_table(rows)
+    assert "swing" in text and str(cert["max_dwell_samples"]) in text
