@@ -87,25 +87,20 @@ def resolve_gain_set(path: str | None, robot: Robot) -> GainSet:
     return GainSet.provisional(robot.name, groups, center=HAND_TUNED)
 
 
-def block_phases(gain_set: GainSet, grouping: str) -> tuple[str | None, ...]:
-    """Per block of a grouping (one row per joint type each), the gait phase whose boxes it
-    lives in: ``("stance", "swing")`` for ``"stance_swing"`` over a scheduled set, else
-    ``None`` (the common boxes) for every block.
+def block_phases(gain_set: GainSet, grouping: str) -> tuple[str, ...] | None:
+    """The gait phase of each block of a grouping (one row per joint type each):
+    ``("stance", "swing")`` for ``"stance_swing"`` over a scheduled set, else ``None``, the
+    common boxes for every block (however many blocks the robot's grouping has).
 
     >>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"))
     >>> block_phases(gs, "stance_swing"), block_phases(gs, "joint_type")
-    ((None, None), (None,))
+    (None, None)
     """
-    n_blocks = {"joint_type": 1, "stance_swing": 2}.get(grouping)
-    if n_blocks is None:
-        if grouping not in GROUPINGS:
-            raise ToolkitInputError(
-                f"grouping must be one of {', '.join(GROUPINGS)}, got {grouping!r}"
-            )
-        n_blocks = 4  # leg_joint: one block per leg
+    if grouping not in GROUPINGS:
+        raise ToolkitInputError(f"grouping must be one of {', '.join(GROUPINGS)}, got {grouping!r}")
     if grouping == "stance_swing" and gain_set.scheduled:
         return PHASES
-    return (None,) * n_blocks
+    return None
 
 
 @dataclass(frozen=True)
@@ -175,7 +170,7 @@ class GainGrouping:
             box_of = np.tile(np.arange(n_types), 2)
         n_blocks = len(labels) // n_types
         blocks = tuple(np.arange(b * n_types, (b + 1) * n_types) for b in range(n_blocks))
-        phases = block_phases(gain_set, name)
+        phases = block_phases(gain_set, name) or (None,) * n_blocks
         return cls(name, tuple(labels), box_of, blocks, joint_group, leg_of, phases)
 
     def phase_of_group(self) -> tuple[str | None, ...]:
