@@ -116,3 +116,25 @@ def _toml(d: dict, prefix: str = "") -> str:
     for k, v in tables:
         out += _toml(v, f"{prefix}.{k}" if prefix else k)
     return out
+
+
+def test_checkpoints_record_the_gain_set_and_resume_refuses_another(trained_run):
+    from toolkit.rl.checkpoint import Checkpoint, CheckpointError
+    from toolkit.rl.envs import env_config
+    from toolkit.rl.train import _check_gain_set_unchanged, _gain_set_record
+
+    cfg, res = trained_run
+    env_cfg = env_config(cfg.env)
+    ckpt = load_latest(res.run_dir)
+    sha = _gain_set_record(env_cfg)["sha256"]
+    assert sha and ckpt.state["gain_set_sha256"] == sha
+    _check_gain_set_unchanged(ckpt, env_cfg)  # same file: accepted silently
+    # A re-certified gain set (another file content) under the same path is refused.
+    changed = Checkpoint(ckpt.step, ckpt.path, {**ckpt.state, "gain_set_sha256": "0" * 64})
+    with pytest.raises(CheckpointError, match="another gain set than the current"):
+        _check_gain_set_unchanged(changed, env_cfg)
+    # Checkpoints written before the hash was recorded resume with a warning.
+    old = dict(ckpt.state)
+    old.pop("gain_set_sha256")
+    with pytest.warns(UserWarning, match="predates gain-set hashing"):
+        _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), env_cfg)

@@ -4,6 +4,7 @@
 - :mod:`toolkit.rl.checkpoint`: atomic, verified checkpoints with fallback;
 - :mod:`toolkit.rl.callbacks`: curriculum, gain-set guard, logs;
 - :mod:`toolkit.rl.train`: :func:`train` with resume;
+- :mod:`toolkit.rl.controllers`: the controllers compared (fixed, tuned, policies), checked;
 - :mod:`toolkit.rl.evaluate`: fixed-gain baselines and policies on held-out terrain seeds.
 
 Terrain seeds below :data:`TRAIN_SEED_LIMIT` (10000) are for training, seeds from 10000 on for

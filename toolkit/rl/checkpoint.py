@@ -4,7 +4,8 @@ A checkpoint is a directory ``<run>/checkpoints/step_<NNNNNNNNN>/`` holding
 
 - ``model.zip`` (the stable-baselines3 model, optimisers included),
 - ``replay_buffer.pkl`` (the off-policy replay buffer),
-- ``state.json`` (step count, curriculum state, algo, env id, config hash, spaces),
+- ``state.json`` (step count, curriculum state, algo, env id, config hash, spaces, gain-set
+  SHA-256),
 - ``manifest.json`` (SHA-256 and size of every other file), written last.
 
 It is built in a hidden temporary sibling directory, every file fsynced, and then moved into

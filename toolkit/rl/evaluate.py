@@ -17,6 +17,10 @@ Every controller runs through the very same env and metrics (``info["episode_met
   projected, fallback as trained. The metadata's training setting (feedforward or not) must
   match the evaluation's, or evaluation is refused.
 
+Loading and checking controllers lives in :mod:`toolkit.rl.controllers`; a policy or tuned
+baseline from another task (robot, gait, start, termination, pushes:
+:data:`~toolkit.rl.controllers.SCENARIO_FIELDS`) than the evaluation's is refused.
+
 **Seed split.** Training draws terrain seeds below 10000
 (:data:`~toolkit.rl.config.TRAIN_SEED_LIMIT`); evaluation uses seeds ``seed .. seed +
 episodes - 1`` with ``seed >= 10000``, the same for every controller and terrain level.
@@ -40,14 +44,22 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT
+from toolkit.rl.controllers import (
+    BASELINES,
+    Controller,
+    check_same_scenario,
+    controller_env_config,
+    fixed_controller,
+    load_policy,
+    tuned_controller,
+)
 from toolkit.sim.runner import SIMULATE_KEYS
 
 __all__ = [
@@ -72,148 +84,12 @@ __all__ = [
 #: Metric keys: those of ``sacpid simulate`` plus ``falls``, ``fallbacks``, ``gain_violations``.
 METRICS = (*SIMULATE_KEYS, "falls", "fallbacks", "gain_violations", "torque_var")
 
-#: Fixed-gain baselines: ``name -> initial_gains`` of the env.
-BASELINES = ("hand", "nominal")
-
 #: The paper's claims against a fixed-gain PID, relative change in percent (ranges as tuples).
 PAPER_CLAIMS = {
     "avg_mech_power_w": (-25.0, -20.0),
     "tracking_rmse_rad": (-12.0, -12.0),
     "cot": (-18.0, -18.0),
 }
-
-
-@dataclass(frozen=True)
-class Controller:
-    """One controller to evaluate.
-
-    Attributes
-    ----------
-    name : str
-        ``hand``, ``nominal`` or a policy name (``sac``); several policies may share a name
-        (training seeds), told apart by ``label``.
-    label : str
-        Unique label (``sac/seed0``).
-    initial_gains : str or tuple
-        Env ``initial_gains`` (``"nominal"`` for policies: they start there; one triple per
-        action group for a tuned baseline).
-    policy_path : Path or None
-        The SB3 zip of a policy.
-    meta : dict
-        A policy's metadata sidecar (empty for ``hand`` and ``nominal``); for a tuned baseline
-        ``{"tuned": path, "env_config": the tuned env config}``.
-    """
-
-    name: str
-    label: str
-    initial_gains: str | tuple = "nominal"
-    policy_path: Path | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def is_policy(self) -> bool:
-        """Whether actions come from a trained policy."""
-        return self.policy_path is not None
-
-    @property
-    def is_tuned(self) -> bool:
-        """Whether this is a tuned fixed-gain baseline (``sacpid tune``)."""
-        return "tuned" in self.meta
-
-
-def fixed_controller(name: str) -> Controller:
-    """A fixed-gain baseline: ``"hand"`` or ``"nominal"``.
-
-    Examples
-    --------
-    >>> fixed_controller("hand").initial_gains
-    'hand'
-    """
-    if name not in BASELINES:
-        raise ToolkitInputError(f"unknown baseline {name!r}; known: {', '.join(BASELINES)}")
-    return Controller(name, name, initial_gains=name)
-
-
-def tuned_controller(name: str, path: str | Path, *, feedforward: str | None) -> Controller:
-    """A tuned fixed-gain baseline from a ``sacpid tune`` file, setting checked.
-
-    Raises
-    ------
-    ToolkitInputError
-        On a bad name (empty, ``hand``/``nominal``), a missing or malformed file, or a file
-        tuned with another feedforward setting than the evaluation's.
-    """
-    from toolkit.rl.tune import load_tuned_gains
-
-    if not name or name in BASELINES or "/" in name:
-        raise ToolkitInputError(
-            f"tuned baseline name {name!r} must be non-empty, without '/', and not "
-            f"{' or '.join(BASELINES)} (use NAME=FILE, e.g. tuned=FILE)"
-        )
-    tuned = load_tuned_gains(path)
-    if tuned.feedforward != feedforward:
-        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
-        have = f"feedforward={tuned.feedforward!r}" if tuned.feedforward else "without feedforward"
-        raise ToolkitInputError(
-            f"tuned gains {path} were tuned {have}; refusing to evaluate them {want}: "
-            f"{'drop' if tuned.feedforward is None else 'add'} --feedforward"
-        )
-    gains = tuple(tuple(float(g) for g in row) for row in tuned.gains)
-    meta = {"tuned": str(path), "env_config": dict(tuned.env_config), "labels": tuned.labels}
-    controller = Controller(name, name, initial_gains=gains, meta=meta)
-    _check_tuned_inside(controller, path)
-    return controller
-
-
-def _check_tuned_inside(controller: Controller, path: str | Path) -> None:
-    """Refuse tuned gains that do not fit their grouping or lie outside their gain set (a
-    re-certified set, say): projecting them would silently evaluate other gains."""
-    from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
-    from toolkit.robots import load_robot
-
-    cfg = _policy_env_config(controller)
-    robot = load_robot(cfg.robot)
-    gain_set = resolve_gain_set(cfg.gain_set, robot)
-    amap = GainActionMap(gain_set, GainGrouping.build(robot, gain_set, cfg.grouping))
-    gains = np.asarray(controller.initial_gains, dtype=float)
-    if gains.shape != amap.shape or not amap.contains(gains):
-        raise ToolkitInputError(
-            f"tuned gains {path} ({gains.shape[0]} groups) do not lie inside the gain set "
-            f"{cfg.gain_set or 'provisional'} with grouping {cfg.grouping!r} "
-            f"({amap.shape[0]} groups); tune again against the current gain set"
-        )
-
-
-def load_policy(spec: str, *, feedforward: str | None) -> Controller:
-    """A policy from ``[NAME=]PATH`` (zip with a ``.json`` sidecar), setting checked.
-
-    Raises
-    ------
-    ToolkitInputError
-        When the zip or its metadata is missing, or the policy was trained in another setting
-        (feedforward) than the one asked.
-    """
-    import json
-
-    name, _, path = spec.rpartition("=")
-    p = Path(path)
-    if not p.is_file():
-        raise ToolkitInputError(f"policy not found: {p}")
-    meta_path = p.with_suffix(".json")
-    if not meta_path.is_file():
-        raise ToolkitInputError(f"policy {p} has no metadata file {meta_path}")
-    meta = json.loads(meta_path.read_text())
-    trained_ff = (meta.get("setting") or {}).get("feedforward", "missing")
-    if trained_ff != feedforward:
-        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
-        have = f"feedforward={trained_ff!r}" if trained_ff else "without feedforward"
-        raise ToolkitInputError(
-            f"policy {p} was trained {have}; refusing to evaluate it {want}: "
-            f"{'drop' if trained_ff is None else 'add'} --feedforward"
-        )
-    name = name or meta.get("algo", p.stem)
-    label = f"{name}/seed{meta.get('seed', '?')}"
-    return Controller(name, label, "nominal", p, meta)
 
 
 def parse_terrains(text: str) -> list[int]:
@@ -253,10 +129,10 @@ class EpisodeResult:
 
 def _env_for(controller: Controller, base: Any, level: int) -> Any:
     if controller.is_policy:
-        cfg = _policy_env_config(controller)
+        cfg = controller_env_config(controller)
         return dataclasses.replace(cfg, terrain_level=level)
     if controller.is_tuned:
-        tuned = _policy_env_config(controller)
+        tuned = controller_env_config(controller)
         return dataclasses.replace(
             base,
             gain_set=tuned.gain_set,
@@ -273,16 +149,6 @@ def _env_for(controller: Controller, base: Any, level: int) -> Any:
         fallback=False,
         terrain_level=level,
     )
-
-
-def _policy_env_config(controller: Controller) -> Any:
-    from toolkit.envs import EnvConfig
-
-    d = dict(controller.meta["env_config"])
-    if isinstance(d.get("initial_gains"), list):
-        d["initial_gains"] = tuple(d["initial_gains"])
-    known = {f.name for f in dataclasses.fields(EnvConfig)}
-    return EnvConfig(**{k: v for k, v in d.items() if k in known})
 
 
 _MODEL_CACHE: dict[str, Any] = {}
@@ -489,11 +355,13 @@ def check_eval_seed(seed: int) -> None:
 
 def base_env_config(controllers: Sequence[Controller], feedforward: str | None) -> Any:
     """The baselines' env config: the first policy's (same gait, reward and episode), else the
-    default; with the evaluation's feedforward and the default gain-set file."""
+    first tuned baseline's, else the default; with the evaluation's feedforward and the
+    default gain-set file."""
     from toolkit.envs import EnvConfig
 
     pol = next((c for c in controllers if c.is_policy), None)
-    cfg = _policy_env_config(pol) if pol is not None else EnvConfig()
+    pol = pol or next((c for c in controllers if c.is_tuned), None)
+    cfg = controller_env_config(pol) if pol is not None else EnvConfig()
     # The baselines' gain set is the current default: the certified file when it exists (its
     # nominal gains are then the certified ones), whatever set a policy trained with.
     # Delta actions of zero keep the initial (hand or nominal) gains fixed, whatever action mode
@@ -537,6 +405,7 @@ def evaluate(
     if len(set(labels)) != len(labels):
         raise ToolkitInputError(f"two controllers share a label: {labels}")
     base = base_env_config(controllers, feedforward)
+    check_same_scenario(controllers, base)
     tasks = [
         (c, base, lv, seed + i, float(seconds), i == 0)
         for c in controllers

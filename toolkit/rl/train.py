@@ -36,6 +36,7 @@ import json
 import os
 import tempfile
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +55,7 @@ from toolkit.rl.callbacks import (
     GainGuardCallback,
     TrainingLogCallback,
 )
-from toolkit.rl.checkpoint import load_latest, write_checkpoint
+from toolkit.rl.checkpoint import CheckpointError, load_latest, write_checkpoint
 from toolkit.rl.config import SACConfig, config_from_dict, config_hash, config_to_dict
 from toolkit.rl.envs import env_config, env_setting, make_env
 
@@ -261,6 +262,7 @@ def train(
         expect = _expectations(config, probe)
         probe.close()
         ckpt = load_latest(run, expect)
+        _check_gain_set_unchanged(ckpt, env_cfg)
         curriculum.load_state(ckpt.state["curriculum"])
         guard.load_state(ckpt.state.get("guard", {}))
     vec_env = make_vec_env(config, curriculum.level)
@@ -291,6 +293,7 @@ def train(
             **expect,
             "curriculum": curriculum.state(),
             "guard": guard.state(),
+            "gain_set_sha256": (_gain_set_record(env_cfg) or {}).get("sha256"),
             "version": __version__,
         }
         write_checkpoint(run, step, files, state, keep_last=config.checkpoint.keep_last)
@@ -349,6 +352,28 @@ def train(
         time.perf_counter() - t0,
         ckpt.path if ckpt is not None else None,
     )
+
+
+def _check_gain_set_unchanged(ckpt: Any, env_cfg: Any) -> None:
+    """Refuse to resume when the gain-set file changed since the checkpoint (re-certified, say):
+    the policy and replay buffer were learnt in the old set, and the config hash only sees the
+    file's path."""
+    if "gain_set_sha256" not in ckpt.state:
+        warnings.warn(
+            f"checkpoint {ckpt.path.name} predates gain-set hashing: whether its gain set is "
+            "the current file cannot be checked",
+            stacklevel=3,
+        )
+        return
+    have = ckpt.state["gain_set_sha256"]
+    want = (_gain_set_record(env_cfg) or {}).get("sha256")
+    if have != want:
+        path = getattr(env_cfg, "gain_set", None)
+        raise CheckpointError(
+            f"checkpoint {ckpt.path.name} was trained in another gain set than the current "
+            f"{path or 'provisional'} (SHA-256 {str(have)[:12]} then, {str(want)[:12]} now): "
+            "start a new run (--out) instead of resuming"
+        )
 
 
 def _gain_set_record(cfg: Any) -> dict[str, Any] | None:

@@ -1,0 +1,243 @@
+"""Controllers to evaluate: fixed baselines, tuned baselines and trained policies.
+
+A :class:`Controller` says which gains start an episode and where actions come from. The
+loaders check what must match the evaluation before anything runs:
+
+- :func:`fixed_controller`: ``hand`` (Kp 3, Ki 0, Kd 0.3, as on the real Solo12) or
+  ``nominal`` (the certified margin-optimal gains);
+- :func:`tuned_controller`: a ``sacpid tune`` file, refused when tuned with another
+  feedforward setting or when its gains no longer lie inside its gain set;
+- :func:`load_policy`: an SB3 zip with its ``.json`` sidecar, refused when trained with another
+  feedforward setting;
+- :func:`check_same_scenario`: every policy and tuned baseline must have been trained or tuned
+  on the same robot, gait, start, termination and disturbances as the evaluation (the
+  :data:`SCENARIO_FIELDS`), or comparing them says nothing.
+
+Examples
+--------
+>>> fixed_controller("nominal").label
+'nominal'
+>>> "trot_speed" in SCENARIO_FIELDS
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = [
+    "BASELINES",
+    "SCENARIO_FIELDS",
+    "Controller",
+    "check_same_scenario",
+    "controller_env_config",
+    "fixed_controller",
+    "load_policy",
+    "tuned_controller",
+]
+
+#: Fixed-gain baselines: ``name -> initial_gains`` of the env.
+BASELINES = ("hand", "nominal")
+
+#: EnvConfig fields that define the task rather than the controller: a policy or tuned
+#: baseline from another robot, gait, start, termination rule or disturbance is not comparable.
+#: (Reward weights, decision rate, grouping, delta bound and gain set belong to the controller:
+#: they may differ, which is what ablations compare.)
+SCENARIO_FIELDS = (
+    "robot",
+    "feedforward",
+    "trot_speed",
+    "trot_period",
+    "step_height",
+    "settle_s",
+    "fall_height",
+    "fall_angle",
+    "push_force_n",
+    "push_start_s",
+    "push_interval_s",
+    "push_duration_s",
+)
+
+
+@dataclass(frozen=True)
+class Controller:
+    """One controller to evaluate.
+
+    Attributes
+    ----------
+    name : str
+        ``hand``, ``nominal`` or a policy name (``sac``); several policies may share a name
+        (training seeds), told apart by ``label``.
+    label : str
+        Unique label (``sac/seed0``).
+    initial_gains : str or tuple
+        Env ``initial_gains`` (``"nominal"`` for policies: they start there; one triple per
+        action group for a tuned baseline).
+    policy_path : Path or None
+        The SB3 zip of a policy.
+    meta : dict
+        A policy's metadata sidecar (empty for ``hand`` and ``nominal``); for a tuned baseline
+        ``{"tuned": path, "env_config": the tuned env config}``.
+    """
+
+    name: str
+    label: str
+    initial_gains: str | tuple = "nominal"
+    policy_path: Path | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_policy(self) -> bool:
+        """Whether actions come from a trained policy."""
+        return self.policy_path is not None
+
+    @property
+    def is_tuned(self) -> bool:
+        """Whether this is a tuned fixed-gain baseline (``sacpid tune``)."""
+        return "tuned" in self.meta
+
+
+def fixed_controller(name: str) -> Controller:
+    """A fixed-gain baseline: ``"hand"`` or ``"nominal"``.
+
+    Examples
+    --------
+    >>> fixed_controller("hand").initial_gains
+    'hand'
+    """
+    if name not in BASELINES:
+        raise ToolkitInputError(f"unknown baseline {name!r}; known: {', '.join(BASELINES)}")
+    return Controller(name, name, initial_gains=name)
+
+
+def tuned_controller(name: str, path: str | Path, *, feedforward: str | None) -> Controller:
+    """A tuned fixed-gain baseline from a ``sacpid tune`` file, setting checked.
+
+    Raises
+    ------
+    ToolkitInputError
+        On a bad name (empty, ``hand``/``nominal``), a missing or malformed file, or a file
+        tuned with another feedforward setting than the evaluation's.
+    """
+    from toolkit.rl.tune import load_tuned_gains
+
+    if not name or name in BASELINES or "/" in name:
+        raise ToolkitInputError(
+            f"tuned baseline name {name!r} must be non-empty, without '/', and not "
+            f"{' or '.join(BASELINES)} (use NAME=FILE, e.g. tuned=FILE)"
+        )
+    tuned = load_tuned_gains(path)
+    if tuned.feedforward != feedforward:
+        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
+        have = f"feedforward={tuned.feedforward!r}" if tuned.feedforward else "without feedforward"
+        raise ToolkitInputError(
+            f"tuned gains {path} were tuned {have}; refusing to evaluate them {want}: "
+            f"{'drop' if tuned.feedforward is None else 'add'} --feedforward"
+        )
+    gains = tuple(tuple(float(g) for g in row) for row in tuned.gains)
+    meta = {"tuned": str(path), "env_config": dict(tuned.env_config), "labels": tuned.labels}
+    controller = Controller(name, name, initial_gains=gains, meta=meta)
+    _check_tuned_inside(controller, path)
+    return controller
+
+
+def _check_tuned_inside(controller: Controller, path: str | Path) -> None:
+    """Refuse tuned gains that do not fit their grouping or lie outside their gain set (a
+    re-certified set, say): projecting them would silently evaluate other gains."""
+    from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
+    from toolkit.robots import load_robot
+
+    cfg = controller_env_config(controller)
+    robot = load_robot(cfg.robot)
+    gain_set = resolve_gain_set(cfg.gain_set, robot)
+    amap = GainActionMap(gain_set, GainGrouping.build(robot, gain_set, cfg.grouping))
+    gains = np.asarray(controller.initial_gains, dtype=float)
+    if gains.shape != amap.shape or not amap.contains(gains):
+        raise ToolkitInputError(
+            f"tuned gains {path} ({gains.shape[0]} groups) do not lie inside the gain set "
+            f"{cfg.gain_set or 'provisional'} with grouping {cfg.grouping!r} "
+            f"({amap.shape[0]} groups); tune again against the current gain set"
+        )
+
+
+def load_policy(spec: str, *, feedforward: str | None) -> Controller:
+    """A policy from ``[NAME=]PATH`` (zip with a ``.json`` sidecar), setting checked.
+
+    Raises
+    ------
+    ToolkitInputError
+        When the zip or its metadata is missing, or the policy was trained in another setting
+        (feedforward) than the one asked.
+    """
+    name, _, path = spec.rpartition("=")
+    p = Path(path)
+    if not p.is_file():
+        raise ToolkitInputError(f"policy not found: {p}")
+    meta_path = p.with_suffix(".json")
+    if not meta_path.is_file():
+        raise ToolkitInputError(f"policy {p} has no metadata file {meta_path}")
+    meta = json.loads(meta_path.read_text())
+    trained_ff = (meta.get("setting") or {}).get("feedforward", "missing")
+    if trained_ff != feedforward:
+        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
+        have = f"feedforward={trained_ff!r}" if trained_ff else "without feedforward"
+        raise ToolkitInputError(
+            f"policy {p} was trained {have}; refusing to evaluate it {want}: "
+            f"{'drop' if trained_ff is None else 'add'} --feedforward"
+        )
+    name = name or meta.get("algo", p.stem)
+    label = f"{name}/seed{meta.get('seed', '?')}"
+    return Controller(name, label, "nominal", p, meta)
+
+
+def controller_env_config(controller: Controller) -> Any:
+    """The env config a policy trained in, or a tuned baseline was tuned in (its metadata)."""
+    from toolkit.envs import EnvConfig
+
+    d = dict(controller.meta["env_config"])
+    if isinstance(d.get("initial_gains"), list):
+        d["initial_gains"] = tuple(d["initial_gains"])
+    known = {f.name for f in dataclasses.fields(EnvConfig)}
+    return EnvConfig(**{k: v for k, v in d.items() if k in known})
+
+
+def check_same_scenario(controllers: Sequence[Controller], base: Any) -> None:
+    """Refuse policies or tuned baselines whose task differs from the evaluation's.
+
+    Parameters
+    ----------
+    controllers : sequence of Controller
+    base : EnvConfig
+        The evaluation's env config (that of the fixed baselines).
+
+    Raises
+    ------
+    ToolkitInputError
+        Naming the controller, each differing field of :data:`SCENARIO_FIELDS` and both
+        values.
+    """
+    for c in controllers:
+        if not (c.is_policy or c.is_tuned):
+            continue
+        cfg = controller_env_config(c)
+        diff = [
+            f"{f}={getattr(cfg, f)!r} (evaluation: {getattr(base, f)!r})"
+            for f in SCENARIO_FIELDS
+            if getattr(cfg, f) != getattr(base, f)
+        ]
+        if diff:
+            what = "tuned baseline" if c.is_tuned else "policy"
+            src = c.meta.get("tuned") if c.is_tuned else c.policy_path
+            raise ToolkitInputError(
+                f"{what} {c.label} ({src}) comes from another task than the evaluation: "
+                f"{'; '.join(diff)}; evaluate it on its own"
+            )
