@@ -112,6 +112,19 @@ def test_console_entry_point_and_module():
     assert "must be finite" in bad.stderr
 
 
+def test_error_of_a_pybullet_command_is_the_only_line_on_stderr(tmp_path):
+    # PyBullet's import banner ("pybullet build time: ...") must not precede the message.
+    bad = subprocess.run(
+        [sys.executable, "-m", "toolkit", "train", "--config", str(tmp_path / "none.toml")],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.splitlines() == [
+        f"sacpid: error: training config not found: {tmp_path}/none.toml"
+    ]
+
+
 def test_report_is_wired_and_refuses_bad_gains(capsys, tmp_path):
     out = tmp_path / "r.html"
     assert main(["report", "--robot", "solo12", "--kp", "-1", "--out", str(out)]) == 2

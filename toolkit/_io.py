@@ -26,7 +26,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "plain_json", "silence_c_stdout"]
+__all__ = [
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "plain_json",
+    "silence_c_stderr",
+    "silence_c_stdout",
+]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int = 0o644) -> Path:
@@ -74,11 +80,25 @@ def silence_c_stdout() -> Iterator[None]:
     output and land in training logs at every reset. Python-level output is flushed first;
     where stdout has no usable descriptor, nothing is redirected.
     """
+    with _silence_stream(sys.stdout, 1):
+        yield
+
+
+@contextlib.contextmanager
+def silence_c_stderr() -> Iterator[None]:
+    """Drop C-level writes to stderr while the block runs (PyBullet's import banner), as
+    :func:`silence_c_stdout` does for stdout."""
+    with _silence_stream(sys.stderr, 2):
+        yield
+
+
+@contextlib.contextmanager
+def _silence_stream(stream: Any, default_fd: int) -> Iterator[None]:
     try:
-        sys.stdout.flush()
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
-        fd = 1
+        stream.flush()
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured or replaced stream
+        fd = default_fd
     try:
         saved, null = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
     except OSError:

@@ -86,9 +86,9 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-import pybullet as p
 from scipy.signal import lfilter
 
+from toolkit._pybullet import p
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotGait
 from toolkit.margins import TransferFunctionLoops, is_stable, margins

@@ -210,7 +210,7 @@ class GifRecorder:
         if record.t + 1e-9 < self._next_t or record.done:
             return
         self._next_t += 1.0 / self.fps
-        import pybullet as p
+        from toolkit._pybullet import p
 
         c = sim.world.client
         target = [float(record.base_position[0]), float(record.base_position[1]), 0.15]

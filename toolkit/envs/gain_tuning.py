@@ -64,9 +64,9 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
-import pybullet as p
 from gymnasium import spaces
 
+from toolkit._pybullet import p
 from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
 from toolkit.envs.config import EnvConfig
 from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pybullet as p
 from scipy.ndimage import gaussian_filter
 
+from toolkit._pybullet import p
 from toolkit.errors import ToolkitInputError
 
 

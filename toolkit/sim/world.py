@@ -84,10 +84,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as p
-from pybullet_utils import bullet_client
 
 from toolkit._io import atomic_write_text, silence_c_stdout
+from toolkit._pybullet import bullet_client, p
 from toolkit.errors import ToolkitInputError
 from toolkit.robots import Robot
 from toolkit.sim.terrain import Terrain, TerrainConfig, make_terrain
