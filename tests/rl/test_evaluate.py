@@ -45,6 +45,7 @@ def test_one_short_episode_yields_every_metric():
     assert res.metrics["id_floor_power_w"] > 0
     assert res.trace["gains"].shape == (30, 3, 3)  # 0.6 s at 50 Hz, 3 groups
     np.testing.assert_allclose(res.trace["gains"][:, :, 0], 3.0)  # the fixed hand Kp
+    assert list(res.trace["group_labels"]) == ["HAA", "HFE", "KFE"]  # the plot legend
 
 
 def test_policy_episode_and_aggregate(trained_run):

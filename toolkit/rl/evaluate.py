@@ -209,7 +209,8 @@ def run_episode(
     seconds : float
         Episode length in gait seconds.
     trace : bool
-        Record per-decision power, gains, gait phase and torque variance.
+        Record per-decision power, gains and gait phase, and the gain groups' labels
+        (``group_labels``, e.g. ``stance_HAA``).
     """
     import gymnasium as gym
 
@@ -248,6 +249,8 @@ def run_episode(
     if torque.n:
         out["torque_var"] = torque.variance()
     arrays = {k: np.asarray(v) for k, v in rec.items()} if trace else None
+    if arrays is not None:
+        arrays["group_labels"] = np.asarray(env.unwrapped.grouping.labels)
     return EpisodeResult(controller.label, terrain_level, int(seed), out, arrays)
 
 

@@ -95,10 +95,11 @@ def _gain_schedule(results, controllers, out: Path) -> Path:
             continue
         g = r.trace["gains"]  # (steps, groups, 3)
         phase = r.trace["gait_phase"]
+        names = r.trace.get("group_labels", [f"group {k}" for k in range(g.shape[1])])
         for j, (col, name) in enumerate(((0, "Kp"), (2, "Kd"))):
             ax = axes[i, j]
             for grp in range(g.shape[1]):
-                ax.scatter(phase, g[:, grp, col], s=4, label=f"group {grp}")
+                ax.scatter(phase, g[:, grp, col], s=4, label=str(names[grp]))
             ax.set_xlabel("gait phase")
             ax.set_ylabel(name)
             ax.set_title(f"{c.label}: {name} vs gait phase", fontsize=9)
