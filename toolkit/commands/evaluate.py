@@ -17,10 +17,10 @@ import datetime as _dt
 import json
 import math
 import shlex
-import subprocess
 import time
 from pathlib import Path
 
+from toolkit._provenance import code_commit
 from toolkit.errors import ToolkitInputError
 
 __all__ = ["cmd_evaluate", "print_table", "register"]
@@ -66,6 +66,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Handler of ``sacpid evaluate``; returns the exit status."""
+    code_commit()  # read now: the code that runs, not the checkout when it ends
     from toolkit import __version__
     from toolkit._io import atomic_write_text
     from toolkit.rl.evaluate import (
@@ -125,7 +126,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         },
         **_tuned_provenance(controllers),
         "version": __version__,
-        "commit": _commit(),
+        "commit": code_commit(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
@@ -173,16 +174,6 @@ def _argv(args: argparse.Namespace) -> list[str]:
     if args.plots:
         out += ["--plots", args.plots]
     return out
-
-
-def _commit() -> str | None:
-    try:
-        res = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return res.stdout.strip() or None
 
 
 _TABLE = (

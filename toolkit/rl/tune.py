@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from toolkit._io import plain_json
+from toolkit._provenance import code_commit
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT, SACConfig
 
@@ -148,6 +149,7 @@ def tune_fixed_gains(
     _check_counts(candidates, refine, seeds, seconds, seed)
     if config.env.id != SOLO12_ENV_ID:
         raise ToolkitInputError(f"tuning needs the {SOLO12_ENV_ID} env, not {config.env.id}")
+    commit = code_commit()  # now: the code that runs, not the checkout when it ends
     base = env_config(config.env)
     levels_all = training_levels(config, base)
     steps = max(1, round(seconds * base.decision_hz))
@@ -191,7 +193,7 @@ def tune_fixed_gains(
         "refine": refine,
         "best_index": best,
         "version": _version(),
-        "commit": _commit(),
+        "commit": commit,
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
     return TunedGains(
@@ -386,19 +388,3 @@ def _version() -> str:
     from toolkit import __version__
 
     return __version__
-
-
-def _commit() -> str | None:
-    import subprocess
-
-    try:
-        res = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return res.stdout.strip() or None
