@@ -73,7 +73,7 @@ def test_factored_grid_pass_equals_generic_pass(family, dt):
     top = np.pi / dt if dt else 1e5
     w = np.exp(np.linspace(np.log(1e-3), np.log(top), 300))
     fast, generic = scan(loops, w, bool(dt)), scan(_Unfactored(loops), w, bool(dt))
-    for key in ("gain", "phase"):
+    for key in ("gain", "phase", "extrema"):
         assert set(zip(*fast[key], strict=True)) == set(zip(*generic[key], strict=True))
         assert fast[key][0].size > 0
     assert np.array_equal(fast["arg_s"], generic["arg_s"])

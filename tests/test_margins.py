@@ -11,6 +11,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import brentq
 
+from toolkit._scan import log_grid
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import (
     Margins,
@@ -100,10 +101,93 @@ def test_several_gain_crossovers() -> None:
     assert bool(m.stable) == bool(np.all(ct.poles(ct.feedback(sys)).real < 0))
 
 
+def _resonant(wn: float, zeta_num: float, zeta_den: float) -> ct.TransferFunction:
+    """A resonance (``zeta_num > zeta_den``: a bump of ``|L|`` at ``wn``) or a notch (a dip)."""
+    return (S**2 + 2 * zeta_num * wn * S + wn**2) / (S**2 + 2 * zeta_den * wn * S + wn**2)
+
+
+def _grid_abs(sys: ct.TransferFunction, near: float) -> np.ndarray:
+    """``|L|`` at the engine's grid points within 10% of ``near``."""
+    loops = TransferFunctionLoops.from_control(sys)
+    lo, hi = loops.frequency_band()
+    w = np.exp(log_grid(lo, hi, hi * 100, 40, False))
+    w = w[np.abs(w / near - 1) < 0.1]
+    return np.abs(loops.frequency_response(w)[0])
+
+
+@pytest.mark.parametrize(
+    ("loop", "hidden"),
+    [
+        # |L| peaks at 1.01 between grid points sampled at <= 0.84 (crossovers 5.065, 5.082)
+        (
+            1.26315 * _resonant(5.075, 0.02, 0.01) * 4 / ((S / 3 + 1) * (S + 0.4) * (S / 200 + 1)),
+            "bump",
+        ),
+        # |L| dips to 0.99 between grid points sampled at >= 1.08 (crossovers 5.044, 5.057)
+        (3.0709 * _resonant(5.05, 0.008, 0.02) * (S + 20) / (S * (S + 0.4) * (S / 200 + 1)), "dip"),
+    ],
+)
+def test_gain_crossovers_hidden_between_grid_points(loop: ct.TransferFunction, hidden: str):
+    grid = _grid_abs(loop, 5.06)
+    assert (grid < 1).all() if hidden == "bump" else (grid > 1).all()  # no sign change
+    _, pm, _, _, wgc, _ = ct.stability_margins(loop)
+    _, pms, _, _, wcs, _ = ct.stability_margins(loop, returnall=True)
+    assert np.sum(np.abs(wcs / 5.06 - 1) < 0.01) == 2  # python-control finds both
+    m = _m(loop)
+    assert_allclose([m.phase_margin_deg, m.gain_crossover_rad_s], [pm, wgc], rtol=1e-8)
+    assert abs(m.gain_crossover_rad_s / 5.06 - 1) < 0.01  # the smallest PM is the hidden one
+    dm = np.min(np.deg2rad(np.remainder(pms, 360)) / wcs)
+    assert_allclose(m.delay_margin_s, dm if m.stable else 0.0, rtol=1e-8)
+
+
+def test_touch_of_unit_gain_is_a_crossover() -> None:
+    """|L| = 2w / (1 + w^2) <= 1 touches 1 at w = 1 (a double root), where L = -j: PM 90."""
+    m = _m(2 * S * (1 - S) / (S + 1) ** 3)
+    assert_allclose(m.gain_crossover_rad_s, 1.0, rtol=1e-7)
+    assert_allclose(m.phase_margin_deg, 90.0, rtol=1e-7)
+    # python-control drops the double root here: np.roots returns it as a complex pair
+    assert ct.stability_margins(2 * S * (1 - S) / (S + 1) ** 3)[1] == np.inf
+
+
 def test_negative_dc_gain_crossover_at_zero() -> None:
     m = _m(-0.5 / (S + 1))  # python-control also reports the w = 0 crossing
     assert m.phase_crossover_rad_s == 0.0
     assert_allclose(m.gain_margin_db, _db(2.0))
+
+
+def test_solo12_swing_knee_touch_is_python_control_s() -> None:
+    """The "touch" of the Solo12 swing knee box: python-control's discrete 'poly' method
+    reports |L| = 1 twice at 16.6 rad/s (PM 42-45 deg) for Kp 1.33, Ki 41, Kd 0.136, where its
+    own evaluation gives |L| = 6.2-7.6. It keeps the roots of num(z) num(1/z) - den(z) den(1/z)
+    within eps**(1/n) (0.027 here) of |z| = 1, and a reciprocal pair at |z| = 1 +- 0.005 passes.
+    On its crossovers with |L| = 1 our phase margin agrees with it."""
+    from toolkit.loops import family_margins
+    from toolkit.pid import PIDConfig, pid_transfer_function
+    from toolkit.plants import LinearizationConfig, linearize
+    from toolkit.robots import load_robot
+
+    config = LinearizationConfig(gait_samples=1, payload_fractions=())
+    fam = linearize(load_robot("solo12"), config)["KFE"].phase("swing")
+    gains = np.array([1.33, 41.0, 0.136])
+    m = family_margins(gains[None], fam)
+    pid = pid_transfer_function(gains, PIDConfig(dt=fam.dt))
+    n_spurious = 0
+    for j, plant in enumerate(fam):
+        loop = pid * plant.discrete_tf()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _, pm, _, _, wgc, _ = ct.stability_margins(loop, returnall=True)
+        mag = np.abs(loop(np.exp(1j * wgc * fam.dt)))
+        real = np.abs(mag - 1) < 1e-6
+        if not real.all():  # the spurious ones: near 16.6 rad/s, |L| > 5, PM < 45 deg
+            assert np.all(np.abs(wgc[~real] / 16.6 - 1) < 0.01) and mag[~real].min() > 5
+            assert pm[~real].min() < 45
+            n_spurious += 1
+        i = np.argmin(np.abs(pm[real]))
+        assert_allclose(m.phase_margin_deg[0, j], pm[real][i], rtol=1e-6)
+        assert_allclose(m.gain_crossover_rad_s[0, j], wgc[real][i], rtol=1e-8)
+        assert m.phase_margin_deg[0, j] > 60
+    assert n_spurious >= 5
 
 
 def _discrete_pd_loop(kp: float, kd: float, dt: float) -> ct.TransferFunction:

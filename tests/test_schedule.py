@@ -62,22 +62,20 @@ def test_swing_box_holds_under_independent_python_control_sampling(small):
                 warnings.simplefilter("ignore")
                 gm, pm, _, _, wgc, _ = control.stability_margins(loop, returnall=True)
             assert np.min(np.abs(20 * np.log10(gm))) >= sched.spec.min_gain_margin_db - 0.05
-            assert _min_pm_without_touches(pm, wgc) >= sched.spec.min_phase_margin_deg - 0.1
+            pm_min = _min_pm_on_unit_circle(loop, pm, wgc)
+            assert pm_min >= sched.spec.min_phase_margin_deg - 0.1
 
 
-def _min_pm_without_touches(pm: np.ndarray, wgc: np.ndarray) -> float:
-    """Smallest phase margin over gain crossovers, leaving out *touches*: |L| grazing 1, seen
-    as two crossovers within 1e-5 relative of each other. The margin engine does not report
-    touches (a known limit, docs/concepts/margins.md): at the high-Ki, low-Kp corner of a swing
-    box |L| grazes 1 near 17 rad/s at about 44 deg, where |S| is only 1.3."""
+def _min_pm_on_unit_circle(loop, pm: np.ndarray, wgc: np.ndarray) -> float:
+    """Smallest phase margin over python-control's gain crossovers where its own evaluation
+    gives |L| = 1. Its discrete 'poly' method also keeps roots of |num|^2 = |den|^2 up to
+    eps**(1/n) (about 0.03) off the unit circle: at the high-Ki, low-Kp corner of a swing box
+    it reports |L| = 1 twice near 17 rad/s at about 44 deg where |L| is 6-8 (see
+    tests/test_margins.py::test_solo12_swing_knee_touch_is_python_control_s). A real touch
+    (|L| = 1 at a double root) is kept."""
     pm, wgc = np.atleast_1d(pm), np.atleast_1d(wgc)
-    order = np.argsort(wgc)
-    pm, wgc = pm[order], wgc[order]
-    close = np.abs(np.diff(wgc)) <= 1e-5 * wgc[1:]
-    touch = np.zeros(len(wgc), bool)
-    touch[1:] |= close
-    touch[:-1] |= close
-    kept = pm[~touch]
+    mag = np.abs(loop(np.exp(1j * wgc * loop.dt)))
+    kept = pm[np.abs(mag - 1) < 1e-6]
     return float(kept.min()) if len(kept) else float("inf")
 
 

@@ -25,6 +25,10 @@ _BLOCK_ELEMS = 2**17
 _MIN_BLOCK = 16
 #: Gain and phase crossings beyond the end of the grid are searched this many times (x e^3).
 _EXTEND_STEPS = 6
+#: Interior extrema of ``|L|`` are kept for the hidden-crossover search (see
+#: :func:`toolkit._hidden.hidden_crossovers`) when their grid value is within this factor of 1
+#: on the near side (a maximum below 1, a minimum above): the cap of its tolerance.
+NEAR_FACTOR = 2.0
 
 
 def log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bool) -> np.ndarray:
@@ -76,7 +80,7 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
     blk = _BLOCK_ELEMS // k
     blk = max(2 if probe.T.flags.c_contiguous else _MIN_BLOCK, blk)
     brackets = _Brackets()
-    prev = None
+    prev = prev_m2 = None
     best_s = best_t = arg_s = arg_t = lnyq = None
     edge = {}
     for j0 in range(0, n_g, blk):
@@ -89,13 +93,14 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         s2 += hi * hi
         with np.errstate(divide="ignore", invalid="ignore"):
             t2 = m2 / s2
-        # one code per point: bit 0 |L| > 1, bit 1 Im L > 0, bit 2 Re L < 0
+        # one code per point: bit 0 |L| > 1, bit 1 Im L > 0, bit 2 Re L < 0, bit 3 |L| rises
         code = np.empty((ht.shape[0] + 1, k), dtype=np.uint8)
         code[0] = prev if prev is not None else 0
         body = code[1:]
         np.greater(m2, 1.0, out=body.view(bool))
         body |= np.left_shift(np.greater(hi, 0.0).view(np.uint8), 1)
         body |= np.left_shift(np.less(hr, 0.0).view(np.uint8), 2)
+        body |= np.left_shift(_rising(m2, prev_m2).view(np.uint8), 3)
         first = 0 if prev is not None else 1
         flip = code[1 + first :] ^ code[first:-1]
         c, r = np.nonzero(flip)
@@ -104,7 +109,9 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         g = (fc & 1).astype(bool)
         ph = ((fc & 2) != 0) & (((ca | cb) & 4) != 0)
         brackets.add(r, c + j0 - 1 + first, g, ph, discrete and j0 + blk >= n_g, n_g)
-        prev = code[-1].copy()
+        ext = (fc & 8) != 0
+        brackets.add_extrema(r[ext], c[ext], j0, first, (ca[ext] & 8) != 0, m2, prev_m2)
+        prev, prev_m2 = code[-1].copy(), m2[-1].copy()
         # grid peaks of |S| (min |1 + L|^2) and |T| within the block, then across blocks;
         # strict comparisons keep the first (lowest-frequency) point on ties.
         cols = np.arange(k)
@@ -150,7 +157,7 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         qp = np.angle(pt) * (2.0 / math.pi)
     blk = max(2, _BLOCK_ELEMS // max(k, 1))
     brackets = _Brackets()
-    prev = None
+    prev = prev_m2 = None
     edge = {}
     starts = range(0, n_g, blk)
     blk_s, blk_t = np.empty((len(starts), k)), np.empty((len(starts), k))
@@ -167,8 +174,9 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
             t2 = m2 / s2
             quad = (qc[j0:j1, :, None] + qp[j0:j1, None, :]).reshape(g, k)
             np.add(quad, 16.0, out=quad, where=m2 > 1.0)  # bit 4: |L| > 1
-        # one code per point: the quadrant index (bits 0-3, 0..8, i.e. the quadrant mod 4) and
-        # |L| > 1 (bit 4); a change of code is classified sparsely below
+            np.add(quad, 32.0, out=quad, where=_rising(m2, prev_m2))  # bit 5: |L| rises
+        # one code per point: the quadrant index (bits 0-3, 0..8, i.e. the quadrant mod 4),
+        # |L| > 1 (bit 4) and |L| rising (bit 5); a change of code is classified sparsely below
         code = np.empty((g + 1, k), dtype=np.uint8)
         code[0] = prev if prev is not None else 0
         body = code[1:]
@@ -183,7 +191,9 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
         # with Re L < 0 (quadrants 1, 2) at either end, as in scan
         ph = ((qa < 2) != (qb < 2)) & ((qa == 1) | (qa == 2) | (qb == 1) | (qb == 2))
         brackets.add(fk, fr + j0 - 1 + first, gm, ph, discrete and j1 >= n_g, n_g)
-        prev = code[-1].copy()
+        ext = ((ca ^ cb) & 32) != 0
+        brackets.add_extrema(fk[ext], fr[ext], j0, first, (ca[ext] & 32) != 0, m2, prev_m2)
+        prev, prev_m2 = code[-1].copy(), m2[-1].copy()
         # per-block peak values only (contiguous reductions); the grid index is recovered
         # below inside each loop's best block
         np.fmin.reduce(s2, axis=0, out=blk_s[b])
@@ -199,7 +209,9 @@ class _Brackets:
     """The crossing brackets of a grid pass, collected block by block."""
 
     def __init__(self) -> None:
-        self.parts: dict[str, list[np.ndarray]] = {"gr": [], "gc": [], "pr": [], "pc": []}
+        self.parts: dict[str, list[np.ndarray]] = {
+            k: [] for k in ("gr", "gc", "pr", "pc", "er", "ec", "em")
+        }
 
     def add(
         self,
@@ -217,12 +229,42 @@ class _Brackets:
             self.parts[key + "r"].append(loop[mask])
             self.parts[key + "c"].append(left[mask])
 
+    def add_extrema(
+        self,
+        loop: np.ndarray,
+        pair: np.ndarray,
+        j0: int,
+        first: int,
+        is_max: np.ndarray,
+        m2: np.ndarray,
+        prev_m2: np.ndarray | None,
+    ) -> None:
+        """Grid extrema of ``|L|^2`` (the left point of a change of the rising bit), near 1.
+
+        ``pair`` indexes the block's pairs of consecutive points as in :meth:`add`; the left
+        point is row ``pair + first - 1`` of the block ``m2`` (row -1: ``prev_m2``). Kept: the
+        interior maxima with ``1 / NEAR_FACTOR**2 <= |L|^2 <= 1`` and the minima with
+        ``1 <= |L|^2 <= NEAR_FACTOR**2``, whose neighbours are all on the same side of 1.
+        """
+        row = pair + (first - 1)
+        with np.errstate(invalid="ignore"):
+            v = m2[np.maximum(row, 0), loop]
+            if prev_m2 is not None:
+                v = np.where(row < 0, prev_m2[loop], v)
+            lim = NEAR_FACTOR * NEAR_FACTOR
+            near = np.where(is_max, (v <= 1.0) & (v * lim >= 1.0), (v >= 1.0) & (v <= lim))
+        keep = near & (row + j0 >= 1)
+        self.parts["er"].append(loop[keep])
+        self.parts["ec"].append(row[keep] + j0)
+        self.parts["em"].append(is_max[keep])
+
     def result(self, arg_s, arg_t, best_s, best_t, edge, l0, lnyq) -> dict[str, Any]:
         """The grid pass's output (see :func:`scan`)."""
         cat = {k: np.concatenate(v) for k, v in self.parts.items()}
         return {
             "gain": (cat["gr"], cat["gc"]),
             "phase": (cat["pr"], cat["pc"]),
+            "extrema": (cat["er"], cat["ec"], cat["em"]),
             "arg_s": arg_s,
             "arg_t": arg_t,
             "best_s": best_s,
@@ -231,6 +273,19 @@ class _Brackets:
             "l0": l0,
             "lnyq": lnyq,
         }
+
+
+def _rising(m2: np.ndarray, prev_m2: np.ndarray | None) -> np.ndarray:
+    """``|L|^2`` above its value at the previous grid point (the block's first row: the last
+    of the previous block; False at the grid's first point). A change of this bit between
+    consecutive points marks a grid extremum at the left one."""
+    out = np.empty(m2.shape, dtype=bool)
+    np.greater(m2[1:], m2[:-1], out=out[1:])
+    if prev_m2 is None:
+        out[0] = False
+    else:
+        np.greater(m2[0], prev_m2, out=out[0])
+    return out
 
 
 def _record_edges(edge: dict[int, np.ndarray], m2: np.ndarray, j0: int, j1: int, n_g: int) -> None:

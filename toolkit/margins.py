@@ -15,6 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from toolkit._hidden import hidden_crossovers
 from toolkit._polyroots import (
     batched_roots,
     complex_ratio,
@@ -52,8 +53,11 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     ``max(b, 2**17 // K)`` frequencies, b = 2 or 16 (peak memory ~ 8 x ``16 max(b K, 2**17)``
     bytes plus ``O(K)`` per crossing). Crossings of ``|L| = 1`` and of the negative real axis
     are bracketed on the grid, the asymptotic slope of ``|L|`` at each end predicts gain
-    crossovers beyond it, and all brackets are refined at once (Illinois in ``ln w``, ~1e-10
-    relative). Ms and Mt are grid maxima refined by Brent's method in the neighbouring
+    crossovers beyond it, and grid maxima of ``|L|`` below 1 and minima above it, when close
+    enough to 1 for the grid spacing and their curvature, are refined by Brent's method: one
+    that reaches 1 inside its two grid intervals gives two more brackets (a touch, exactly 1
+    to 1e-12, one crossover there). All brackets are refined at once (Illinois in ``ln w``,
+    ~1e-10 relative). Ms and Mt are grid maxima refined by Brent's method in the neighbouring
     intervals (plus a local grid around gain crossovers found beyond the grid, and ``w -> inf``).
 
     Conventions (as :func:`control.stability_margins`): the reported gain margin is the crossing
@@ -61,10 +65,16 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     with the smallest ``|PM|``, ``PM = remainder(angle L, 360) - 180``. A phase crossover at
     ``w = 0`` (``L(0)`` finite negative real) is included, as python-control does. Differences:
     a discrete phase crossover exactly at the Nyquist frequency (``L(-1) < 0``) is included
-    (python-control drops ``z = -1``); tangencies of the negative real axis or of ``|L| = 1``
-    without a crossing, and features narrower than the grid spacing, are not found; Ms/Mt
-    include ``w = 0`` and both grid ends (python-control only reports interior stationary
-    points). ``delay_margin_s`` is 0 for an unstable closed loop.
+    (python-control drops ``z = -1``); a touch of ``|L| = 1`` (a double root) is one crossover
+    (python-control's continuous roots often split it into a complex pair and drop it; its
+    discrete ones keep roots up to ``eps**(1/n)`` off ``|z| = 1``, which can report ``|L| = 1``
+    where it is not); gain crossovers between two grid points on one side of 1 are found only
+    when the grid extremum is within ``min(max(|c|, 1) h**2 / 2, ln 2)`` of 1 in ``ln |L|``
+    (``h`` the spacing in ``ln w``, ``c`` the sampled curvature; see
+    :func:`toolkit._hidden.hidden_crossovers`), so narrower features, and tangencies of the
+    negative real axis, are missed; Ms/Mt include ``w = 0`` and both grid ends
+    (python-control only reports interior stationary points). ``delay_margin_s`` is 0 for an
+    unstable closed loop.
 
     Parameters
     ----------
@@ -107,14 +117,17 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     gain_u = [u[scan["gain"][1]], u[scan["gain"][1] + 1]]
     gain_i = scan["gain"][0]
     ext_i, ext_a, ext_b = extension_brackets(ev, u, scan["edge"], bool(dt))
-    gain_all = np.concatenate([gain_i, ext_i])
+    # crossovers inside a grid interval, from the grid extrema of |L| near 1
+    hid_i, hid_a, hid_b, touch_i, touch_u, touch_l = hidden_crossovers(loops, u, scan["extrema"])
+    gain_all = np.concatenate([gain_i, ext_i, hid_i])
     gi, gu, gl, _ = illinois(
         rows_evaluator(loops, gain_all),
         _log_abs,
         gain_all,
-        np.concatenate([gain_u[0], ext_a]),
-        np.concatenate([gain_u[1], ext_b]),
+        np.concatenate([gain_u[0], ext_a, hid_a]),
+        np.concatenate([gain_u[1], ext_b, hid_b]),
     )
+    gi, gu, gl = (np.concatenate(p) for p in ((gi, touch_i), (gu, touch_u), (gl, touch_l)))
     phase_i = scan["phase"][0]
     pi_, pu, pl, _ = illinois(
         rows_evaluator(loops, phase_i), _sin_phase, phase_i, *_ends(u, scan["phase"][1])
