@@ -71,3 +71,43 @@ def test_frozen_and_hash_ignores_budget():
         cfg.steps = 3  # type: ignore[misc]
     assert config_hash(cfg) == config_hash(dataclasses.replace(cfg, steps=5))
     assert config_hash(cfg) != config_hash(dataclasses.replace(cfg, seed=1))
+
+
+@pytest.mark.parametrize(
+    "path", sorted((REPO / "configs").glob("sac_*.toml")), ids=lambda p: p.name
+)
+def test_every_training_config_builds_its_env_at_its_initial_gains(path):
+    import gymnasium as gym
+    import numpy as np
+
+    import toolkit.envs  # noqa: F401
+    from toolkit.rl.envs import env_config
+
+    cfg = load_config(path)
+    env = gym.make(cfg.env.id, config=env_config(cfg.env))
+    try:
+        env.reset(seed=0)
+        amap = env.unwrapped.action_map
+        gains = np.asarray(env.unwrapped.gains)
+        assert gains.shape == amap.shape
+        assert amap.contains(gains)  # the start lies inside the certified set
+        init = cfg.env.overrides.get("initial_gains")
+        if isinstance(init, list):  # an explicit start is used as written, not projected
+            np.testing.assert_allclose(gains, np.asarray(init, dtype=float))
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    ("policy", "config"),
+    [("sac_ff", "sac_solo12_scheduled_ff.toml")],
+)
+def test_shipped_policy_was_trained_by_its_config(policy, config):
+    """`sacpid train --config configs/<config> --seed S` reproduces the shipped policy's
+    training configuration exactly (the hash ignores only the budget and checkpointing)."""
+    import json
+
+    meta = json.loads((REPO / "data" / "policies" / f"{policy}.json").read_text())
+    shipped = config_from_dict(meta["train_config"])
+    cfg = dataclasses.replace(load_config(REPO / "configs" / config), seed=meta["seed"])
+    assert config_hash(cfg) == config_hash(shipped)

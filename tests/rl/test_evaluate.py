@@ -130,3 +130,33 @@ def test_baselines_run_fixed_gains_whatever_the_policy_action_mode(trained_run):
     assert base.action_mode == "delta"
     res = run_episode(fixed_controller("hand"), base, 0, 10_000, 0.2, trace=True)
     np.testing.assert_allclose(res.trace["gains"][:, :, 0], 3.0)
+
+
+def test_relative_change_over_seeds_on_a_committed_evaluation():
+    """On a real 3-seed evaluation: the seeds' mean change is the change of the mean (the
+    baseline is one number), and the interval is the t-interval of the three per-seed changes."""
+    from pathlib import Path
+
+    from toolkit.rl.evaluate import relative_change_over_seeds
+
+    path = Path(__file__).resolve().parents[2] / "data/results/rl_eval_ff_tunedinit.json"
+    summary = json.loads(path.read_text())
+    over = relative_change_over_seeds(summary, ["hand", "tuned"])
+    assert set(over) == {"sac_tunedinit"}  # the only name with several seeds
+    for base in ("hand", "tuned"):
+        got = over["sac_tunedinit"][f"vs_{base}"]["avg_mech_power_w"]
+        want = summary["relative_change"]["sac_tunedinit"][f"vs_{base}"]["avg_mech_power_w"]
+        assert got["n"] == 3
+        np.testing.assert_allclose(got["mean"], want, rtol=1e-12)
+        b = summary["controllers"][base]["avg_mech_power_w"]["mean"]
+        per_seed = [
+            100
+            * (summary["per_seed"][f"sac_tunedinit/seed{s}"]["avg_mech_power_w"]["mean"] - b)
+            / b
+            for s in range(3)
+        ]
+        np.testing.assert_allclose(
+            [got["ci_low"], got["ci_high"]],
+            [summarize(per_seed)["ci_low"], summarize(per_seed)["ci_high"]],
+        )
+        assert got["ci_low"] < min(per_seed) and max(per_seed) < got["ci_high"]

@@ -201,10 +201,14 @@ def print_table(summary: dict) -> None:
                 else "-"
             )
         print(f"{name:20} " + " ".join(f"{c:>22}" for c in cells))
+    over = summary.get("relative_change_over_seeds", {})
     for name, by in rel.items():
         for base, row in by.items():
-            cells = [f"{row.get(k):+.1f}%" if row.get(k) is not None else "-" for k, _, _ in _TABLE]
+            seeds = over.get(name, {}).get(base, {})
+            cells = [_change(row.get(k), seeds.get(k)) for k, _, _ in _TABLE]
             print(f"{name + ' ' + base:20} " + " ".join(f"{c:>22}" for c in cells))
+    if over:
+        print("(changes of a name with several training seeds: [95% interval over the seeds])")
     tot = summary.get("totals", {})
     print(
         "totals: "
@@ -217,6 +221,15 @@ def print_table(summary: dict) -> None:
     if "id_floor_power_w" in next(iter(ctrl.values()), {}):
         floor = next(iter(ctrl.values()))["id_floor_power_w"]["mean"]
         print(f"inverse-dynamics floor of the gait: {floor:.3f} W")
+
+
+def _change(mean: float | None, seeds: dict | None) -> str:
+    """``-14.7%``, or ``-14.7% [-23.2,-6.2]`` with the interval over training seeds."""
+    if mean is None:
+        return "-"
+    if not seeds:
+        return f"{mean:+.1f}%"
+    return f"{mean:+.1f}% [{seeds['ci_low']:+.1f},{seeds['ci_high']:+.1f}]"
 
 
 def _num(x: float, digits: int) -> str:

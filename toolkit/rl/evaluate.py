@@ -76,6 +76,7 @@ __all__ = [
     "load_policy",
     "parse_terrains",
     "relative_change",
+    "relative_change_over_seeds",
     "run_episode",
     "summarize",
     "tuned_controller",
@@ -347,6 +348,40 @@ def relative_change(summary: dict[str, Any], baselines: Sequence[str]) -> dict[s
     return out
 
 
+def relative_change_over_seeds(summary: dict[str, Any], baselines: Sequence[str]) -> dict[str, Any]:
+    """The relative change of each training seed against each baseline, summarised over the
+    seeds (mean and 95% t-interval): whether a change holds across seeds, not only on the mean.
+
+    Only names evaluated with several seeds (``per_seed`` labels ``name/seedN``) appear:
+    ``{name: {"vs_<baseline>": {metric: {mean, ci_low, ci_high, n}}}}``.
+
+    Examples
+    --------
+    >>> s = {"controllers": {"hand": {"p": {"mean": 2.0}}, "sac": {"p": {"mean": 1.5}}},
+    ...      "per_seed": {"sac/seed0": {"p": {"mean": 1.0}}, "sac/seed1": {"p": {"mean": 2.0}}}}
+    >>> r = relative_change_over_seeds(s, ["hand"])["sac"]["vs_hand"]["p"]
+    >>> r["mean"], r["n"]
+    (-25.0, 2)
+    """
+    ctrl, seeds = summary["controllers"], summary.get("per_seed", {})
+    out: dict[str, Any] = {}
+    for name in ctrl:
+        labels = [lb for lb in seeds if lb.startswith(f"{name}/")]
+        if len(labels) < 2:
+            continue
+        for base in baselines:
+            if base == name or base not in ctrl:
+                continue
+            row = {}
+            for k in seeds[labels[0]]:
+                b = ctrl[base].get(k, {}).get("mean", math.nan)
+                if not (math.isfinite(b) and abs(b) > 1e-12):
+                    continue
+                row[k] = summarize([100.0 * (seeds[lb][k]["mean"] - b) / abs(b) for lb in labels])
+            out.setdefault(name, {})[f"vs_{base}"] = row
+    return out
+
+
 def check_eval_seed(seed: int) -> None:
     """Refuse evaluation seeds that training may have used (below 10000)."""
     if seed < TRAIN_SEED_LIMIT:
@@ -396,7 +431,8 @@ def evaluate(
     Returns
     -------
     (summary, episodes)
-        ``summary`` is :func:`aggregate`'s dict plus ``relative_change``; ``episodes`` the
+        ``summary`` is :func:`aggregate`'s dict plus ``relative_change`` and
+        ``relative_change_over_seeds``; ``episodes`` the
         :class:`EpisodeResult` of every run, in task order.
     """
     if episodes < 1:
@@ -428,4 +464,5 @@ def evaluate(
     present = [b for b in BASELINES if b in summary["controllers"]]
     present += list(dict.fromkeys(c.name for c in controllers if c.is_tuned))
     summary["relative_change"] = relative_change(summary, present)
+    summary["relative_change_over_seeds"] = relative_change_over_seeds(summary, present)
     return summary, results
