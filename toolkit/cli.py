@@ -31,6 +31,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "train",
     "tune",
     "evaluate",
+    "curves",
     "simulate",
     "validate",
 )
