@@ -30,6 +30,12 @@ demo: $(BIN)/.installed
 	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_paper.zip \
 		--baselines hand,nominal,tuned=data/baselines/tuned_paper_scheduled.json \
 		--episodes 1 --seed 10000 --terrain flat,rough:1 --seconds 5
+	@echo
+	@echo "Shipped SAC policy (feedforward setting, started at the tuned schedule) against the"
+	@echo "same baselines, held-out seeds:"
+	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_ff.zip --feedforward \
+		--baselines hand,nominal,tuned=data/baselines/tuned_ff_scheduled.json \
+		--episodes 1 --seed 10000 --terrain flat,rough:1 --seconds 5
 
 test: $(BIN)/.installed
 	$(BIN)/ruff check toolkit tests benchmarks
