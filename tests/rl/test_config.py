@@ -100,7 +100,7 @@ def test_every_training_config_builds_its_env_at_its_initial_gains(path):
 
 @pytest.mark.parametrize(
     ("policy", "config"),
-    [("sac_ff", "sac_solo12_scheduled_ff.toml")],
+    [("sac_paper", "sac_solo12_scheduled.toml"), ("sac_ff", "sac_solo12_scheduled_ff.toml")],
 )
 def test_shipped_policy_was_trained_by_its_config(policy, config):
     """`sacpid train --config configs/<config> --seed S` reproduces the shipped policy's
