@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.envs.config import TOML_SECTIONS
 from toolkit.errors import ToolkitInputError
 
 __all__ = [
@@ -60,21 +61,8 @@ __all__ = [
 #: Training episodes averaged for the final values and the moving average.
 CURVE_WINDOW = 5
 
-#: EnvConfig fields that set the scale of a return (the reward and its episode).
-_REWARD_FIELDS = (
-    "w_power",
-    "w_energy",
-    "w_stability",
-    "w_delta_kp",
-    "w_delta_kd",
-    "w_tracking",
-    "energy_term",
-    "fall_penalty",
-    "stability_window_s",
-    "stability_rp_scale",
-    "stability_com_scale",
-    "decision_hz",
-)
+#: EnvConfig fields that set the scale of a return: the reward's, and the decision rate.
+_REWARD_FIELDS = (*TOML_SECTIONS["reward"], "decision_hz")
 
 
 @dataclass(frozen=True)
