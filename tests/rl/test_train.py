@@ -126,15 +126,16 @@ def test_checkpoints_record_the_gain_set_and_resume_refuses_another(trained_run)
     cfg, res = trained_run
     env_cfg = env_config(cfg.env)
     ckpt = load_latest(res.run_dir)
-    sha = _gain_set_record(env_cfg)["sha256"]
+    rec = _gain_set_record(env_cfg)
+    sha = rec["sha256"]
     assert sha and ckpt.state["gain_set_sha256"] == sha
-    _check_gain_set_unchanged(ckpt, env_cfg)  # same file: accepted silently
+    _check_gain_set_unchanged(ckpt, rec, env_cfg)  # same file: accepted silently
     # A re-certified gain set (another file content) under the same path is refused.
     changed = Checkpoint(ckpt.step, ckpt.path, {**ckpt.state, "gain_set_sha256": "0" * 64})
     with pytest.raises(CheckpointError, match="another gain set than the current"):
-        _check_gain_set_unchanged(changed, env_cfg)
+        _check_gain_set_unchanged(changed, rec, env_cfg)
     # Checkpoints written before the hash was recorded resume with a warning.
     old = dict(ckpt.state)
     old.pop("gain_set_sha256")
     with pytest.warns(UserWarning, match="predates gain-set hashing"):
-        _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), env_cfg)
+        _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), rec, env_cfg)

@@ -256,13 +256,14 @@ def train(
         episode_steps=config.env.max_episode_steps,
     )
     guard = _gain_guard(config)
+    gain_set_rec = _gain_set_record(env_cfg)  # once: every checkpoint and the metadata use it
     ckpt = None
     if resume:
         probe = make_vec_env(config, 0)
         expect = _expectations(config, probe)
         probe.close()
         ckpt = load_latest(run, expect)
-        _check_gain_set_unchanged(ckpt, env_cfg)
+        _check_gain_set_unchanged(ckpt, gain_set_rec, env_cfg)
         curriculum.load_state(ckpt.state["curriculum"])
         guard.load_state(ckpt.state.get("guard", {}))
     vec_env = make_vec_env(config, curriculum.level)
@@ -293,7 +294,7 @@ def train(
             **expect,
             "curriculum": curriculum.state(),
             "guard": guard.state(),
-            "gain_set_sha256": (_gain_set_record(env_cfg) or {}).get("sha256"),
+            "gain_set_sha256": (gain_set_rec or {}).get("sha256"),
             "version": __version__,
         }
         write_checkpoint(run, step, files, state, keep_last=config.checkpoint.keep_last)
@@ -330,7 +331,7 @@ def train(
         "steps": done,
         "seed": config.seed,
         "train_terrain_seeds": "drawn per reset from [0, 10000); evaluation uses >= 10000",
-        "gain_set": _gain_set_record(env_cfg),
+        "gain_set": gain_set_rec,
         "gain_violations": guard.violations,
         "gains_checked": guard.checked,
         "curriculum": curriculum.state(),
@@ -354,7 +355,7 @@ def train(
     )
 
 
-def _check_gain_set_unchanged(ckpt: Any, env_cfg: Any) -> None:
+def _check_gain_set_unchanged(ckpt: Any, gain_set_rec: dict | None, env_cfg: Any) -> None:
     """Refuse to resume when the gain-set file changed since the checkpoint (re-certified, say):
     the policy and replay buffer were learnt in the old set, and the config hash only sees the
     file's path."""
@@ -366,7 +367,7 @@ def _check_gain_set_unchanged(ckpt: Any, env_cfg: Any) -> None:
         )
         return
     have = ckpt.state["gain_set_sha256"]
-    want = (_gain_set_record(env_cfg) or {}).get("sha256")
+    want = (gain_set_rec or {}).get("sha256")
     if have != want:
         path = getattr(env_cfg, "gain_set", None)
         raise CheckpointError(
