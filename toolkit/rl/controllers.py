@@ -136,13 +136,7 @@ def tuned_controller(name: str, path: str | Path, *, feedforward: str | None) ->
             f"{' or '.join(BASELINES)} (use NAME=FILE, e.g. tuned=FILE)"
         )
     tuned = load_tuned_gains(path)
-    if tuned.feedforward != feedforward:
-        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
-        have = f"feedforward={tuned.feedforward!r}" if tuned.feedforward else "without feedforward"
-        raise ToolkitInputError(
-            f"tuned gains {path} were tuned {have}; refusing to evaluate them {want}: "
-            f"{'drop' if tuned.feedforward is None else 'add'} --feedforward"
-        )
+    _check_feedforward(f"tuned gains {path} were tuned", "them", tuned.feedforward, feedforward)
     gains = tuple(tuple(float(g) for g in row) for row in tuned.gains)
     meta = {"tuned": str(path), "env_config": dict(tuned.env_config), "labels": tuned.labels}
     controller = Controller(name, name, initial_gains=gains, meta=meta)
@@ -187,16 +181,22 @@ def load_policy(spec: str, *, feedforward: str | None) -> Controller:
         raise ToolkitInputError(f"policy {p} has no metadata file {meta_path}")
     meta = json.loads(meta_path.read_text())
     trained_ff = (meta.get("setting") or {}).get("feedforward", "missing")
-    if trained_ff != feedforward:
-        want = "with feedforward" if feedforward else "without feedforward (--feedforward absent)"
-        have = f"feedforward={trained_ff!r}" if trained_ff else "without feedforward"
-        raise ToolkitInputError(
-            f"policy {p} was trained {have}; refusing to evaluate it {want}: "
-            f"{'drop' if trained_ff is None else 'add'} --feedforward"
-        )
+    _check_feedforward(f"policy {p} was trained", "it", trained_ff, feedforward)
     name = name or meta.get("algo", p.stem)
     label = f"{name}/seed{meta.get('seed', '?')}"
     return Controller(name, label, "nominal", p, meta)
+
+
+def _check_feedforward(what: str, pronoun: str, have: Any, want: str | None) -> None:
+    """Refuse a controller made in another feedforward setting than the evaluation's."""
+    if have == want:
+        return
+    wanted = "with feedforward" if want else "without feedforward (--feedforward absent)"
+    had = f"feedforward={have!r}" if have else "without feedforward"
+    raise ToolkitInputError(
+        f"{what} {had}; refusing to evaluate {pronoun} {wanted}: "
+        f"{'drop' if have is None else 'add'} --feedforward"
+    )
 
 
 def controller_env_config(controller: Controller) -> Any:

@@ -340,10 +340,7 @@ def relative_change(summary: dict[str, Any], baselines: Sequence[str]) -> dict[s
                 continue
             row = {}
             for k, v in metrics.items():
-                b = ctrl[base].get(k, {}).get("mean", math.nan)
-                a = v["mean"]
-                ok = math.isfinite(a) and math.isfinite(b) and abs(b) > 1e-12
-                row[k] = 100.0 * (a - b) / abs(b) if ok else None
+                row[k] = _percent_change(v["mean"], ctrl[base].get(k, {}).get("mean", math.nan))
             out.setdefault(name, {})[f"vs_{base}"] = row
     return out
 
@@ -375,11 +372,18 @@ def relative_change_over_seeds(summary: dict[str, Any], baselines: Sequence[str]
             row = {}
             for k in seeds[labels[0]]:
                 b = ctrl[base].get(k, {}).get("mean", math.nan)
-                if not (math.isfinite(b) and abs(b) > 1e-12):
+                if not (math.isfinite(b) and abs(b) > 1e-12):  # nothing to compare with
                     continue
-                row[k] = summarize([100.0 * (seeds[lb][k]["mean"] - b) / abs(b) for lb in labels])
+                row[k] = summarize([_percent_change(seeds[lb][k]["mean"], b) for lb in labels])
             out.setdefault(name, {})[f"vs_{base}"] = row
     return out
+
+
+def _percent_change(value: float, baseline: float) -> float | None:
+    """``100 (value - baseline) / |baseline|``; None where either is not finite or the
+    baseline is 0."""
+    ok = math.isfinite(value) and math.isfinite(baseline) and abs(baseline) > 1e-12
+    return 100.0 * (value - baseline) / abs(baseline) if ok else None
 
 
 def check_eval_seed(seed: int) -> None:
