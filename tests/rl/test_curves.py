@@ -97,3 +97,14 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     assert "no training curve" in capsys.readouterr().err
     assert not out_json.exists()
     assert main(["curves", "--policy", "no-equals-sign"]) == 2
+
+
+def test_cli_malformed_or_incomplete_curve_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.zip"
+    bad.with_suffix(".csv").write_text("step,return,avg_mech_power_w\n250,abc,3.0\n")
+    assert main(["curves", "--policy", f"sac={bad}"]) == 2
+    assert "is malformed" in capsys.readouterr().err
+    short = tmp_path / "short.zip"
+    short.with_suffix(".csv").write_text("step,return\n250,-3.0\n")
+    assert main(["curves", "--policy", f"sac={short}"]) == 2
+    assert "lacks values" in capsys.readouterr().err

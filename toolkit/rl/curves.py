@@ -86,9 +86,11 @@ def load_curves(specs: Sequence[str]) -> list[Curve]:
     Raises
     ------
     ToolkitInputError
-        On a missing name, a missing or empty curve, or a CSV without the needed columns.
+        On a missing name, a missing or empty curve, or a CSV without the needed columns or
+        with a non-numeric value (``x.csv`` beside ``x.zip``, else the run's ``episodes.csv``,
+        as :func:`toolkit.rl.plots.read_curve` finds it).
     """
-    import csv
+    from toolkit.rl.plots import curve_path, read_curve
 
     curves = []
     for spec in specs:
@@ -96,17 +98,17 @@ def load_curves(specs: Sequence[str]) -> list[Curve]:
         if not eq or not name.strip() or not path.strip():
             raise ToolkitInputError(f"--policy needs NAME=PATH, got {spec!r}")
         p = Path(path.strip())
-        csv_path = p.with_suffix(".csv")
-        if not csv_path.is_file():
-            raise ToolkitInputError(f"no training curve {csv_path} for {spec!r}")
+        try:
+            cols = read_curve(p)
+        except ValueError as exc:  # a non-numeric cell
+            raise ToolkitInputError(f"training curve {curve_path(p)} is malformed: {exc}") from None
+        if cols is None:
+            raise ToolkitInputError(f"no training curve {curve_path(p)} for {spec!r}")
+        need = ("step", "return", "avg_mech_power_w")
+        if any(np.isnan(cols[k]).any() for k in need):
+            raise ToolkitInputError(f"training curve {curve_path(p)} lacks values of {need}")
         meta_path = p.with_suffix(".json")
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        with open(csv_path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        need = ("step", "return", "avg_mech_power_w")
-        if not rows or any(k not in rows[0] for k in need):
-            raise ToolkitInputError(f"training curve {csv_path} is empty or lacks {need}")
-        cols = {k: np.array([float(r[k]) for r in rows]) for k in need}
         label = f"{name.strip()}/seed{meta.get('seed', len(curves))}"
         curves.append(
             Curve(name.strip(), label, cols["step"], cols["return"], cols["avg_mech_power_w"], meta)
