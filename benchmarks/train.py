@@ -67,10 +67,21 @@ def main() -> None:
         ),
     ]
     print(f"SAC ({CONFIG.name}), load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'case':36} {'agent steps/s':>14} {'grad steps/s':>13}")
-    for name, env, workers in cases:
-        r = measure(env, workers, args.steps, args.grad_steps)
-        print(f"{name:36} {r['agent_steps_s']:14.1f} {r['grad_steps_s']:13.1f}")
+    # The reference is measured first, in the same run, so every row gets its ratio to it.
+    results = {name: None for name, _, _ in cases}
+    for name, env, workers in (cases[-1], *cases[:-1]):
+        results[name] = measure(env, workers, args.steps, args.grad_steps)
+    ref = results[cases[-1][0]]
+    print(
+        f"{'case':36} {'agent steps/s':>14} {'x reference':>12} {'grad steps/s':>13} "
+        f"{'x reference':>12}"
+    )
+    for name, r in results.items():
+        agent, grad = r["agent_steps_s"], r["grad_steps_s"]
+        print(
+            f"{name:36} {agent:14.1f} {agent / ref['agent_steps_s']:12.2f} "
+            f"{grad:13.1f} {grad / ref['grad_steps_s']:12.2f}"
+        )
 
 
 if __name__ == "__main__":
