@@ -67,7 +67,7 @@ class _Unfactored:
 @pytest.mark.parametrize("dt", [0.0, 0.001])
 def test_factored_grid_pass_equals_generic_pass(family, dt):
     """scan_factored (per-factor tables) brackets and peaks exactly what scan does on C*P."""
-    from toolkit._scan import scan
+    from toolkit.margins.grid import scan
 
     loops = pid_loops(_random_gains(np.random.default_rng(2), 60), family, PIDConfig(dt=dt))
     top = np.pi / dt if dt else 1e5

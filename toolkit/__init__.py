@@ -9,14 +9,23 @@ The flow reads top to bottom, each stage taking the previous stage's artefact:
 >>> m = tk.family_margins(np.array([[3.0, 0.0, 0.3]]), families["KFE"])   # stage 3
 >>> bool(m.worst(axis=-1).stable[0])
 True
+
+The RL stack (:mod:`toolkit.envs`, :mod:`toolkit.rl`) loads only when first used.
 """
 
-__version__ = "0.1.0"
-
-from toolkit.certify import certify, certify_gain_box, design_fixed_gains
-from toolkit.envs import ENV_ID, EnvConfig, Solo12GainTuningEnv, load_env_config
+from toolkit import _compat
+from toolkit._provenance import __version__
+from toolkit.certify import (
+    GainSet,
+    MarginSpec,
+    certify,
+    certify_gain_box,
+    design_fixed_gains,
+    load_gain_set,
+    load_margin_spec,
+    save_gain_set,
+)
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import GainSet, load_gain_set, save_gain_set
 from toolkit.gait import TrotConfig, TrotGait
 from toolkit.loops import PIDPlantLoops, family_margins, pid_loops
 from toolkit.margins import LoopBatch, Margins, TransferFunctionLoops, closed_loop_poles, margins
@@ -24,7 +33,21 @@ from toolkit.mimo import MimoModel, decentralized_closed_loop, mimo_linearizatio
 from toolkit.pid import DiscretePID, PIDConfig, PIDGains, pid_transfer_function
 from toolkit.plants import JointPlant, LinearizationConfig, PlantFamilies, PlantFamily, linearize
 from toolkit.robots import ActuatorParams, Robot, available_robots, load_robot
-from toolkit.spec import MarginSpec, load_margin_spec
+
+_compat.install()
+
+#: Names of the RL stack, imported from :mod:`toolkit.envs` on first use only, so that the
+#: analysis core never loads gymnasium, pybullet or torch.
+_LAZY_ENV_NAMES = ("ENV_ID", "EnvConfig", "Solo12GainTuningEnv", "load_env_config")
+
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY_ENV_NAMES:
+        import toolkit.envs
+
+        return getattr(toolkit.envs, name)
+    raise AttributeError(f"module 'toolkit' has no attribute {name!r}")
+
 
 __all__ = [
     "ENV_ID",

@@ -16,7 +16,10 @@ import functools
 import subprocess
 from pathlib import Path
 
-__all__ = ["code_commit"]
+__all__ = ["__version__", "code_commit"]
+
+#: The toolkit's version (the one place it is written besides pyproject.toml).
+__version__ = "0.1.0"
 
 
 @functools.cache

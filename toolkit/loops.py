@@ -14,8 +14,8 @@ from functools import cached_property
 
 import numpy as np
 
-from toolkit._polyroots import complex_ratio, horner_jw
 from toolkit.errors import ToolkitInputError
+from toolkit.margins.polyroots import complex_ratio, horner_jw
 from toolkit.pid import (
     PIDConfig,
     pid_frequency_response,
@@ -118,7 +118,7 @@ class PIDPlantLoops:
         """The two factors of ``L = C P`` on a shared grid: ``C`` (N, G) and ``P`` (M, G).
 
         Flattened loop ``n * M + m`` is ``C[n] * P[m]``; the margin engine's grid pass works on
-        the factors (:func:`toolkit._scan.scan_factored`).
+        the factors (:func:`toolkit.margins.grid.scan_factored`).
         """
         return pid_frequency_response(self.gains, omega, self.config), self.plant_response(omega)
 

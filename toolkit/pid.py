@@ -37,6 +37,7 @@ import numpy as np
 from toolkit.errors import ToolkitInputError
 
 __all__ = [
+    "HAND_TUNED_GAINS",
     "DiscretePID",
     "PIDConfig",
     "PIDGains",
@@ -46,6 +47,10 @@ __all__ = [
     "pid_transfer_function",
     "validate_gains",
 ]
+
+#: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3; the
+#: hand-tuned baseline of every comparison.
+HAND_TUNED_GAINS = (3.0, 0.0, 0.3)
 
 
 @dataclass(frozen=True)

@@ -115,7 +115,7 @@ def gain_set_or_none():
     if not GAINSET.exists():
         return None, f"{GAINSET.relative_to(REPO)} is not committed yet"
     try:
-        from toolkit.gainset import load_gain_set
+        from toolkit.certify.gainset import load_gain_set
 
         return load_gain_set(GAINSET), None
     except Exception as exc:  # any failure: the page says why, the build goes on
@@ -208,7 +208,7 @@ def margins_bode():
     fig = plots.bode_plot(plots.bode_response(HAND, fams[GROUP]))
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.plots.bode_response", "toolkit.plots.bode_plot"],
+        "functions": ["toolkit.views.plots.bode_response", "toolkit.views.plots.bode_plot"],
         "group": GROUP,
         "gains": list(HAND),
     }
@@ -220,7 +220,7 @@ def margins_nyquist():
     fig = plots.nyquist_plot(plots.nyquist_response(HAND, fams[GROUP], ms_limit=2.0))
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.plots.nyquist_response", "toolkit.plots.nyquist_plot"],
+        "functions": ["toolkit.views.plots.nyquist_response", "toolkit.views.plots.nyquist_plot"],
         "group": GROUP,
         "gains": list(HAND),
         "ms_limit": 2.0,
@@ -233,7 +233,7 @@ def margins_sensitivity():
     fig = plots.sensitivity_plot(plots.sensitivity_response(HAND, fams[GROUP], ms_limit=2.0))
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.plots.sensitivity_response", "toolkit.plots.sensitivity_plot"],
+        "functions": ["toolkit.views.plots.sensitivity_response", "toolkit.views.plots.sensitivity_plot"],
         "group": GROUP,
         "gains": list(HAND),
         "ms_limit": 2.0,
@@ -246,7 +246,7 @@ def first_step():
     fig = plots.step_plot(plots.step_response(HAND, fams[GROUP], amplitude=0.1, duration=0.3))
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.plots.step_response", "toolkit.plots.step_plot"],
+        "functions": ["toolkit.views.plots.step_response", "toolkit.views.plots.step_plot"],
         "group": GROUP,
         "gains": list(HAND),
         "amplitude_rad": 0.1,
@@ -284,8 +284,8 @@ def certified_map():
     fig = plots.margin_map_plot(data)
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.plots.margin_map_response", "toolkit.plots.margin_map_plot"]
-        + (["toolkit.gainset.load_gain_set"] if gs is not None else []),
+        "functions": ["toolkit.views.plots.margin_map_response", "toolkit.views.plots.margin_map_plot"]
+        + (["toolkit.certify.gainset.load_gain_set"] if gs is not None else []),
         "group": GROUP,
         "grid": f"{n} x {n}",
         "gain_set": source,

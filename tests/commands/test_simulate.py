@@ -87,7 +87,7 @@ def test_per_group_gains_map_to_joints() -> None:
 
 
 def test_nominal_gains_from_a_gain_set_file(tmp_path, capsys) -> None:
-    gainset = pytest.importorskip("toolkit.gainset")
+    gainset = pytest.importorskip("toolkit.certify.gainset")
     from toolkit.plants import linearize
 
     robot = load_robot("solo12")

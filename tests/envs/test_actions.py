@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from toolkit.certify.gainset import GainSet
 from toolkit.envs.actions import GainActionMap, GainGrouping, block_phases
-from toolkit.gainset import GainSet
 from toolkit.rl.train import gain_set_checker
 from toolkit.robots import load_robot
 

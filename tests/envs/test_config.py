@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from toolkit.certify.gainset import GainSet, save_gain_set
 from toolkit.envs import (
     EnvConfig,
     GainActionMap,
@@ -19,7 +20,6 @@ from toolkit.envs import (
 )
 from toolkit.envs.config import TOML_SECTIONS
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import GainSet, save_gain_set
 from toolkit.robots import load_robot
 
 REPO = Path(__file__).resolve().parents[2]

@@ -81,7 +81,7 @@ def test_every_training_config_builds_its_env_at_its_initial_gains(path):
     import numpy as np
 
     import toolkit.envs  # noqa: F401
-    from toolkit.rl.envs import env_config
+    from toolkit.rl.env_factory import env_config
 
     cfg = load_config(path)
     env = gym.make(cfg.env.id, config=env_config(cfg.env))

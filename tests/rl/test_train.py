@@ -120,7 +120,7 @@ def _toml(d: dict, prefix: str = "") -> str:
 
 def test_checkpoints_record_the_gain_set_and_resume_refuses_another(trained_run):
     from toolkit.rl.checkpoint import Checkpoint, CheckpointError
-    from toolkit.rl.envs import env_config
+    from toolkit.rl.env_factory import env_config
     from toolkit.rl.train import _check_gain_set_unchanged, _gain_set_record
 
     cfg, res = trained_run

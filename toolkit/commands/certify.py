@@ -4,7 +4,7 @@ Prints a summary table (nominal gains, box, worst margins found in the box, evid
 writes the gain-set JSON atomically; with ``--json`` the summary is also printed as JSON. An
 infeasible spec exits with status 2, naming the group and the best Ms, and writes nothing.
 ``--scheduled`` adds one certified box per gait phase (stance, swing) and group, with a
-dwell-time certificate for switching between them (:mod:`toolkit.schedule`).
+dwell-time certificate for switching between them (:mod:`toolkit.certify.schedule`).
 """
 
 from __future__ import annotations
@@ -61,10 +61,10 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_certify(args: argparse.Namespace) -> int:
     """Handler of ``sacpid certify``; returns the exit status."""
     from toolkit.certify import certify
+    from toolkit.certify.gainset import save_gain_set
+    from toolkit.certify.spec import MarginSpec, load_margin_spec
     from toolkit.errors import ToolkitInputError
-    from toolkit.gainset import save_gain_set
     from toolkit.robots import load_robot
-    from toolkit.spec import MarginSpec, load_margin_spec
 
     if args.samples < 130:
         raise ToolkitInputError(
@@ -82,7 +82,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
         progress=None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)),
     )  # fmt: skip
     if args.scheduled:
-        from toolkit.schedule import schedule_gain_set
+        from toolkit.certify.schedule import schedule_gain_set
 
         gain_set = schedule_gain_set(
             gain_set, robot, samples=args.samples, seed=args.seed,

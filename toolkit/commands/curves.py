@@ -61,9 +61,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def cmd_curves(args: argparse.Namespace) -> int:
     """Handler of ``sacpid curves``; returns the exit status."""
-    from toolkit import __version__
     from toolkit._io import atomic_write_text, plain_json
-    from toolkit._provenance import code_commit
+    from toolkit._provenance import __version__, code_commit
     from toolkit.rl.curves import (
         learning_curve_plot,
         learning_curve_response,

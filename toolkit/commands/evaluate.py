@@ -67,8 +67,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Handler of ``sacpid evaluate``; returns the exit status."""
     code_commit()  # read now: the code that runs, not the checkout when it ends
-    from toolkit import __version__
     from toolkit._io import atomic_write_text
+    from toolkit._provenance import __version__
     from toolkit.rl.evaluate import (
         evaluate,
         fixed_controller,
@@ -131,7 +131,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     if args.plots:
-        from toolkit.rl.plots import write_plots
+        from toolkit.rl.result_plots import write_plots
 
         summary["provenance"]["plots"] = [
             str(p) for p in write_plots(summary, results, controllers, args.plots)

@@ -49,8 +49,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_report(args: argparse.Namespace) -> int:
     """Handler of ``sacpid report``; returns the exit status."""
     from toolkit.plants import linearize
-    from toolkit.report import HAND_TUNED_GAINS, write_report
     from toolkit.robots import load_robot
+    from toolkit.views.report import HAND_TUNED_GAINS, write_report
 
     overrides = {"kp": args.kp, "ki": args.ki, "kd": args.kd}
     for name, value in overrides.items():
@@ -64,7 +64,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     families = linearize(robot)
     gain_set = None
     if args.gainset:
-        from toolkit.gainset import load_gain_set
+        from toolkit.certify.gainset import load_gain_set
 
         gain_set = load_gain_set(args.gainset)
     groups = args.group or list(families)

@@ -169,7 +169,7 @@ def _resolve_gains(args: argparse.Namespace, robot):
 
     choice = parse_gains(args.gains)
     if choice == "hand":
-        from toolkit.cli import HAND_TUNED_GAINS
+        from toolkit.pid import HAND_TUNED_GAINS
 
         return PIDGains(*HAND_TUNED_GAINS), "hand (3, 0, 0.3)"
     if choice == "nominal":
@@ -179,7 +179,7 @@ def _resolve_gains(args: argparse.Namespace, robot):
                 f"--gains nominal needs the gain-set file {path}, which does not exist "
                 "(run sacpid certify, or pass --gainset FILE)"
             )
-        from toolkit.gainset import load_gain_set
+        from toolkit.certify.gainset import load_gain_set
 
         gain_set = load_gain_set(path)
         if gain_set.robot != robot.name:
@@ -296,10 +296,9 @@ def _cmd_baseline(args: argparse.Namespace, robot) -> int:
     import datetime as _dt
     import shlex
 
-    from toolkit import __version__
     from toolkit._io import atomic_write_text
-    from toolkit.cli import HAND_TUNED_GAINS
-    from toolkit.pid import PIDGains
+    from toolkit._provenance import __version__
+    from toolkit.pid import HAND_TUNED_GAINS, PIDGains
 
     gains: dict[str, Any] = {"hand": PIDGains(*HAND_TUNED_GAINS)}
     path = Path(args.gainset or f"data/gainsets/{robot.name}.json")

@@ -4,7 +4,7 @@
 [--candidates 48] [--refine 16] [--seeds 3] [--seconds 5] [--seed 0] --out FILE [--json]``.
 The env is the one ``sacpid train`` would build from the same arguments. Prints the best few
 candidates and the nominal, writes FILE (read by ``sacpid evaluate --baselines
-hand,nominal,tuned=FILE``). See :mod:`toolkit.rl.tune` for the search.
+hand,nominal,tuned=FILE``). See :mod:`toolkit.rl.baselines` for the search.
 """
 
 from __future__ import annotations
@@ -63,8 +63,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_tune(args: argparse.Namespace) -> int:
     """Handler of ``sacpid tune``; returns the exit status."""
     from toolkit.commands.train import env_overrides
+    from toolkit.rl.baselines import save_tuned_gains, tune_fixed_gains
     from toolkit.rl.config import load_config
-    from toolkit.rl.tune import save_tuned_gains, tune_fixed_gains
 
     config = load_config(args.config)
     overrides = env_overrides(config, args.env_override, feedforward=args.feedforward)

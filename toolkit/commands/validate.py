@@ -1,6 +1,6 @@
 """``sacpid validate``: sim-versus-model validation of the joint loops, written as JSON.
 
-Runs :func:`toolkit.validation.validate` (per joint group: step response, Kp limit and Kd
+Runs :func:`toolkit.sim.validation.validate` (per joint group: step response, Kp limit and Kd
 chatter limit, PyBullet against the discrete analysis) and writes the results with provenance
 (command, configuration, seed, toolkit and PyBullet versions, date) atomically to ``--out``.
 The run is deterministic (no random input); the seed is recorded as 0 for the format's sake.
@@ -52,7 +52,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 
 def summary_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
-    """One flat row per check of a :func:`toolkit.validation.validate` result.
+    """One flat row per check of a :func:`toolkit.sim.validation.validate` result.
 
     Examples
     --------
@@ -106,11 +106,11 @@ def cmd_validate(args: argparse.Namespace) -> int:
     """Handler of ``sacpid validate``; returns the exit status."""
     import pybullet
 
-    from toolkit import __version__
     from toolkit._io import atomic_write_text
+    from toolkit._provenance import __version__
     from toolkit.errors import ToolkitInputError
     from toolkit.robots import load_robot
-    from toolkit.validation import ValidationConfig, validate
+    from toolkit.sim.validation import ValidationConfig, validate
 
     robot = load_robot(args.robot)
     leg = args.leg or robot.legs[0]

@@ -19,7 +19,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
-from toolkit.envs.config import EnvConfig, load_env_config
+from toolkit.envs.config import ENV_ID, EnvConfig, load_env_config
 from toolkit.envs.gain_tuning import Solo12GainTuningEnv
 from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats
 from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
@@ -44,8 +44,6 @@ __all__ = [
     "resolve_gain_set",
 ]
 
-#: Registered id of the gain-tuning env.
-ENV_ID = "toolkit/Solo12GainTuning-v0"
 #: Time limit: 500 decisions = 10 s at the default 50 Hz.
 DEFAULT_MAX_EPISODE_STEPS = 500
 

@@ -8,14 +8,14 @@ the gain set each action group lives in. :class:`GainActionMap` turns an action 
   decision;
 - ``"absolute"``: ``g = lower + (a + 1) / 2 * (upper - lower)``;
 
-then projects them into the gain set (:meth:`toolkit.gainset.GainSet.clip`, box by box).
+then projects them into the gain set (:meth:`toolkit.certify.gainset.GainSet.clip`, box by box).
 With a *scheduled* gain set (one certified box per gait phase) and the ``"stance_swing"``
 grouping, the stance groups live in the stance boxes and the swing groups in the swing boxes;
 every other grouping uses the common boxes, which hold for every plant.
 
 Examples
 --------
->>> from toolkit.gainset import GainSet
+>>> from toolkit.certify.gainset import GainSet
 >>> from toolkit.robots import load_robot
 >>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"))
 >>> grouping = GainGrouping.build(load_robot("solo12"), gs, "joint_type")
@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.certify.gainset import BOUND_TOL, HAND_TUNED, GainSet, load_gain_set
 from toolkit.envs.config import DEFAULT_GAIN_SET, GROUPINGS
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import BOUND_TOL, HAND_TUNED, GainSet, load_gain_set
 from toolkit.plants import PHASES
 from toolkit.robots import Robot
 
@@ -277,7 +277,7 @@ class GainActionMap:
 
         Examples
         --------
-        >>> from toolkit.gainset import GainSet
+        >>> from toolkit.certify.gainset import GainSet
         >>> from toolkit.robots import load_robot
         >>> gs = GainSet.provisional("solo12", ("HAA", "HFE", "KFE"))
         >>> amap = GainActionMap(gs, GainGrouping.build(load_robot("solo12"), gs, "joint_type"))

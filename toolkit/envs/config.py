@@ -38,6 +38,9 @@ from typing import Any
 
 from toolkit.errors import ToolkitInputError
 
+#: Registered Gymnasium id of the gain-tuning env (registered by importing :mod:`toolkit.envs`).
+ENV_ID = "toolkit/Solo12GainTuning-v0"
+
 #: Gain-set file used when it exists (relative paths: the working directory, then the repo).
 DEFAULT_GAIN_SET = "data/gainsets/solo12.json"
 GROUPINGS = ("joint_type", "leg_joint", "stance_swing")

@@ -114,7 +114,7 @@ class Solo12GainTuningEnv(gym.Env):
     ----------
     config : EnvConfig
     robot : toolkit.robots.Robot
-    gain_set : toolkit.gainset.GainSet
+    gain_set : toolkit.certify.gainset.GainSet
     grouping : GainGrouping
     action_map : GainActionMap
     sim : TrotSimulation or None

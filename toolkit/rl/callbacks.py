@@ -53,7 +53,7 @@ class GainGuard:
     Parameters
     ----------
     contains : callable or None
-        ``contains(gains) -> bool``, e.g. :meth:`toolkit.gainset.GainSet.contains`. ``None``
+        ``contains(gains) -> bool``, e.g. :meth:`toolkit.certify.gainset.GainSet.contains`. ``None``
         trusts the env's own ``info["in_gain_set"]`` flag only.
     """
 

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from toolkit.envs.config import ENV_ID
 from toolkit.errors import ToolkitInputError
 
 __all__ = [
@@ -174,7 +175,7 @@ class EnvSection:
     ``Pendulum-v1``, is made as is).
     """
 
-    id: str = "toolkit/Solo12GainTuning-v0"
+    id: str = ENV_ID
     config: str | None = None
     max_episode_steps: int = 500
     overrides: dict[str, Any] = field(default_factory=dict)

@@ -128,7 +128,7 @@ def tuned_controller(name: str, path: str | Path, *, feedforward: str | None) ->
         On a bad name (empty, ``hand``/``nominal``), a missing or malformed file, or a file
         tuned with another feedforward setting than the evaluation's.
     """
-    from toolkit.rl.tune import load_tuned_gains
+    from toolkit.rl.baselines import load_tuned_gains
 
     if not name or name in BASELINES or "/" in name:
         raise ToolkitInputError(

@@ -88,9 +88,9 @@ def load_curves(specs: Sequence[str]) -> list[Curve]:
     ToolkitInputError
         On a missing name, a missing or empty curve, or a CSV without the needed columns or
         with a non-numeric value (``x.csv`` beside ``x.zip``, else the run's ``episodes.csv``,
-        as :func:`toolkit.rl.plots.read_curve` finds it).
+        as :func:`toolkit.rl.result_plots.read_curve` finds it).
     """
-    from toolkit.rl.plots import curve_path, read_curve
+    from toolkit.rl.result_plots import curve_path, read_curve
 
     curves = []
     for spec in specs:

@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.envs.config import ENV_ID
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT
 from toolkit.rl.controllers import (
@@ -219,7 +220,7 @@ def run_episode(
 
     cfg = _env_for(controller, base_config, terrain_level)
     steps = max(1, round(seconds * cfg.decision_hz))
-    env = gym.make("toolkit/Solo12GainTuning-v0", config=cfg, max_episode_steps=steps)
+    env = gym.make(ENV_ID, config=cfg, max_episode_steps=steps)
     model = _model(controller) if controller.is_policy else None
     rec: dict[str, list] = {"t": [], "power_mech_w": [], "gains": [], "gait_phase": []}
     torque = _TorqueStats(env.unwrapped.robot.torque_limits())

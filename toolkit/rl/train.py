@@ -44,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit import __version__
 from toolkit._io import atomic_write_text
+from toolkit._provenance import __version__
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.callbacks import (
     CheckpointEveryCallback,
@@ -57,7 +57,7 @@ from toolkit.rl.callbacks import (
 )
 from toolkit.rl.checkpoint import CheckpointError, load_latest, write_checkpoint
 from toolkit.rl.config import SACConfig, config_from_dict, config_hash, config_to_dict
-from toolkit.rl.envs import env_config, env_setting, make_env
+from toolkit.rl.env_factory import env_config, env_setting, make_env
 
 __all__ = [
     "TrainResult",

@@ -14,7 +14,8 @@ Seen from a torque held over the step, that is *not* the zero-order-hold discret
 analysis uses (:func:`toolkit.plants.zoh_joint_plant`): ``q/tau = dt^2 z / (J (z - 1)^2)``
 instead of ``dt^2 (z + 1) / (2 J (z - 1)^2)``, half a sample *less* phase lag, so a loop in
 the simulator tolerates higher gains than the real, continuous robot (about +28% in Kd and
-+50-60% in Kp at Solo12's stability limits, see :mod:`toolkit.validation`). ``substeps=n`` splits
++50-60% in Kp at Solo12's stability limits, see :mod:`~toolkit.sim.validation`).
+``substeps=n`` splits
 every step into ``n`` PyBullet substeps with the torque held, which converges to the ZOH plant
 (the residual lead is half a substep) at ``n`` times the cost.
 
@@ -51,7 +52,7 @@ axes (for Solo12: ``N^2 J_r`` about ``y`` on the lower leg, seen by KFE and HFE,
 upper leg, ``N^2 J_r`` near ``x`` on the shoulder). A link inertia cannot act on one joint
 alone, so the HFE-KFE off-diagonal gains ``+N^2 J_r`` (physically ``N J_r``): the knee seen
 with the hip free, ``1 / [M^-1]_ii``, is 22% lighter than the armature model's, and its 1 kHz
-chatter starts about 20% lower in Kd (:mod:`toolkit.validation`, free-leg check). Exact with
+chatter starts about 20% lower in Kd (:mod:`toolkit.sim.validation`, free-leg check). Exact with
 the other joints held still.
 
 Gyroscopic rotor torques are neglected by both the analysis and ``"links"``; ``"gear"`` has

@@ -22,13 +22,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from toolkit.envs.config import ENV_ID
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT, EnvSection
 
 __all__ = ["SOLO12_ENV_ID", "HeldOutSeeds", "env_config", "env_setting", "make_env"]
 
 #: The toolkit's gain-tuning env.
-SOLO12_ENV_ID = "toolkit/Solo12GainTuning-v0"
+SOLO12_ENV_ID = ENV_ID
 
 
 class HeldOutSeeds(gym.Wrapper):

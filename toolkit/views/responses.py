@@ -1,7 +1,7 @@
 """Frequency and time responses of a PID over a plant family, as plain data for plotting.
 
 Every ``*_response`` function returns a frozen dataclass of plain numpy arrays (no matplotlib);
-the matching ``*_plot`` function of :mod:`toolkit.plots` draws it. Keeping the computing here
+the matching ``*_plot`` function of :mod:`toolkit.views.plots` draws it. Keeping the computing here
 and the drawing there lets notebooks and reports reuse the numbers (``*_response`` data can
 be tabulated, compared or saved without a figure).
 

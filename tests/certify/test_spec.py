@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from toolkit.certify.spec import MarginSpec, load_margin_spec, spec_violations, step_peak_torque
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import TransferFunctionLoops, margins
 from toolkit.plants import JointPlant, PlantFamily
-from toolkit.spec import MarginSpec, load_margin_spec, spec_violations, step_peak_torque
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_defaults_and_repo_config_agree():

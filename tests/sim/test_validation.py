@@ -1,6 +1,6 @@
-"""Sim-versus-model validation (toolkit.validation): PyBullet against the discrete analysis.
+"""Sim-versus-model validation (toolkit.sim.validation): PyBullet against the discrete analysis.
 
-Tolerances (see the module docstring of toolkit.validation for the derivation):
+Tolerances (see the module docstring of toolkit.sim.validation for the derivation):
 
 * 3% between a measured stability limit and the prediction for PyBullet's own integrator:
   0.5% bisection width, 1e-3 inertia agreement of the rotor model, about 1% finite-window
@@ -25,7 +25,7 @@ import pytest
 from toolkit.cli import main
 from toolkit.errors import ToolkitInputError
 from toolkit.plants import JointPlant
-from toolkit.validation import (
+from toolkit.sim.validation import (
     ValidationConfig,
     oscillates,
     plant_polynomials,

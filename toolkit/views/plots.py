@@ -1,9 +1,9 @@
 """Loop analysis plots of a PID over a plant family: ``*_plot`` draws a ``*_response``.
 
-The data come from :mod:`toolkit.responses` (re-exported here, so ``plots.bode_response`` and
+The data come from :mod:`toolkit.views.responses` (re-exported here, so ``plots.bode_response`` and
 ``plots.bode_plot`` sit side by side in a notebook). Every ``*_plot`` function draws one of
 those dataclasses on given axes (or a new figure) and returns the figure; it works in
-notebooks as well as in :func:`toolkit.report.write_report`. Drawing uses the
+notebooks as well as in :func:`toolkit.views.report.write_report`. Drawing uses the
 non-interactive Agg backend when no backend was chosen; nothing here calls ``plt.show``.
 """
 
@@ -15,9 +15,9 @@ import numpy as np
 
 from toolkit.errors import ToolkitInputError
 
-# The response API, importable from here too (documented in toolkit.responses), so that
+# The response API, importable from here too (documented in toolkit.views.responses), so that
 # ``plots.bode_response`` and ``plots.bode_plot`` sit side by side in a notebook.
-from toolkit.responses import (  # noqa: F401
+from toolkit.views.responses import (  # noqa: F401
     BodeData,
     MarginMapData,
     NyquistData,

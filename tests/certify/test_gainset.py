@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from toolkit.certify.gainset import GainSet
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import GainSet
 
 
 def _gs():

@@ -9,7 +9,8 @@ same margin-optimal nominal gains, so that the nominal gains (the env's fallback
 either phase.
 
 Switching between two stable closed loops can still be unstable, so the schedule also carries
-a dwell-time certificate (:func:`toolkit.switching.dwell_certificate`) on the loop without its
+a dwell-time certificate (:func:`~toolkit.certify.switching.dwell_certificate`)
+on the loop without its
 integral state: every switching sequence among the sampled (plant, Kp, Kd) modes of both boxes
 whose segments last at least ``max_dwell_samples`` is exponentially stable. The integral
 torque enters that loop as an input, and the PID law clamps it to the torque limit
@@ -35,12 +36,12 @@ from typing import Any
 import numpy as np
 
 from toolkit.certify import box_points, certify_gain_box
+from toolkit.certify.gainset import GainSet
+from toolkit.certify.switching import dwell_certificate
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import GainSet
 from toolkit.pid import PIDConfig
 from toolkit.plants import PHASES, PlantFamilies, linearize
 from toolkit.robots import Robot
-from toolkit.switching import dwell_certificate
 
 __all__ = ["phase_samples", "schedule_gain_set"]
 

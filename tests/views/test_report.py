@@ -17,8 +17,8 @@ from toolkit.commands.report import register
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
 from toolkit.plants import LinearizationConfig, linearize
-from toolkit.report import SECTION_KINDS, write_report
 from toolkit.robots import load_robot
+from toolkit.views.report import SECTION_KINDS, write_report
 
 matplotlib.use("Agg")
 
@@ -200,7 +200,7 @@ def test_report_rejects_bad_input(tmp_path, robot, families):
 def test_atomic_write_leaves_old_file_on_failure(tmp_path, robot, families, monkeypatch):
     out = tmp_path / "r.html"
     out.write_text("old")
-    monkeypatch.setattr("toolkit.report._png_uri", lambda fig: 1 / 0)
+    monkeypatch.setattr("toolkit.views.report._png_uri", lambda fig: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         write_report(robot, families, {"KFE": GAINS}, out, groups=["KFE"], map_points=2)
     assert out.read_text() == "old"

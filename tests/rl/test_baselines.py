@@ -15,9 +15,9 @@ import toolkit.envs  # noqa: F401
 from toolkit.cli import main
 from toolkit.envs import EnvConfig
 from toolkit.errors import ToolkitInputError
+from toolkit.rl.baselines import load_tuned_gains, save_tuned_gains, tune_fixed_gains
 from toolkit.rl.config import TRAIN_SEED_LIMIT, load_config
 from toolkit.rl.evaluate import METRICS, evaluate, fixed_controller, tuned_controller
-from toolkit.rl.tune import load_tuned_gains, save_tuned_gains, tune_fixed_gains
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = {"candidates": 3, "refine": 1, "seeds": 1, "seconds": 0.5}

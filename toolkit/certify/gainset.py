@@ -10,7 +10,7 @@ robot's linearisation (``check_plants=True``).
 
 A *scheduled* gain set also holds one box per gait phase and group (``schedule``): the stance
 box is certified against the stance plants of its group and the swing box against the swing
-plants, both grown from the same nominal gains (:func:`toolkit.schedule.schedule_gain_set`).
+plants, both grown from the same nominal gains (:func:`toolkit.certify.schedule.schedule_gain_set`).
 The env's ``"stance_swing"`` grouping then projects each phase's gains into that phase's box;
 every other use (and every reader that ignores ``schedule``) keeps the common ``bounds``, which
 hold for every plant.
@@ -37,9 +37,11 @@ from typing import Any
 import numpy as np
 
 from toolkit._io import atomic_write_text, plain_json
+from toolkit.certify.checker import FamilyChecker, box_points
+from toolkit.certify.spec import MarginSpec
 from toolkit.errors import ToolkitInputError
+from toolkit.pid import HAND_TUNED_GAINS
 from toolkit.plants import PHASES
-from toolkit.spec import MarginSpec
 
 __all__ = [
     "BOUND_TOL",
@@ -51,8 +53,8 @@ __all__ = [
 ]
 
 SCHEMA_VERSION = 1
-#: Gains used on the real Solo12 (quadruped-reactive-walking): Kp 3, Ki 0, Kd 0.3.
-HAND_TUNED = (3.0, 0.0, 0.3)
+#: The hand-tuned gains (:data:`toolkit.pid.HAND_TUNED_GAINS`) under this module's old name.
+HAND_TUNED = HAND_TUNED_GAINS
 #: Bounds are compared with this slack, so that a value printed to JSON and read back stays in.
 BOUND_TOL = 1e-9
 
@@ -445,7 +447,6 @@ def _families(robot_name: str):
 
 
 def _verify_boxes(gs: GainSet, families, samples: int, source: str) -> None:
-    from toolkit.certify import FamilyChecker, box_points
     from toolkit.robots import load_robot
 
     robot = load_robot(gs.robot)

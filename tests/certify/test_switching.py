@@ -1,4 +1,4 @@
-"""Dwell-time certificate for switching PID closed loops (toolkit.switching)."""
+"""Dwell-time certificate for switching PID closed loops (toolkit.certify.switching)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.signal import cont2discrete
 
-from toolkit.errors import ToolkitInputError
-from toolkit.pid import DiscretePID, PIDConfig, PIDGains, pid_transfer_function
-from toolkit.plants import JointPlant
-from toolkit.switching import (
+from toolkit.certify.switching import (
     common_norm,
     dwell_certificate,
     joint_closed_loops,
     min_dwell_samples,
 )
+from toolkit.errors import ToolkitInputError
+from toolkit.pid import DiscretePID, PIDConfig, PIDGains, pid_transfer_function
+from toolkit.plants import JointPlant
 
 CFG = PIDConfig(dt=0.001, derivative_cutoff_hz=200.0, delay_samples=1)
 SWING = (0.002, 2e-3, 0.12)  # Solo12-like: J, b, k

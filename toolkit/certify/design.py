@@ -2,7 +2,7 @@
 
 :func:`design_fixed_gains` is the Astrom-Hagglund robust design (MIGO): maximise the integral
 gain ``Ki`` (equivalently, minimise the IAE bound ``1/Ki`` for a load step) subject to the
-whole :class:`~toolkit.spec.MarginSpec` on *every* plant of the family. A vectorised grid over
+whole :class:`~toolkit.certify.MarginSpec` on *every* plant of the family. A vectorised grid over
 the torque-feasible gains finds verified starting points; IPOPT then maximises ``Ki`` under
 the Ms circle ``|1 + L| >= 1/Ms`` on a frequency grid (``L`` written in CasADi from the exact
 discrete law of :mod:`toolkit.pid` and the ZOH plant polynomials), the bandwidth and the
@@ -17,7 +17,7 @@ unit circle inside it, so stability at the sampled points extends to the whole b
 continuity). Anything failing shrinks the box towards the nominal gains and repeats.
 
 :func:`certify` runs both for every joint group of a robot and returns the
-:class:`~toolkit.gainset.GainSet` (JSON I/O in :mod:`toolkit.gainset`).
+:class:`~toolkit.certify.gainset.GainSet` (JSON I/O in :mod:`toolkit.certify.gainset`).
 """
 
 from __future__ import annotations
@@ -32,18 +32,16 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from toolkit._provenance import __version__
+from toolkit.certify.checker import FamilyChecker, box_points
+from toolkit.certify.gainset import HAND_TUNED, GainSet
+from toolkit.certify.spec import MarginSpec
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import HAND_TUNED, GainSet
-from toolkit.loops import family_margins
-from toolkit.margins import Margins
 from toolkit.pid import PIDConfig, pid_frequency_response
-from toolkit.plants import PlantFamilies, PlantFamily, joint_plant_arrays, linearize
+from toolkit.plants import PlantFamilies, PlantFamily, linearize
 from toolkit.robots import Robot
-from toolkit.spec import MarginSpec, SpecCheck, spec_violations, step_peak_torque
 
 __all__ = [
-    "FamilyChecker",
-    "box_points",
     "certify",
     "certify_gain_box",
     "design_fixed_gains",
@@ -121,7 +119,6 @@ def certify(
             adversarial_starts=adversarial_starts,
         )  # fmt: skip
         bounds[g], nominal[g], evidence[g] = (lo, hi), g0, ev
-    from toolkit import __version__
 
     return GainSet(
         robot=robot.name,
@@ -142,55 +139,6 @@ def certify(
             "seconds": round(time.perf_counter() - t0, 1),
         },
     )
-
-
-class FamilyChecker:
-    """Spec check of many candidate gains against one plant family.
-
-    Examples
-    --------
-    >>> from toolkit.plants import JointPlant
-    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 2e-3, 0.0, 1e-3),), 1e-3)
-    >>> chk = FamilyChecker(fam, MarginSpec(min_bandwidth_rad_s=0.0), 2.7)
-    >>> chk.passes(np.array([[3.0, 0.0, 0.3], [3.0, 0.0, 0.0]])).tolist()
-    [True, False]
-    """
-
-    def __init__(
-        self,
-        family: PlantFamily,
-        spec: MarginSpec,
-        torque_limit: float,
-        config: PIDConfig | None = None,
-    ) -> None:
-        self.family, self.spec, self.torque_limit = family, spec, float(torque_limit)
-        self.config = config or PIDConfig(dt=family.dt)
-        self.plant_num, self.plant_den = joint_plant_arrays(family)
-        self.evaluations = 0
-
-    def margins(self, gains: np.ndarray) -> Margins:
-        """Margins ``(N, M)`` of the candidates over the family."""
-        g = np.atleast_2d(np.asarray(gains, dtype=float))
-        self.evaluations += g.shape[0] * len(self.family)
-        return family_margins(g, self.family, self.config)
-
-    def check(self, gains: np.ndarray) -> tuple[SpecCheck, Margins, np.ndarray]:
-        """``(SpecCheck, Margins, peak torque)``, each ``(N, M)``."""
-        g = np.atleast_2d(np.asarray(gains, dtype=float))
-        m = self.margins(g)
-        peak = step_peak_torque(
-            g,
-            self.family,
-            self.spec.step_size_rad,
-            self.config,
-            horizon_s=self.spec.horizon_s,
-            plant_polynomials=(self.plant_num, self.plant_den),
-        )
-        return spec_violations(m, g, self.spec, self.torque_limit, peak_torque=peak), m, peak
-
-    def passes(self, gains: np.ndarray) -> np.ndarray:
-        """Whether each candidate meets the spec for every plant: ``(N,)`` bool."""
-        return self.check(gains)[0].passed.all(axis=-1)
 
 
 # ------------------------------------------------------------------ CasADi loop expressions
@@ -369,14 +317,6 @@ def _migo_solver(terms, t_bw, scale, spec, dt, limit):
 
 
 # ------------------------------------------------------------------ certified box
-
-
-def box_points(lo: np.ndarray, hi: np.ndarray, n_random: int, rng, levels: int = 3):
-    """Grid (``levels`` per axis: corners, edges, faces, centre) plus random interior points."""
-    axes = [np.linspace(lo[i], hi[i], levels) for i in range(3)]
-    grid = np.array(list(itertools.product(*axes)))
-    rand = rng.uniform(lo, hi, (max(n_random, 0), 3))
-    return np.vstack([grid, rand])
 
 
 def certify_gain_box(

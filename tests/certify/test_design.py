@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from toolkit.certify import FamilyChecker, certify, design_fixed_gains
+from toolkit.certify.gainset import HAND_TUNED, load_gain_set, save_gain_set
+from toolkit.certify.spec import MarginSpec
 from toolkit.cli import main
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import HAND_TUNED, load_gain_set, save_gain_set
 from toolkit.pid import PIDConfig, pid_transfer_function
 from toolkit.plants import LinearizationConfig, linearize
 from toolkit.robots import load_robot
-from toolkit.spec import MarginSpec
 
 
 @pytest.fixture(scope="module")

@@ -9,14 +9,14 @@ import control
 import numpy as np
 import pytest
 
-import toolkit.schedule as schedule_module
+from toolkit.certify import schedule as schedule_module
 from toolkit.certify import FamilyChecker, certify
+from toolkit.certify.gainset import GainSet, _verify_boxes
+from toolkit.certify.schedule import phase_samples, schedule_gain_set
 from toolkit.errors import ToolkitInputError
-from toolkit.gainset import GainSet, _verify_boxes
 from toolkit.pid import PIDConfig, pid_transfer_function
 from toolkit.plants import PHASES, LinearizationConfig, linearize
 from toolkit.robots import load_robot
-from toolkit.schedule import phase_samples, schedule_gain_set
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +127,7 @@ def test_phase_samples_follow_the_gait(small):
 
 
 def test_committed_scheduled_gain_set_loads_and_verifies():
-    from toolkit.gainset import load_gain_set
+    from toolkit.certify.gainset import load_gain_set
 
     gs = load_gain_set("data/gainsets/solo12_scheduled.json")  # phase boxes re-verified
     assert gs.certified and gs.scheduled and gs.provenance["command"].startswith("sacpid certify")

@@ -1,6 +1,7 @@
 """One self-contained HTML report of PID gains over a robot's plant families.
 
-:func:`write_report` renders, per joint group, the plots of :mod:`toolkit.plots` (Bode, Nyquist,
+:func:`write_report` renders, per joint group, the plots of :mod:`~toolkit.views.plots` (Bode,
+Nyquist,
 sensitivity, step responses, margin maps) as PNG images embedded as base64 data URIs, and a
 table of margins per operating point, worst first. The file has inline CSS and no external
 resource, so it opens in any browser offline. It is written atomically (temporary file in the
@@ -22,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from toolkit import __version__
 from toolkit._io import atomic_write_text
+from toolkit._provenance import __version__
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import Margins
-from toolkit.pid import PIDConfig, validate_gains
+from toolkit.pid import HAND_TUNED_GAINS, PIDConfig, validate_gains
 from toolkit.plants import PlantFamilies, PlantFamily
 
 __all__ = [
@@ -39,7 +40,6 @@ __all__ = [
 ]
 
 #: Gains used on the real Solo12: Kp 3 N m/rad, Ki 0, Kd 0.3 N m s/rad.
-HAND_TUNED_GAINS = (3.0, 0.0, 0.3)
 
 #: Sections of every group, in order; their HTML ids are ``f"{group}-{kind}"``.
 SECTION_KINDS = ("bode", "nyquist", "sensitivity", "step", "margin-map", "margins-table")
@@ -195,7 +195,7 @@ def margin_table_rows(family: PlantFamily, m: Margins) -> list[dict[str, Any]]:
     Examples
     --------
     >>> from toolkit.plants import JointPlant
-    >>> from toolkit.plots import family_loop_margins
+    >>> from toolkit.views.plots import family_loop_margins
     >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 1e-3, 3.6e-4, 1e-3),), 1e-3)
     >>> rows = margin_table_rows(fam, family_loop_margins(np.array([[3, 0, .3]]), fam)[0])
     >>> rows[0]["operating_point"], rows[0]["stable"]
@@ -312,7 +312,7 @@ def _header(robot_name, command, plant_hash, gain_set, groups) -> str:
     rows = [
         ("robot", robot_name),
         ("toolkit version", f"sac-pid-toolkit {__version__}"),
-        ("command", command or "toolkit.report.write_report"),
+        ("command", command or "toolkit.views.report.write_report"),
         ("date", date),
         ("plant hash", plant_hash),
         (

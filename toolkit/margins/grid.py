@@ -5,7 +5,7 @@ loop of a :class:`~toolkit.margins.LoopBatch`, the grid intervals where ``|L|`` 
 (gain crossovers) and where ``L`` crosses the negative real axis (phase crossovers), the grid
 peaks of ``|S|`` and ``|T|`` and the end values; :func:`extension_brackets` predicts gain
 crossovers beyond the ends of the grid from the end slopes of ``ln |L|``. The crossings are
-then refined by :mod:`toolkit._refine`.
+then refined by :mod:`toolkit.margins.refine`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ _MIN_BLOCK = 16
 #: Gain and phase crossings beyond the end of the grid are searched this many times (x e^3).
 _EXTEND_STEPS = 6
 #: Interior extrema of ``|L|`` are kept for the hidden-crossover search (see
-#: :func:`toolkit._hidden.hidden_crossovers`) when their grid value is within this factor of 1
+#: :func:`~toolkit.margins.hidden.hidden_crossovers`) when their grid value is within this
+#: factor of 1
 #: on the near side (a maximum below 1, a minimum above): the cap of its tolerance.
 NEAR_FACTOR = 2.0
 

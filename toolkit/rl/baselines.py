@@ -144,7 +144,7 @@ def tune_fixed_gains(
     ToolkitInputError
         On bad counts or lengths, or an env id other than the toolkit's Solo12 env.
     """
-    from toolkit.rl.envs import SOLO12_ENV_ID, env_config
+    from toolkit.rl.env_factory import SOLO12_ENV_ID, env_config
 
     _check_counts(candidates, refine, seeds, seconds, seed)
     if config.env.id != SOLO12_ENV_ID:
@@ -385,6 +385,6 @@ def _as_tuple(gains: np.ndarray) -> tuple[tuple[float, float, float], ...]:
 
 
 def _version() -> str:
-    from toolkit import __version__
+    from toolkit._provenance import __version__
 
     return __version__

@@ -11,7 +11,6 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import brentq
 
-from toolkit._scan import log_grid
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import (
     Margins,
@@ -20,6 +19,7 @@ from toolkit.margins import (
     is_stable,
     margins,
 )
+from toolkit.margins.grid import log_grid
 
 S = ct.tf("s")
 

@@ -1,6 +1,7 @@
 """Gain crossovers hidden inside a grid interval: touches and narrow bumps of ``|L| = 1``.
 
-The grid pass (:func:`toolkit._scan.scan`) brackets a gain crossover where ``|L| - 1`` changes
+The grid pass (:func:`~toolkit.margins.grid.scan`) brackets a gain crossover where ``|L| - 1``
+changes
 sign between two grid points. A maximum of ``|L|`` that rises to 1 (or a little above) between
 two points whose samples are all below 1 (or a minimum that dips to 1 from above) leaves no
 sign change on the grid. :func:`hidden_crossovers` takes the grid extrema of ``|L|`` near 1
@@ -15,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit._refine import brent_max, rows_evaluator
-from toolkit._scan import NEAR_FACTOR
+from toolkit.margins.grid import NEAR_FACTOR
+from toolkit.margins.refine import brent_max, rows_evaluator
 
 __all__ = ["TOUCH_TOL", "hidden_crossovers"]
 

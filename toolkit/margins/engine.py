@@ -15,8 +15,11 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from toolkit._hidden import hidden_crossovers
-from toolkit._polyroots import (
+from toolkit.errors import ToolkitInputError
+from toolkit.margins.grid import extension_brackets, log_grid
+from toolkit.margins.grid import scan as grid_scan
+from toolkit.margins.hidden import hidden_crossovers
+from toolkit.margins.polyroots import (
     batched_roots,
     complex_ratio,
     deflate_origin,
@@ -27,10 +30,7 @@ from toolkit._polyroots import (
     origin_order,
     schur_stable,
 )
-from toolkit._refine import brent_max, illinois, rows_evaluator
-from toolkit._scan import extension_brackets, log_grid
-from toolkit._scan import scan as grid_scan
-from toolkit.errors import ToolkitInputError
+from toolkit.margins.refine import brent_max, illinois, rows_evaluator
 
 __all__ = [
     "LoopBatch",
@@ -71,7 +71,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     where it is not); gain crossovers between two grid points on one side of 1 are found only
     when the grid extremum is within ``min(max(|c|, 1) h**2 / 2, ln 2)`` of 1 in ``ln |L|``
     (``h`` the spacing in ``ln w``, ``c`` the sampled curvature; see
-    :func:`toolkit._hidden.hidden_crossovers`), so narrower features, and tangencies of the
+    :func:`toolkit.margins.hidden.hidden_crossovers`), so narrower features, and tangencies of the
     negative real axis, are missed; Ms/Mt include ``w = 0`` and both grid ends
     (python-control only reports interior stationary points). ``delay_margin_s`` is 0 for an
     unstable closed loop.

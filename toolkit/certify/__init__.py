@@ -1,0 +1,41 @@
+"""Stage 4: the margin spec, margin-optimal gains, certified gain boxes and their files.
+
+Modules, in flow order:
+
+- :mod:`~toolkit.certify.spec`: the frozen :class:`MarginSpec` and its check;
+- :mod:`~toolkit.certify.checker`: :class:`FamilyChecker`, the spec check of many candidates;
+- :mod:`~toolkit.certify.design`: :func:`design_fixed_gains`, :func:`certify_gain_box`,
+  :func:`certify` (CasADi + IPOPT);
+- :mod:`~toolkit.certify.schedule`: stance/swing boxes (:func:`schedule_gain_set`);
+- :mod:`~toolkit.certify.switching`: the switched closed loops and the dwell certificate;
+- :mod:`~toolkit.certify.gainset`: the :class:`GainSet` artefact and its JSON I/O (imports the
+  checker, never the design).
+
+Examples
+--------
+>>> from toolkit.certify import MarginSpec
+>>> MarginSpec().min_phase_margin_deg
+45.0
+"""
+
+from toolkit.certify.checker import FamilyChecker, box_points
+from toolkit.certify.design import certify, certify_gain_box, design_fixed_gains
+from toolkit.certify.gainset import GainSet, load_gain_set, save_gain_set
+from toolkit.certify.schedule import schedule_gain_set
+from toolkit.certify.spec import MarginSpec, SpecCheck, load_margin_spec, spec_violations
+
+__all__ = [
+    "FamilyChecker",
+    "GainSet",
+    "MarginSpec",
+    "SpecCheck",
+    "box_points",
+    "certify",
+    "certify_gain_box",
+    "design_fixed_gains",
+    "load_gain_set",
+    "load_margin_spec",
+    "save_gain_set",
+    "schedule_gain_set",
+    "spec_violations",
+]

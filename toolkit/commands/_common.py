@@ -1,0 +1,123 @@
+"""What several subcommands share: the robot and gain flags, the margin table, JSON output.
+
+Each flag is defined here once, so that ``sacpid margins``, ``linearize`` and ``demo`` spell and
+document it the same way. Infinite margins (no crossover) are written as ``null`` in JSON.
+
+Examples
+--------
+>>> finite({"gm": float("inf"), "rows": [1.0, float("nan")]})
+{'gm': None, 'rows': [1.0, None]}
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+
+import numpy as np
+
+from toolkit.errors import ToolkitInputError
+
+__all__ = [
+    "check_gains",
+    "finite",
+    "fmt",
+    "gain_args",
+    "margin_record",
+    "print_json",
+    "print_margin_table",
+    "robot_args",
+    "robot_families",
+]
+
+
+def robot_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default="solo12", help="robot name (default solo12)")
+    p.add_argument("--group", help="only this joint group")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+
+
+def gain_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--kp", type=float, default=None, help="proportional gain (default 3)")
+    p.add_argument("--ki", type=float, default=0.0, help="integral gain (default 0)")
+    p.add_argument("--kd", type=float, default=None, help="derivative gain (default 0.3)")
+    p.add_argument(
+        "--derivative-cutoff-hz",
+        type=float,
+        default=None,
+        help="derivative filter cutoff in Hz (robots: 200; needed with --kd for --num/--den)",
+    )
+    p.add_argument("--delay", type=int, default=1, help="computation delay in samples (default 1)")
+
+
+@functools.lru_cache(maxsize=4)
+def robot_families(robot_name: str):
+    """Linearised plant families of a robot, cached for repeated calls in one process."""
+    from toolkit.plants import linearize
+    from toolkit.robots import load_robot
+
+    robot = load_robot(robot_name)
+    return robot, linearize(robot)
+
+
+def check_gains(gains: np.ndarray) -> None:
+    for name, value in zip(("kp", "ki", "kd"), gains, strict=True):
+        if not math.isfinite(value):
+            raise ToolkitInputError(f"--{name} must be finite, got {value}")
+        if value < 0:
+            raise ToolkitInputError(f"--{name} must be >= 0, got {value:g}")
+
+
+def margin_record(m, index) -> dict:
+    def val(name: str) -> float:
+        return float(np.asarray(getattr(m, name))[index])
+
+    return {
+        "gain_margin_db": val("gain_margin_db"),
+        "phase_margin_deg": val("phase_margin_deg"),
+        "delay_margin_s": val("delay_margin_s"),
+        "ms": val("ms"),
+        "mt": val("mt"),
+        "gain_crossover_rad_s": val("gain_crossover_rad_s"),
+        "phase_crossover_rad_s": val("phase_crossover_rad_s"),
+        "stable": bool(np.asarray(m.stable)[index]),
+    }
+
+
+def print_margin_table(rows: list[dict]) -> None:
+    print(
+        f"{'group':6} {'joint':14} {'operating point':16} {'GM dB':>7} {'PM deg':>7} "
+        f"{'DM ms':>7} {'Ms':>6} {'Mt':>6} {'wc rad/s':>9} {'stable':>6}"
+    )
+    for r in rows:
+        print(
+            f"{r['group']:6} {r['joint']:14} {r['operating_point']:16} "
+            f"{fmt(r['gain_margin_db'], 7, 2)} {fmt(r['phase_margin_deg'], 7, 1)} "
+            f"{fmt(r['delay_margin_s'] * 1e3, 7, 2)} {fmt(r['ms'], 6, 2)} {fmt(r['mt'], 6, 2)} "
+            f"{fmt(r['gain_crossover_rad_s'], 9, 1)} {'yes' if r['stable'] else 'NO':>6}"
+        )
+
+
+def fmt(x: float, width: int, digits: int) -> str:
+    if math.isnan(x):
+        return f"{'-':>{width}}"
+    if math.isinf(x):
+        return f"{'inf' if x > 0 else '-inf':>{width}}"
+    return f"{x:{width}.{digits}f}"
+
+
+def print_json(doc: object) -> None:
+    print(json.dumps(finite(doc), indent=2, allow_nan=False))
+
+
+def finite(obj: object) -> object:
+    """Replace inf/nan by None recursively (JSON has neither)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite(v) for v in obj]
+    return obj
