@@ -11,6 +11,7 @@ exclude_docs: |
 
 theme:
   name: material
+  font: false  # the system fonts: the site loads nothing from Google Fonts, works offline
   features:
     - navigation.indexes
     - navigation.sections
@@ -74,9 +75,7 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
 
-extra_javascript:
-  - javascripts/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+# Formulas become MathML at build time (docs/hooks/docs_math.py): no MathJax, no CDN.
 
 validation:
   omitted_files: warn

@@ -10,11 +10,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from toolkit.errors import ToolkitInputError
+from toolkit.robot_spec import _parse_spec, _parse_spec_text
 from toolkit.robots import (
     GROUP_ROLES,
     ActuatorParams,
-    _parse_spec,
-    _parse_spec_text,
     available_robots,
     load_robot,
     robot_spec_path,

@@ -12,7 +12,8 @@ At build time this hook
 * replaces ``<!-- sacpid:cli-reference -->`` by the reference generated from
   :func:`toolkit.cli.build_parser`, ``<!-- sacpid:reproduction -->`` by the tables read from
   ``data/results/`` and ``<!-- sacpid:api-index -->`` by the module list;
-* copies ``data/results/**/*.png`` into the site under ``results/`` for the reproduction page.
+* copies ``data/results/**/*.png`` into the site under ``results/`` for the reproduction page;
+* renders every formula to MathML (``docs_math``), so pages need no MathJax, font or CDN.
 
 A figure that fails to render fails the build (an error, not a silently missing image).
 """
@@ -232,6 +233,14 @@ def on_page_markdown(markdown: str, page, config, files, **kwargs) -> str:
         raise ValueError(f"{src}: unknown marker sacpid:{kind}")
 
     return MARKER.sub(repl, markdown)
+
+
+def on_page_content(html: str, page, config, files, **kwargs) -> str:
+    """Render the page's formulas to MathML at build time (no MathJax in the browser)."""
+    _ensure_path()
+    from docs_math import render_math
+
+    return render_math(html, page.file.src_uri)
 
 
 # ----------------------------------------------------------------------------- helpers

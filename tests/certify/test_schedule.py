@@ -9,8 +9,8 @@ import control
 import numpy as np
 import pytest
 
-from toolkit.certify import schedule as schedule_module
 from toolkit.certify import FamilyChecker, certify
+from toolkit.certify import schedule as schedule_module
 from toolkit.certify.gainset import GainSet, _verify_boxes
 from toolkit.certify.schedule import phase_samples, schedule_gain_set
 from toolkit.errors import ToolkitInputError
