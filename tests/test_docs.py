@@ -116,12 +116,47 @@ def test_key_pages(site: Path):
 
 
 def test_concepts_have_formula_and_figure(site: Path):
-    """Each concept page renders maths (arithmatex) and embeds a figure with provenance."""
+    """Each concept page renders maths (MathML, built at build time) and embeds a figure with
+    provenance; no formula is left as raw TeX for a script to typeset."""
     for concept in CONCEPTS:
         html = page(site, f"concepts/{concept}")
-        assert 'class="arithmatex"' in html, f"{concept}: no formula"
+        assert "<math" in html, f"{concept}: no formula"
+        assert 'class="arithmatex"' not in html, f"{concept}: a formula left as raw TeX"
         assert "../../figures/" in html and ".png" in html, f"{concept}: no figure"
         assert "Regenerate:" in html and "provenance" in html, f"{concept}: no provenance"
+
+
+def test_site_works_offline(site: Path):
+    """No page or stylesheet of the built site loads a script, style, font or image from
+    another host (MathJax, fonts and mermaid all used to come from CDNs)."""
+    from docs_math import EXTERNAL_URL
+
+    offenders = []
+    for path in sorted(site.rglob("*")):
+        if path.suffix not in (".html", ".css"):
+            continue
+        for m in EXTERNAL_URL.finditer(path.read_text(encoding="utf-8", errors="replace")):
+            offenders.append(f"{path.relative_to(site)}: {m.group(0)}")
+    assert not offenders, "external references:\n" + "\n".join(offenders[:10])
+    # The theme's bundle imports mermaid from a CDN only on a page with a mermaid diagram.
+    for path in site.rglob("*.html"):
+        assert 'class="mermaid"' not in path.read_text(encoding="utf-8"), path
+
+
+def test_external_url_pattern():
+    """The offline check recognises each kind of external reference, and no local one."""
+    from docs_math import EXTERNAL_URL
+
+    for ref in (
+        '<script src="https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js">',
+        '<link rel="stylesheet" href="https://fonts.googleapis.com/css?family=Roboto">',
+        "@import url(https://fonts.googleapis.com/css2)",
+        'src: url("//fonts.gstatic.com/s/roboto.woff2")',
+        'await import("https://cdnjs.cloudflare.com/ajax/libs/mermaid/11/mermaid.esm.min.mjs")',
+    ):
+        assert EXTERNAL_URL.search(ref), ref
+    for ref in ('<script src="../assets/javascripts/bundle.js">', 'url("../fonts/x.woff2")'):
+        assert not EXTERNAL_URL.search(ref), ref
 
 
 def test_figures_with_provenance(site: Path):

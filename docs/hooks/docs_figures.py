@@ -233,7 +233,10 @@ def margins_sensitivity():
     fig = plots.sensitivity_plot(plots.sensitivity_response(HAND, fams[GROUP], ms_limit=2.0))
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.views.plots.sensitivity_response", "toolkit.views.plots.sensitivity_plot"],
+        "functions": [
+            "toolkit.views.plots.sensitivity_response",
+            "toolkit.views.plots.sensitivity_plot",
+        ],
         "group": GROUP,
         "gains": list(HAND),
         "ms_limit": 2.0,
@@ -284,7 +287,10 @@ def certified_map():
     fig = plots.margin_map_plot(data)
     return fig, {
         **_plant_prov(),
-        "functions": ["toolkit.views.plots.margin_map_response", "toolkit.views.plots.margin_map_plot"]
+        "functions": [
+            "toolkit.views.plots.margin_map_response",
+            "toolkit.views.plots.margin_map_plot",
+        ]
         + (["toolkit.certify.gainset.load_gain_set"] if gs is not None else []),
         "group": GROUP,
         "grid": f"{n} x {n}",

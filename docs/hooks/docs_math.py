@@ -20,10 +20,41 @@ import re
 
 from latex2mathml.converter import convert
 
-__all__ = ["render_math"]
+__all__ = ["EXTERNAL_URL", "drop_external_loaders", "render_math"]
 
 _INLINE = re.compile(r'<span class="arithmatex">\\\((.*?)\\\)</span>', re.S)
 _BLOCK = re.compile(r'<div class="arithmatex">\\\[(.*?)\\\]</div>', re.S)
+
+
+#: An absolute URL in a script, style, font or image reference, or in a dynamic ``import()``.
+EXTERNAL_URL = re.compile(
+    r"""(?:<(?:script|link|img|iframe|source)\b[^>]*\b(?:src|href)=["']?|@import\s+(?:url\()?["']?"""
+    r"""|url\(["']?|import\(\s*["'])(?:https?:)?//""",
+    re.I,
+)
+_NOTEBOOK_LOADERS = (
+    # nbconvert's template: an empty MathJax loader and its v2 configuration (the notebooks
+    # carry no formulas that need it), and mermaid imported from a CDN (they have no diagrams).
+    re.compile(r'<!-- Load mathjax -->\s*<script src="">\s*</script>', re.S),
+    re.compile(r"<!-- MathJax configuration -->.*?<!-- End of mathjax configuration -->", re.S),
+    re.compile(
+        r'<script type="module">(?:(?!</script>).)*?cdnjs\.cloudflare\.com.*?</script>', re.S
+    ),
+)
+
+
+def drop_external_loaders(html: str) -> str:
+    """Remove the notebook template's CDN loaders (MathJax, mermaid) from a page's HTML.
+
+    Examples
+    --------
+    >>> page = '<p>x</p><script type="module">import("https://cdnjs.cloudflare.com/m.js")</script>'
+    >>> drop_external_loaders(page)
+    '<p>x</p>'
+    """
+    for loader in _NOTEBOOK_LOADERS:
+        html = loader.sub("", html)
+    return html
 
 
 def render_math(html: str, page: str) -> str:

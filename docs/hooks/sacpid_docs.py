@@ -243,6 +243,14 @@ def on_page_content(html: str, page, config, files, **kwargs) -> str:
     return render_math(html, page.file.src_uri)
 
 
+def on_post_page(output: str, page, config, **kwargs) -> str:
+    """Drop the CDN loaders that mkdocs-jupyter's template writes into notebook pages."""
+    _ensure_path()
+    from docs_math import drop_external_loaders
+
+    return drop_external_loaders(output)
+
+
 # ----------------------------------------------------------------------------- helpers
 
 
