@@ -27,8 +27,10 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "atomic_output_dir",
     "atomic_write_bytes",
     "atomic_write_text",
+    "check_output_path",
     "plain_json",
     "silence_c_stderr",
     "silence_c_stdout",
@@ -70,6 +72,79 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, mode: int = 0o644
     See :func:`atomic_write_bytes`.
     """
     return atomic_write_bytes(path, text.encode("utf-8"), mode)
+
+
+def check_output_path(path: str | os.PathLike[str], what: str, *, directory: bool = False) -> Path:
+    """Check, before any work, that an output file (or folder) can be written; return it.
+
+    The nearest existing ancestor must be a folder in which a file can be created (a probe
+    file is made and removed: permission bits alone say nothing for root or a read-only
+    mount); a file target must not be a folder, a folder target not a file.
+
+    Raises
+    ------
+    ToolkitInputError
+        One line naming the option, the path and why it cannot be written.
+
+    Examples
+    --------
+    >>> check_output_path("/proc/sacpid-out.json", "--out")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: --out /proc/sacpid-out.json: cannot write in /proc: ...
+    """
+    from toolkit.errors import ToolkitInputError
+
+    target = Path(path)
+    if not str(path).strip():
+        raise ToolkitInputError(f"{what}: empty path")
+    if directory and target.exists() and not target.is_dir():
+        raise ToolkitInputError(f"{what} {path}: exists and is not a folder")
+    if not directory and target.is_dir():
+        raise ToolkitInputError(f"{what} {path}: is a folder, not a file")
+    ancestor = target if directory and target.is_dir() else target.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ToolkitInputError(f"{what} {path}: {ancestor} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".sacpid-probe-", dir=ancestor)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        why = exc.strerror or exc
+        raise ToolkitInputError(f"{what} {path}: cannot write in {ancestor}: {why}") from exc
+    return target
+
+
+@contextlib.contextmanager
+def atomic_output_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A folder whose files appear together or not at all.
+
+    Yields a temporary sibling folder; on success its files are moved into ``path`` (created
+    if missing), on any error the temporary folder is removed and ``path`` is untouched.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> root = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_output_dir(root / "plots") as tmp:
+    ...     _ = (tmp / "a.png").write_bytes(b"png")
+    >>> sorted(p.name for p in (root / "plots").iterdir())
+    ['a.png']
+    """
+    import shutil
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        yield tmp
+        target.mkdir(exist_ok=True)
+        for item in sorted(tmp.iterdir()):
+            os.replace(item, target / item.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from toolkit._provenance import __version__
+from toolkit.commands._common import check_options
 from toolkit.errors import ToolkitInputError
 
 __all__ = ["COMMAND_MODULES", "build_parser", "main"]
@@ -50,15 +53,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        check_options(args)
         return int(args.handler(args) or 0)
     except ToolkitInputError as exc:
         print(f"sacpid: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (``sacpid margins ... | head``): nothing more to say to it.
+        # Point stdout at /dev/null so the interpreter's final flush cannot raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except OSError as exc:
+        # A write that the checks before the work could not foresee (disk full, a folder
+        # removed meanwhile): one line, as for bad input, not a traceback.
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"sacpid: error: cannot write {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+
+
+class _OneLineErrorParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (exit 2), like the rest."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sacpid`` (also used to generate the CLI reference)."""
-    parser = argparse.ArgumentParser(
+    parser = _OneLineErrorParser(
         prog="sacpid",
         description="Classical control analysis of legged-robot joint PID gains.",
     )

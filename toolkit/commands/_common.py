@@ -21,11 +21,14 @@ import numpy as np
 from toolkit.errors import ToolkitInputError
 
 __all__ = [
+    "OPTION_RULES",
     "check_gains",
+    "check_options",
     "finite",
     "fmt",
     "gain_args",
     "margin_record",
+    "outputs",
     "print_json",
     "print_margin_table",
     "robot_args",
@@ -121,3 +124,64 @@ def finite(obj: object) -> object:
     if isinstance(obj, list | tuple):
         return [finite(v) for v in obj]
     return obj
+
+
+#: Numeric options shared by several subcommands, checked in one place before any work:
+#: option dest -> (integer?, lowest allowed, highest allowed, lowest excluded?).
+OPTION_RULES: dict[str, tuple[bool, float, float, bool]] = {
+    "seed": (True, 0, 2**32 - 1, False),
+    "seconds": (False, 0.0, 3600.0, True),  # an hour of 1 kHz simulation is 3.6M steps
+    "sim_seconds": (False, 0.0, 3600.0, True),
+    "decision_hz": (False, 0.0, 1000.0, True),  # at most one decision per 1 kHz PID sample
+    "episodes": (True, 1, 100_000, False),
+    "workers": (True, 1, 256, False),
+    "seeds": (True, 1, 10_000, False),
+    "steps": (True, 1, 10**9, False),
+}
+
+
+def outputs(parser: argparse.ArgumentParser, **kinds: str) -> None:
+    """Declare a subcommand's output options (dest -> ``"file"`` or ``"dir"``).
+
+    :func:`check_options` checks each given one before the handler runs, so an unwritable
+    path is refused in one line before minutes of work rather than with a traceback after.
+    """
+    parser.set_defaults(outputs=kinds)
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Refuse bad shared numbers and unwritable outputs (one line, exit 2) before any work.
+
+    Examples
+    --------
+    >>> check_options(argparse.Namespace(seed=-1))
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: --seed must be an integer in 0..4294967295, got -1
+    >>> check_options(argparse.Namespace(seconds=1e9))
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: --seconds must lie in (0, 3600], got 1e+09
+    """
+    from toolkit._io import check_output_path
+
+    for dest, (integer, low, high, open_low) in OPTION_RULES.items():
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        flag = "--" + dest.replace("_", "-")
+        if integer:
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ToolkitInputError(f"{flag} must be an integer in {low}..{high}, got {value}")
+            continue
+        above_low = value > low if open_low else value >= low
+        if not (math.isfinite(value) and above_low and value <= high):
+            bracket = "(" if open_low else "["
+            raise ToolkitInputError(
+                f"{flag} must lie in {bracket}{low:g}, {high:g}], got {value:g}"
+            )
+    for dest, kind in (getattr(args, "outputs", None) or {}).items():
+        value = getattr(args, dest, None)
+        if value:
+            flag = "--" + {"json_out": "json"}.get(dest, dest).replace("_", "-")
+            check_output_path(value, flag, directory=kind == "dir")

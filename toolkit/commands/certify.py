@@ -15,6 +15,8 @@ import shlex
 import sys
 from typing import Any
 
+from toolkit.commands._common import outputs
+
 __all__ = ["cmd_certify", "register", "schedule_rows", "summary_rows"]
 
 
@@ -54,6 +56,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         default=50.0,
         help="agent decision rate the schedule's dwell is compared with (50)",
     )
+    outputs(p, out="file")
     p.set_defaults(handler=cmd_certify)
     return p
 

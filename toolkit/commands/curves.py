@@ -17,6 +17,8 @@ import math
 import shlex
 import sys
 
+from toolkit.commands._common import outputs
+
 __all__ = ["cmd_curves", "register"]
 
 _COLUMNS = (
@@ -55,6 +57,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--json", dest="json_out", metavar="FILE", help="write the results JSON here")
     p.add_argument("--plot", metavar="FILE", help="write the learning-curve plot (PNG) here")
+    outputs(p, json_out="file", plot="file")
     p.set_defaults(handler=cmd_curves)
     return p
 

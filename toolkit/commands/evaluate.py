@@ -13,6 +13,7 @@ policies, tuned baselines, version, date, commit).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -21,6 +22,7 @@ import time
 from pathlib import Path
 
 from toolkit._provenance import code_commit
+from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
 __all__ = ["cmd_evaluate", "print_table", "register"]
@@ -60,6 +62,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--json", dest="json_out", metavar="FILE", help="write the results JSON here")
     p.add_argument("--plots", metavar="DIR", help="write the plots into this directory")
     p.add_argument("--quiet", action="store_true", help="no table on stdout")
+    outputs(p, json_out="file", plots="dir")
     p.set_defaults(handler=cmd_evaluate)
     return p
 
@@ -130,14 +133,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    if args.plots:
-        from toolkit.rl.result_plots import write_plots
+    # The plots and the JSON appear together or not at all: the plots are drawn into a
+    # temporary folder, the JSON written, and only then are the plots moved into --plots.
+    with contextlib.ExitStack() as stack:
+        if args.plots:
+            from toolkit._io import atomic_output_dir
+            from toolkit.rl.result_plots import write_plots
 
-        summary["provenance"]["plots"] = [
-            str(p) for p in write_plots(summary, results, controllers, args.plots)
-        ]
-    if args.json_out:
-        atomic_write_text(args.json_out, json.dumps(_finite(summary), indent=2) + "\n")
+            tmp = stack.enter_context(atomic_output_dir(args.plots))
+            drawn = write_plots(summary, results, controllers, tmp)
+            summary["provenance"]["plots"] = [str(Path(args.plots) / p.name) for p in drawn]
+        if args.json_out:
+            atomic_write_text(args.json_out, json.dumps(_finite(summary), indent=2) + "\n")
     if not args.quiet:
         print_table(summary)
     return 0

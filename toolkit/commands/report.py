@@ -13,6 +13,7 @@ import math
 import shlex
 import sys
 
+from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
 __all__ = ["cmd_report", "register"]
@@ -42,6 +43,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--map-points", type=int, default=40, help="margin-map grid per axis (40)")
     p.add_argument("--out", required=True, help="output HTML file, e.g. reports/solo12.html")
     p.add_argument("--json", action="store_true", help="print {out, sections} as JSON")
+    outputs(p, out="file")
     p.set_defaults(handler=cmd_report)
     return p
 

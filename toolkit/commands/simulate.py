@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 from toolkit.sim.runner import SIMULATE_KEYS
 
@@ -101,6 +102,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--baseline-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
                    help="seeds of --baseline (default 0 1 2 3 4)")  # fmt: skip
+    outputs(p, gif="file", baseline="file")
     p.set_defaults(handler=cmd_simulate)
     return p
 

@@ -14,6 +14,7 @@ import json
 import sys
 from pathlib import Path
 
+from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
 __all__ = ["cmd_train", "register"]
@@ -52,6 +53,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="RUN", help="resume this run directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    outputs(p, out="dir", resume="dir")
     p.set_defaults(handler=cmd_train)
     return p
 

@@ -16,6 +16,8 @@ import math
 import shlex
 import sys
 
+from toolkit.commands._common import outputs
+
 __all__ = ["cmd_tune", "print_tuned", "register"]
 
 #: Candidates shown in the table (best first), besides the nominal.
@@ -56,6 +58,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE", help="write the tuned gains JSON here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    outputs(p, out="file")
     p.set_defaults(handler=cmd_tune)
     return p
 

@@ -17,6 +17,8 @@ import shlex
 import sys
 from typing import Any
 
+from toolkit.commands._common import outputs
+
 __all__ = ["cmd_validate", "register", "summary_rows"]
 
 
@@ -47,6 +49,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help="PyBullet's rotor model (toolkit.sim.world; default gear)")  # fmt: skip
     p.add_argument("--out", default="data/results/sim_vs_model.json", help="output JSON file")
     p.add_argument("--json", action="store_true", help="print the summary rows as JSON")
+    outputs(p, out="file")
     p.set_defaults(handler=cmd_validate)
     return p
 

@@ -1,0 +1,292 @@
+"""Hostile input through the whole command line: one line, exit 2, no traceback, nothing written.
+
+A table of bad numbers, bad names, malformed files and unwritable paths for every subcommand.
+Each case runs ``sacpid`` in-process and must be refused before any work: exit status 2, one
+line on stderr naming the problem (the fragment given), no traceback, and no file left behind
+in the scratch folder the paths point into.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from pathlib import Path
+
+import pytest
+
+from toolkit.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = "configs/sac_solo12.toml"
+
+#: Subcommand -> (arguments that make it otherwise runnable, its output options: flag -> kind).
+COMMANDS: dict[str, tuple[list[str], dict[str, str]]] = {
+    "certify": (["certify"], {"--out": "file"}),
+    "report": (["report"], {"--out": "file"}),
+    "simulate": (["simulate", "--seconds", "0.5"], {"--gif": "gif", "--baseline": "file"}),
+    "train": (["train", "--config", CONFIG], {"--out": "dir"}),
+    "tune": (["tune", "--config", CONFIG], {"--out": "file"}),
+    "evaluate": (["evaluate", "--baselines", "hand"], {"--json": "file", "--plots": "dir"}),
+    "curves": (["curves", "--policy", "a=data/policies/sac_paper.csv"], {"--json": "file"}),
+    "validate": (["validate"], {"--out": "file"}),
+}
+
+
+def _bad_paths(kind: str) -> list[tuple[str, str]]:
+    """(path template, expected message fragment) of outputs that cannot be written.
+
+    ``{tmp}`` is the scratch folder; ``{tmp}/afile`` is a file there, ``{tmp}/adir`` a folder.
+    """
+    name = "x.gif" if kind == "gif" else "x.json"
+    cases = [
+        (f"/proc/{name}", "cannot write in /proc"),
+        (f"/proc/sub/deeper/{name}", "cannot write in /proc"),
+        ("{tmp}/afile/" + name, "is not a folder"),
+        ("{tmp}/afile/a/b/" + name, "is not a folder"),
+    ]
+    if kind == "dir":
+        cases.append(("{tmp}/afile", "exists and is not a folder"))
+    else:
+        cases.append(("{tmp}/adir", "is a folder, not a file"))
+    return cases
+
+
+OUTPUT_CASES = [
+    pytest.param(
+        [*base, flag, path],
+        fragment,
+        id=f"{cmd}{flag}={path.replace('{tmp}', 'TMP')}",
+    )
+    for cmd, (base, outs) in COMMANDS.items()
+    for flag, kind in outs.items()
+    for path, fragment in _bad_paths(kind)
+]
+# Options that need an output to run at all get a valid one, so only the option tested is bad.
+_NEEDS_OUT = {"certify", "report", "tune"}
+
+
+def _with_out(argv: list[str]) -> list[str]:
+    if argv[0] in _NEEDS_OUT and "--out" not in argv:
+        return [*argv, "--out", "{tmp}/ok.out"]
+    return argv
+
+
+#: Shared numeric options: (subcommand arguments, flag, bad value, message fragment).
+_NUMBER_OPTIONS = {
+    "--seed": (
+        ["certify"],
+        ["simulate"],
+        ["tune", "--config", CONFIG],
+        ["train", "--config", CONFIG],
+    ),
+    "--seconds": (["simulate"], ["tune", "--config", CONFIG], ["evaluate", "--baselines", "hand"]),
+    "--decision-hz": (["certify"],),
+    "--episodes": (["evaluate", "--baselines", "hand"],),
+    "--workers": (["evaluate", "--baselines", "hand"], ["train", "--config", CONFIG]),
+    "--seeds": (["tune", "--config", CONFIG],),
+    "--steps": (["train", "--config", CONFIG],),
+    "--sim-seconds": (["demo"],),
+}
+_BAD_VALUES = {
+    "--seed": [("-1", "--seed must be an integer"), ("99999999999", "--seed must be an integer"),
+               ("abc", "invalid int value"), ("1.5", "invalid int value")],
+    "--seconds": [("0", "--seconds must lie in"), ("-2", "--seconds must lie in"),
+                  ("nan", "--seconds must lie in"), ("inf", "--seconds must lie in"),
+                  ("1e9", "--seconds must lie in"), ("ten", "invalid float value")],
+    "--decision-hz": [("-50", "--decision-hz must lie in"), ("0", "--decision-hz must lie in"),
+                      ("nan", "--decision-hz must lie in"), ("5000", "--decision-hz must lie in")],
+    "--episodes": [("0", "--episodes must be an integer"), ("-3", "--episodes must be an integer")],
+    "--workers": [("0", "--workers must be an integer"), ("100000", "--workers must be an integer")],  # noqa: E501
+    "--seeds": [("0", "--seeds must be an integer"), ("-1", "--seeds must be an integer")],
+    "--steps": [("0", "--steps must be an integer"), ("-5", "--steps must be an integer")],
+    "--sim-seconds": [("-1", "--sim-seconds must lie in"), ("nan", "--sim-seconds must lie in")],
+}  # fmt: skip
+NUMBER_CASES = [
+    pytest.param(_with_out([*base, flag, value]), fragment, id=f"{base[0]}{flag}={value}")
+    for flag, bases in _NUMBER_OPTIONS.items()
+    for base in bases
+    for value, fragment in _BAD_VALUES[flag]
+]
+
+_GAIN_CASES = [(flag, value) for flag in ("--kp", "--ki", "--kd") for value in ("nan", "-1", "inf")]
+GAIN_CASES = [
+    pytest.param(["margins", *head, flag, value], f"{flag}", id=f"margins{tag}{flag}={value}")
+    for head, tag in ((["--robot", "solo12"], "-robot"), (["--num", "1", "--den", "1", "1"], "-tf"))
+    for flag, value in _GAIN_CASES
+] + [
+    pytest.param(["report", "--out", "{tmp}/r.html", flag, value], flag, id=f"report{flag}={value}")
+    for flag, value in _GAIN_CASES
+]
+
+NAME_CASES = [
+    pytest.param([*argv, "--robot", "nosuchbot"], "nosuchbot", id=f"{argv[0]}-unknown-robot")
+    for argv in (["linearize"], ["margins"], ["certify", "--out", "{tmp}/g.json"],
+                 ["report", "--out", "{tmp}/r.html"], ["simulate"], ["demo", "--no-sim"],
+                 ["validate", "--out", "{tmp}/v.json"])
+] + [
+    pytest.param(argv, "XYZ", id=f"{argv[0]}-unknown-group")
+    for argv in (["linearize", "--group", "XYZ"], ["margins", "--group", "XYZ"],
+                 ["validate", "--group", "XYZ", "--out", "{tmp}/v.json"])
+] + [
+    pytest.param(["simulate", "--terrain", t], "terrain", id=f"simulate-terrain={t}")
+    for t in ("bumpy", "rough:9", "rough:-1", "rough:x")
+] + [
+    pytest.param(["evaluate", "--baselines", "hand", "--terrain", t], "terrain",
+                 id=f"evaluate-terrain={t}")
+    for t in ("bumpy", "rough:x", "flat,,bumpy")
+] + [
+    pytest.param(["simulate", "--gains", g], "--gains", id=f"simulate-gains={g}")
+    for g in ("3,0", "a,b,c", "3,0,-1", "banana")
+] + [
+    pytest.param(["evaluate", "--baselines", "nosuch"], "nosuch", id="evaluate-unknown-baseline"),
+    pytest.param(["evaluate", "--baselines", ""], "nothing to evaluate", id="evaluate-nothing"),
+    pytest.param(["evaluate", "--baselines", "hand", "--seed", "5"], "10000", id="evaluate-train-seed"),  # noqa: E501
+    pytest.param(["simulate", "--gif", "{tmp}/x.png"], ".gif", id="simulate-gif-suffix"),
+    pytest.param(["certify", "--samples", "10", "--out", "{tmp}/g.json"], "--samples", id="certify-samples"),  # noqa: E501
+    pytest.param(["margins", "--num", "1"], "--den", id="margins-num-without-den"),
+    pytest.param(["margins", "--num", "1", "2", "3", "--den", "1", "1"], "improper", id="margins-improper"),  # noqa: E501
+    pytest.param(["margins", "--num", "1", "--den", "0", "0"], "--den", id="margins-zero-den"),
+    pytest.param(["margins", "--num", "1", "--den", "1", "1", "--kd", "1"], "filter", id="margins-kd-no-filter"),  # noqa: E501
+    pytest.param(["margins", "--robot", "solo12", "--dt", "0.01"], "mismatched", id="margins-dt"),
+    pytest.param(["nosuchcommand"], "invalid choice", id="unknown-command"),
+    pytest.param(["margins", "--bogus-flag"], "unrecognized", id="unknown-flag"),
+    pytest.param(["train"], "--config", id="train-no-config"),
+]  # fmt: skip
+
+
+def _malformed_files(tmp: Path) -> dict[str, Path]:
+    """Broken inputs of every file kind the CLI reads."""
+    files = {
+        "spec_not_toml": ("spec.toml", "min_gain_margin_db = = 6\n"),
+        "spec_unknown_key": ("spec2.toml", "[margins]\nmin_gain_margin_dbb = 6.0\n"),
+        "gainset_not_json": ("gs.json", '{"robot": '),
+        "gainset_empty": ("gs0.json", ""),
+        "gainset_list": ("gs1.json", "[1, 2, 3]"),
+        "config_not_toml": ("cfg.toml", "algo = \n"),
+        "config_unknown_key": ("cfg2.toml", 'algo = "sac"\nsteps = 100\nbogus = 1\n'),
+        "config_bad_algo": ("cfg3.toml", 'algo = "ppo"\nsteps = 100\n'),
+        "tuned_not_json": ("tuned.json", "{"),
+    }
+    out = {}
+    for key, (name, text) in files.items():
+        out[key] = tmp / name
+        out[key].write_text(text)
+    return out
+
+
+FILE_CASES = [
+    pytest.param(["certify", "--spec", "{spec_not_toml}", "--out", "{tmp}/g.json"], "spec",
+                 id="certify-spec-not-toml"),
+    pytest.param(["certify", "--spec", "{spec_unknown_key}", "--out", "{tmp}/g.json"], "min_gain",
+                 id="certify-spec-unknown-key"),
+    pytest.param(["certify", "--spec", "{tmp}/missing.toml", "--out", "{tmp}/g.json"], "missing",
+                 id="certify-spec-missing"),
+    pytest.param(["report", "--gainset", "{gainset_not_json}", "--out", "{tmp}/r.html"], "gs.json",
+                 id="report-gainset-not-json"),
+    pytest.param(["report", "--gainset", "{gainset_empty}", "--out", "{tmp}/r.html"], "gs0.json",
+                 id="report-gainset-empty"),
+    pytest.param(["report", "--gainset", "{gainset_list}", "--out", "{tmp}/r.html"], "gs1.json",
+                 id="report-gainset-list"),
+    pytest.param(["report", "--gainset", "{tmp}/missing.json", "--out", "{tmp}/r.html"],
+                 "missing.json", id="report-gainset-missing"),
+    pytest.param(["simulate", "--gains", "nominal", "--gainset", "{gainset_not_json}"], "gs.json",
+                 id="simulate-gainset-not-json"),
+    pytest.param(["simulate", "--gains", "nominal", "--gainset", "{gainset_list}"], "gs1.json",
+                 id="simulate-gainset-list"),
+    pytest.param(["train", "--config", "{config_not_toml}", "--out", "{tmp}/run"], "cfg.toml",
+                 id="train-config-not-toml"),
+    pytest.param(["train", "--config", "{config_unknown_key}", "--out", "{tmp}/run"], "bogus",
+                 id="train-config-unknown-key"),
+    pytest.param(["train", "--config", "{config_bad_algo}", "--out", "{tmp}/run"], "ppo",
+                 id="train-config-bad-algo"),
+    pytest.param(["train", "--config", "{tmp}/missing.toml"], "missing.toml",
+                 id="train-config-missing"),
+    pytest.param(["train", "--resume", "{tmp}/adir"], "adir", id="train-resume-not-a-run"),
+    pytest.param(["tune", "--config", "{config_not_toml}", "--out", "{tmp}/t.json"], "cfg.toml",
+                 id="tune-config-not-toml"),
+    pytest.param(["evaluate", "--baselines", "tuned={tuned_not_json}"], "tuned.json",
+                 id="evaluate-tuned-not-json"),
+    pytest.param(["evaluate", "--baselines", "tuned={tmp}/missing.json"], "missing.json",
+                 id="evaluate-tuned-missing"),
+    pytest.param(["evaluate", "--policy", "{tmp}/missing.zip"], "missing.zip",
+                 id="evaluate-policy-missing"),
+    pytest.param(["curves", "--policy", "a={tmp}/missing.csv"], "missing.csv",
+                 id="curves-curve-missing"),
+]  # fmt: skip
+
+
+def _run(argv: list[str], tmp: Path, files: dict[str, Path]) -> tuple[int, str, str]:
+    values = {"tmp": str(tmp), **{k: str(v) for k, v in files.items()}}
+    argv = [a.format(**values) for a in argv]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main(argv)
+        except SystemExit as exc:  # argparse's usage errors
+            status = exc.code if isinstance(exc.code, int) else 1
+    return status, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture
+def scratch(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Path, dict[str, Path]]:
+    monkeypatch.chdir(ROOT)
+    (tmp_path / "afile").write_text("a file, not a folder\n")
+    (tmp_path / "adir").mkdir()
+    return tmp_path, _malformed_files(tmp_path)
+
+
+def _snapshot(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"), OUTPUT_CASES + NUMBER_CASES + GAIN_CASES + NAME_CASES + FILE_CASES
+)
+def test_refused_in_one_line(argv, fragment, scratch) -> None:
+    tmp, files = scratch
+    before = _snapshot(tmp)
+    status, _, err = _run(argv, tmp, files)
+    assert status == 2, f"exit {status}, stderr: {err!r}"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, f"{len(lines)} lines on stderr: {err!r}"
+    assert "Traceback" not in err
+    assert lines[0].startswith("sacpid"), lines[0]
+    assert fragment.lower() in lines[0].lower(), f"{fragment!r} not in {lines[0]!r}"
+    assert _snapshot(tmp) == before, "something was written"
+
+
+def test_the_table_is_large() -> None:
+    """The issue asks for at least 150 hostile cases."""
+    n = len(OUTPUT_CASES + NUMBER_CASES + GAIN_CASES + NAME_CASES + FILE_CASES)
+    assert n >= 150, n
+
+
+def test_broken_pipe_exits_quietly(tmp_path: Path) -> None:
+    """``sacpid margins ... | head`` closes the pipe early: no traceback, exit 0."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        f"{sys.executable} -m toolkit margins --robot solo12 --kp 3 --kd 0.3 | head -c 10",
+        shell=True,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert proc.stdout == "Margins of"
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def test_evaluate_writes_plots_and_json_together_or_not_at_all(scratch) -> None:
+    """A JSON path that fails at write time leaves no plots behind (a temp folder, renamed)."""
+    from toolkit._io import atomic_output_dir
+
+    tmp, _ = scratch
+    target = tmp / "plots"
+    with pytest.raises(OSError), atomic_output_dir(target) as staging:
+        (staging / "power_traces.png").write_bytes(b"png")
+        raise OSError("the JSON could not be written")
+    assert not target.exists()
+    assert not [p.name for p in tmp.iterdir() if p.name.startswith(".plots.")], "temp folder left"
