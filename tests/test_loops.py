@@ -73,16 +73,20 @@ def test_factored_grid_pass_equals_generic_pass(family, dt):
     top = np.pi / dt if dt else 1e5
     w = np.exp(np.linspace(np.log(1e-3), np.log(top), 300))
     fast, generic = scan(loops, w, bool(dt)), scan(_Unfactored(loops), w, bool(dt))
-    for key in ("gain", "phase", "extrema"):
-        assert set(zip(*fast[key], strict=True)) == set(zip(*generic[key], strict=True))
-        assert fast[key][0].size > 0
-    assert np.array_equal(fast["arg_s"], generic["arg_s"])
-    assert np.array_equal(fast["arg_t"], generic["arg_t"])
+    for key in ("gain_brackets", "phase_brackets", "extrema"):
+        a, b = getattr(fast, key), getattr(generic, key)
+        assert set(zip(*a, strict=True)) == set(zip(*b, strict=True))
+        assert a[0].size > 0
+    assert np.array_equal(fast.s_peak_index, generic.s_peak_index)
+    assert np.array_equal(fast.t_peak_index, generic.t_peak_index)
     # |1 + L|^2 = 1 + 2 Re L + |L|^2 against (1 + Re L)^2 + (Im L)^2: rounding only
-    assert_allclose(fast["best_s"], generic["best_s"], rtol=1e-9)
-    assert_allclose(fast["best_t"], generic["best_t"], rtol=1e-9)
-    for e in fast["edge"]:
-        assert_allclose(fast["edge"][e], generic["edge"][e], rtol=1e-12, atol=1e-12)
+    assert_allclose(fast.s_peak_sq, generic.s_peak_sq, rtol=1e-9)
+    assert_allclose(fast.t_peak_sq, generic.t_peak_sq, rtol=1e-9)
+    assert set(fast.edge_log_mag) == set(generic.edge_log_mag) == {0, 1, w.size - 2, w.size - 1}
+    for e in fast.edge_log_mag:
+        assert_allclose(fast.edge_log_mag[e], generic.edge_log_mag[e], rtol=1e-12, atol=1e-12)
+    assert_allclose(fast.l0, generic.l0, rtol=1e-12)
+    assert (fast.l_nyquist is None) == (generic.l_nyquist is None) == (not dt)
 
 
 def test_continuous_refinement_polynomials_match_factored_response(family):

@@ -3,19 +3,22 @@
 :class:`PIDPlantLoops` is the fast path of the margin engine: ``N`` gain candidates by ``M``
 plants, whose frequency response factorises as ``L = C(gains) P(plant)`` on a shared grid, so
 evaluating it costs one complex multiply per point. It implements the
-:class:`toolkit.margins.LoopBatch` protocol.
+:class:`toolkit.margins.LoopBatch` protocol and both optional capabilities of the engine's fast
+paths, :class:`~toolkit.margins.FactoredLoopBatch` and :class:`~toolkit.margins.RowwiseLoopBatch`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
+from toolkit._poly import polymul
 from toolkit.errors import ToolkitInputError
+from toolkit.margins import FactoredLoopBatch, Margins, RowwiseLoopBatch, margins
 from toolkit.margins.polyroots import complex_ratio, horner_jw
+from toolkit.margins.protocol import Evaluate
 from toolkit.pid import (
     PIDConfig,
     pid_frequency_response,
@@ -31,7 +34,9 @@ __all__ = ["PIDPlantLoops", "family_margins", "pid_loops"]
 CHUNK_LOOPS = 16384
 
 
-def pid_loops(gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None):
+def pid_loops(
+    gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None
+) -> PIDPlantLoops:
     """Loops of ``N`` gain candidates around every plant of ``family``: shape ``(N, M)``.
 
     Parameters
@@ -72,11 +77,12 @@ def pid_loops(gains: np.ndarray, family: PlantFamily, config: PIDConfig | None =
 
 
 @dataclass(frozen=True)
-class PIDPlantLoops:
+class PIDPlantLoops(FactoredLoopBatch, RowwiseLoopBatch):
     """``N`` candidate gains x ``M`` joint plants ``1 / (J s^2 + b s + k)``.
 
     Use :func:`pid_loops` to build one. Flattened loop ``i`` is candidate ``i // M`` on
-    plant ``i % M``.
+    plant ``i % M``. A :class:`~toolkit.margins.LoopBatch` with both fast-path capabilities:
+    factored (``L = C P``) and row-wise (bound refinement rows, direct ``|S|^2``/``|T|^2``).
     """
 
     gains: np.ndarray
@@ -139,11 +145,11 @@ class PIDPlantLoops:
         """
         cn, cd = pid_polynomials(self.gains, self.config)
         pn, pd = self._plant_polynomials()
-        num = _polymul(cn[:, None, :], pn[None, :, :]).reshape(-1, cn.shape[1] + 2)
-        den = _polymul(cd[:, None, :], pd[None, :, :]).reshape(-1, cd.shape[1] + 2)
+        num = polymul(cn[:, None, :], pn[None, :, :]).reshape(-1, cn.shape[1] + 2)
+        den = polymul(cd[:, None, :], pd[None, :, :]).reshape(-1, cd.shape[1] + 2)
         return np.ascontiguousarray(num.T), np.ascontiguousarray(den.T)
 
-    def rows_response(self, index: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    def rows_response(self, index: np.ndarray) -> Evaluate:
         """``(rows, omega) -> L`` of loops ``index[rows]``, one frequency each (refinement).
 
         Continuous loops gather the polynomial coefficients of ``index`` once, so the
@@ -160,7 +166,7 @@ class PIDPlantLoops:
 
         return response
 
-    def rows_peak_objectives(self, index: np.ndarray) -> tuple[Callable, Callable] | None:
+    def rows_peak_objectives(self, index: np.ndarray) -> tuple[Evaluate, Evaluate] | None:
         """``(rows, omega) -> |S|^2`` and ``-> |T|^2`` of loops ``index[rows]`` (peak search).
 
         Continuous loops only (else None): with ``L = N / D``, ``|S|^2 = |D|^2 / |N + D|^2`` and
@@ -171,7 +177,7 @@ class PIDPlantLoops:
         num, den = (c[:, np.asarray(index)] for c in self._continuous_loop_polynomials)
         char = num + den
 
-        def ratio(top: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        def ratio(top: np.ndarray) -> Evaluate:
             def objective(rows: np.ndarray, omega: np.ndarray) -> np.ndarray:
                 w = np.asarray(omega, dtype=float)
                 with np.errstate(all="ignore"):
@@ -216,8 +222,8 @@ class PIDPlantLoops:
             return np.ascontiguousarray((num + den).T)
         cn, cd = pid_polynomials(self.gains, self.config)  # (N, nc)
         pn, pd = self._plant_polynomials()  # (M, 3)
-        num = _polymul(cn[:, None, :], pn[None, :, :])
-        den = _polymul(cd[:, None, :], pd[None, :, :])
+        num = polymul(cn[:, None, :], pn[None, :, :])
+        den = polymul(cd[:, None, :], pd[None, :, :])
         return (num + den).reshape(-1, num.shape[-1])
 
     def frequency_band(self) -> tuple[float, float]:
@@ -257,8 +263,13 @@ def family_margins(
     config: PIDConfig | None = None,
     *,
     chunk: int | None = None,
-):
+) -> Margins:
     """Margins of ``N`` candidates over a plant family, in bounded memory: shape ``(N, M)``.
+
+    The loops go to the engine (:func:`toolkit.margins.margins`) in chunks of about ``chunk``
+    loops (default ``CHUNK_LOOPS``), each of whole candidates; the chunks are formed from the
+    candidates sorted by their integral corner ``ki / kp``, so that each chunk's frequency grid
+    is narrow, and the results come back in the callers' order.
 
     Examples
     --------
@@ -268,8 +279,6 @@ def family_margins(
     >>> bool(m.stable[0, 0])
     True
     """
-    from toolkit.margins import Margins, margins
-
     loops = pid_loops(gains, family, config)
     n, m = loops.shape
     step = max(1, (chunk or CHUNK_LOOPS) // max(m, 1))
@@ -313,14 +322,3 @@ def _squared_jw(coef: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``|p(jw)|^2`` per column."""
     re, im = horner_jw(coef, w)
     return re * re + im * im
-
-
-def _polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Broadcast polynomial product along the last axis (descending powers)."""
-    a, b = np.broadcast_arrays(a[..., :, None], b[..., None, :])
-    na, nb = a.shape[-2], b.shape[-1]
-    out = np.zeros((*a.shape[:-2], na + nb - 1))
-    prod = a * b
-    for i in range(na):
-        out[..., i : i + nb] += prod[..., i, :]
-    return out

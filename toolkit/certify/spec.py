@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+# the one polynomial product (toolkit._poly), under the name step_peak_torque calls it by
+from toolkit._poly import polymul as _conv
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import Margins
 from toolkit.pid import PIDConfig, pid_polynomials
@@ -370,13 +372,3 @@ def step_peak_torque(
             peak = np.maximum(peak, np.abs(y))
             y_hist = np.concatenate([y[..., None], y_hist[..., :-1]], axis=-1)
     return np.where(np.isfinite(peak), peak, np.inf)
-
-
-def _conv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Broadcast polynomial product along the last axis."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    shape = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
-    out = np.zeros((*shape, a.shape[-1] + b.shape[-1] - 1))
-    for i in range(a.shape[-1]):
-        out[..., i : i + b.shape[-1]] += a[..., i : i + 1] * b
-    return out

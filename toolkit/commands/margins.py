@@ -109,6 +109,7 @@ def _robot_margin_rows(args: argparse.Namespace, gains: np.ndarray) -> list[dict
 
 
 def _tf_margin_rows(args: argparse.Namespace, gains: np.ndarray) -> list[dict]:
+    from toolkit._poly import pad_left
     from toolkit.margins import TransferFunctionLoops, margins
     from toolkit.pid import PIDConfig, pid_polynomials
 
@@ -133,9 +134,9 @@ def _tf_margin_rows(args: argparse.Namespace, gains: np.ndarray) -> list[dict]:
     delay = args.delay if dt > 0 else 0
     config = PIDConfig(dt=dt, derivative_cutoff_hz=args.derivative_cutoff_hz, delay_samples=delay)
     cn, cd = pid_polynomials(gains, config)
+    # numpy's polymul (it trims leading zeros of the user's coefficients), then equal widths
     ln, ld = np.polymul(cn, num), np.polymul(cd, den)
     width = max(ln.size, ld.size)
-    ln = np.concatenate([np.zeros(width - ln.size), ln])
-    ld = np.concatenate([np.zeros(width - ld.size), ld])
+    ln, ld = pad_left(ln, width), pad_left(ld, width)
     m = margins(TransferFunctionLoops(ln[None, :], ld[None, :], dt=dt))
     return [{"group": "loop", "joint": "-", "operating_point": "-", **margin_record(m, 0)}]

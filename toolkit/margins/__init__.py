@@ -1,9 +1,13 @@
 """Stage 3: stability margins of thousands of loops at once (the vectorised engine).
 
-The engine (:mod:`toolkit.margins.engine`) takes any :class:`LoopBatch` and returns a frozen
-:class:`Margins`; its parts are the log-grid scan (:mod:`~toolkit.margins.grid`), the bracket
-refinement (:mod:`~toolkit.margins.refine`), the crossovers hidden inside a grid interval
-(:mod:`~toolkit.margins.hidden`) and the exact polynomial roots (:mod:`~toolkit.margins.polyroots`).
+The engine (:mod:`toolkit.margins.engine`) takes any :class:`LoopBatch` (declared in
+:mod:`~toolkit.margins.protocol`, with the optional :class:`FactoredLoopBatch` and
+:class:`RowwiseLoopBatch` capabilities of its fast paths) and returns a frozen :class:`Margins`;
+its parts are the log-grid scan (:mod:`~toolkit.margins.grid`, a frozen
+:class:`~toolkit.margins.grid.GridScan`), the bracket refinement (:mod:`~toolkit.margins.refine`),
+the crossovers hidden inside a grid interval (:mod:`~toolkit.margins.hidden`), the sensitivity
+peaks (:mod:`~toolkit.margins.peaks`) and the exact polynomial roots
+(:mod:`~toolkit.margins.polyroots`).
 
 Examples
 --------
@@ -15,17 +19,19 @@ Examples
 """
 
 from toolkit.margins.engine import (
-    LoopBatch,
     Margins,
     TransferFunctionLoops,
     closed_loop_poles,
     is_stable,
     margins,
 )
+from toolkit.margins.protocol import FactoredLoopBatch, LoopBatch, RowwiseLoopBatch
 
 __all__ = [
+    "FactoredLoopBatch",
     "LoopBatch",
     "Margins",
+    "RowwiseLoopBatch",
     "TransferFunctionLoops",
     "closed_loop_poles",
     "is_stable",

@@ -1,24 +1,27 @@
 """Vectorised stability margins of batches of SISO loops (python-control ``margins.py`` style).
 
-A *loop batch* (:class:`LoopBatch`) supplies frequency responses and closed-loop characteristic
-polynomials of ``K`` loops at once; :func:`margins` returns gain, phase and delay margins, the
-sensitivity peaks and closed-loop stability for all of them, with Python loops only over grid
-blocks and refinement iterations. Conventions follow :func:`control.stability_margins`
-(``method='poly'``) except where noted in :func:`margins`.
+A *loop batch* (:class:`~toolkit.margins.protocol.LoopBatch`) supplies frequency responses and
+closed-loop characteristic polynomials of ``K`` loops at once; :func:`margins` returns gain,
+phase and delay margins, the sensitivity peaks and closed-loop stability for all of them, with
+Python loops only over grid blocks and refinement iterations. Conventions follow
+:func:`control.stability_margins` (``method='poly'``) except where noted in :func:`margins`.
+:class:`TransferFunctionLoops` is the generic batch of rational loops.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
+from toolkit._poly import pad_left
 from toolkit.errors import ToolkitInputError
 from toolkit.margins.grid import extension_brackets, log_grid
 from toolkit.margins.grid import scan as grid_scan
 from toolkit.margins.hidden import hidden_crossovers
+from toolkit.margins.peaks import sensitivity_peaks
 from toolkit.margins.polyroots import (
     batched_roots,
     complex_ratio,
@@ -30,10 +33,10 @@ from toolkit.margins.polyroots import (
     origin_order,
     schur_stable,
 )
-from toolkit.margins.refine import brent_max, illinois, rows_evaluator
+from toolkit.margins.protocol import LoopBatch
+from toolkit.margins.refine import illinois, rows_evaluator
 
 __all__ = [
-    "LoopBatch",
     "Margins",
     "TransferFunctionLoops",
     "closed_loop_poles",
@@ -114,11 +117,11 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
 
     scan = grid_scan(loops, w, bool(dt))
     ev = loops.frequency_response_at
-    gain_u = [u[scan["gain"][1]], u[scan["gain"][1] + 1]]
-    gain_i = scan["gain"][0]
-    ext_i, ext_a, ext_b = extension_brackets(ev, u, scan["edge"], bool(dt))
+    gain_i, gain_j = scan.gain_brackets
+    gain_u = [u[gain_j], u[gain_j + 1]]
+    ext_i, ext_a, ext_b = extension_brackets(ev, u, scan.edge_log_mag, bool(dt))
     # crossovers inside a grid interval, from the grid extrema of |L| near 1
-    hid_i, hid_a, hid_b, touch_i, touch_u, touch_l = hidden_crossovers(loops, u, scan["extrema"])
+    hid_i, hid_a, hid_b, touch_i, touch_u, touch_l = hidden_crossovers(loops, u, scan.extrema)
     gain_all = np.concatenate([gain_i, ext_i, hid_i])
     gi, gu, gl, _ = illinois(
         rows_evaluator(loops, gain_all),
@@ -128,14 +131,14 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
         np.concatenate([gain_u[1], ext_b, hid_b]),
     )
     gi, gu, gl = (np.concatenate(p) for p in ((gi, touch_i), (gu, touch_u), (gl, touch_l)))
-    phase_i = scan["phase"][0]
+    phase_i, phase_j = scan.phase_brackets
     pi_, pu, pl, _ = illinois(
-        rows_evaluator(loops, phase_i), _sin_phase, phase_i, *_ends(u, scan["phase"][1])
+        rows_evaluator(loops, phase_i), _sin_phase, phase_i, u[phase_j], u[phase_j + 1]
     )
     keep = pl.real < 0
     pi_, pw, pl = pi_[keep], np.exp(pu[keep]), pl[keep]
     # explicit crossings at w = 0 and (discrete) at the Nyquist frequency
-    extra = [(scan["l0"], 0.0)] + ([(scan["lnyq"], top)] if dt else [])
+    extra = [(scan.l0, 0.0)] + ([(scan.l_nyquist, top)] if dt else [])
     for lv, wx in extra:
         on = np.flatnonzero(np.isfinite(lv) & (lv.real < 0))
         pi_ = np.concatenate([pi_, on])
@@ -154,7 +157,7 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     dm = np.where(stable.ravel(), dm, 0.0)
 
     outside = (gu < u[0]) | (gu > u[-1])
-    ms, wms, mt = _peaks(loops, u, scan, k, gi[outside], gu[outside], bool(dt))
+    ms, wms, mt = sensitivity_peaks(loops, u, scan, gi[outside], gu[outside], bool(dt))
     r = lambda a: np.asarray(a, dtype=float).reshape(shape)  # noqa: E731
     return Margins(r(gm), r(pm), r(dm), r(ms), r(mt), r(wgc), r(wpc), r(wms), stable, dt)
 
@@ -203,34 +206,8 @@ def is_stable(char_poly: np.ndarray, dt: float) -> np.ndarray:
     return out.reshape(np.shape(char_poly)[:-1])
 
 
-@runtime_checkable
-class LoopBatch(Protocol):
-    """A batch of SISO loop transfer functions ``L`` (``K = prod(shape)`` loops, C order).
-
-    ``dt`` is 0.0 for continuous time, else the sample time (s). ``frequency_response(omega)``
-    maps ``(G,)`` rad/s to ``(K, G)`` complex ``L(j w)`` / ``L(exp(j w dt))``;
-    ``frequency_response_at(index, omega)`` evaluates one frequency per listed loop;
-    ``characteristic_polynomial()`` is ``(K, n+1)`` real, highest power first, minimal form;
-    ``frequency_band()`` brackets all pole/zero break frequencies.
-
-    >>> isinstance(TransferFunctionLoops([1.0], [1.0, 1.0]), LoopBatch)
-    True
-    """
-
-    dt: float
-    shape: tuple[int, ...]
-
-    def frequency_response(self, omega: np.ndarray) -> np.ndarray: ...
-
-    def frequency_response_at(self, index: np.ndarray, omega: np.ndarray) -> np.ndarray: ...
-
-    def characteristic_polynomial(self) -> np.ndarray: ...
-
-    def frequency_band(self) -> tuple[float, float]: ...
-
-
 @dataclass(frozen=True)
-class TransferFunctionLoops:
+class TransferFunctionLoops(LoopBatch):
     """Generic :class:`LoopBatch` of rational loops ``L = num/den`` (Horner evaluation).
 
     ``num`` and ``den`` are ``(*shape, n)`` real coefficient arrays, highest power first; the
@@ -253,10 +230,7 @@ class TransferFunctionLoops:
                 f"num and den batch shapes differ: {num.shape[:-1]} vs {den.shape[:-1]}"
             )
         n = max(num.shape[-1], den.shape[-1])
-        num, den = (
-            np.concatenate([np.zeros((*c.shape[:-1], n - c.shape[-1])), c], axis=-1)
-            for c in (num, den)
-        )
+        num, den = pad_left(num, n), pad_left(den, n)
         if (den == 0).all(axis=-1).any():
             raise ToolkitInputError("den has an all-zero row")
         object.__setattr__(self, "num", num)
@@ -281,9 +255,8 @@ class TransferFunctionLoops:
         nums = [np.atleast_1d(np.asarray(s.num[0][0], float)) for s in syss]
         dens = [np.atleast_1d(np.asarray(s.den[0][0], float)) for s in syss]
         n = max(len(c) for c in nums + dens)
-        pad = lambda c: np.concatenate([np.zeros(n - len(c)), c])  # noqa: E731
-        num = np.stack([pad(c) for c in nums])
-        den = np.stack([pad(c) for c in dens])
+        num = np.stack([pad_left(c, n) for c in nums])
+        den = np.stack([pad_left(c, n) for c in dens])
         return cls(num[0] if single else num, den[0] if single else den, dts.pop() if dts else 0)
 
     @property
@@ -470,32 +443,12 @@ def _check_poly(c: Any) -> np.ndarray:
     return a.reshape(-1, a.shape[-1])
 
 
-def _identity(v: np.ndarray) -> np.ndarray:
-    return v
-
-
-# The refinement objectives, on squared magnitudes (no complex abs: it computes a hypot).
-def _sensitivity_sq(lv: np.ndarray) -> np.ndarray:
-    re, im = lv.real + 1.0, lv.imag
-    return 1.0 / (re * re + im * im)
-
-
-def _complementary_sq(lv: np.ndarray) -> np.ndarray:
-    re, im = lv.real, lv.imag
-    m2 = re * re + im * im
-    return m2 / (m2 + 2.0 * re + 1.0)
-
-
 def _log_abs(lv: np.ndarray) -> np.ndarray:
     return np.log(np.abs(lv))  # the hypot keeps exact crossovers exact (|L| = 4/s: w = 4)
 
 
 def _sin_phase(lv: np.ndarray) -> np.ndarray:
     return lv.imag / np.abs(lv)
-
-
-def _ends(u: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return u[j], u[j + 1]
 
 
 def _select(
@@ -509,72 +462,3 @@ def _select(
         sel = order[first]
         out_v[idx[sel]], out_w[idx[sel]] = value[sel], w[sel]
     return out_v, out_w
-
-
-def _peaks(
-    loops: LoopBatch,
-    u: np.ndarray,
-    scan: dict[str, Any],
-    k: int,
-    ext_i: np.ndarray,
-    ext_u: np.ndarray,
-    discrete: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Refined Ms (with its frequency) and Mt, including ``w = 0`` and ``w -> inf``.
-
-    Loops with a gain crossover beyond the grid also get a local grid (+-3 in ln w) around it.
-    """
-    ev = loops.frequency_response_at
-    n_g = u.size
-    rows = np.arange(k)
-    js, jt = scan["arg_s"], scan["arg_t"]
-    ua_s, uc_s, ub_s = u[np.maximum(js - 1, 0)], u[js], u[np.minimum(js + 1, n_g - 1)]
-    ua_t, uc_t, ub_t = u[np.maximum(jt - 1, 0)], u[jt], u[np.minimum(jt + 1, n_g - 1)]
-    if ext_i.size:
-        loc = np.linspace(-3.0, 3.0, 121)
-        ul = ext_u[:, None] + loc
-        with np.errstate(all="ignore"):
-            lv = ev(np.repeat(ext_i, loc.size), np.exp(ul.ravel())).reshape(ul.shape)
-            # near a gain crossover (|L| ~ 1): the refinement's own objectives
-            sv = np.nan_to_num(_sensitivity_sq(lv), nan=-np.inf)
-            tv = np.nan_to_num(_complementary_sq(lv), nan=-np.inf)
-        for vals, ua, uc, ub, best in (
-            (sv, ua_s, uc_s, ub_s, scan["best_s"]),
-            (tv, ua_t, uc_t, ub_t, scan["best_t"]),
-        ):
-            j = vals.argmax(axis=1)
-            r = np.arange(ext_i.size)
-            win = vals[r, j] > best[ext_i]
-            best[ext_i[win]] = vals[r, j][win]
-            ua[ext_i[win]] = ul[r, np.maximum(j - 1, 0)][win]
-            uc[ext_i[win]] = ul[r, j][win]
-            ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
-    peaks = getattr(loops, "rows_peak_objectives", None)
-    fast = peaks(rows) if peaks is not None else None
-    if fast is not None:  # |S|^2 and |T|^2 straight from the loops' polynomials
-        ev_s, ev_t = fast
-        obj_s = obj_t = _identity
-    else:
-        ev_s = ev_t = rows_evaluator(loops, rows)
-        obj_s, obj_t = _sensitivity_sq, _complementary_sq
-    u_s, s_v = brent_max(ev_s, obj_s, ua_s, uc_s, ub_s)
-    _, t_v = brent_max(ev_t, obj_t, ua_t, uc_t, ub_t)
-    wms = np.exp(u_s)
-    with np.errstate(all="ignore"):
-        l0 = scan["l0"]
-        s0 = 1.0 / np.abs(1.0 + l0) ** 2
-        t0 = np.abs(l0) ** 2 / np.abs(1.0 + l0) ** 2
-        s0 = np.where(np.isfinite(l0), s0, 0.0)
-        t0 = np.where(np.isfinite(l0), t0, 1.0)
-    cand_s, cand_t, cand_w = [s_v, s0], [t_v, np.nan_to_num(t0)], [wms, np.zeros(k)]
-    if not discrete:  # the limit w -> inf, sampled far above the grid
-        with np.errstate(all="ignore"):
-            lf = ev(rows, np.full(k, np.exp(u[-1]) * 1e6))
-            cand_s.append(np.nan_to_num(1.0 / np.abs(1.0 + lf) ** 2))
-            cand_t.append(np.nan_to_num(np.abs(lf) ** 2 / np.abs(1.0 + lf) ** 2))
-            cand_w.append(np.full(k, np.inf))
-    cs = np.stack(cand_s)
-    pick = np.argmax(cs, axis=0)
-    ms = np.sqrt(cs[pick, rows])
-    wms = np.stack(cand_w)[pick, rows]
-    return ms, wms, np.sqrt(np.stack(cand_t).max(axis=0))

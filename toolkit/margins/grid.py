@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Any
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
-__all__ = ["extension_brackets", "log_grid", "scan", "scan_factored"]
+from toolkit.margins.protocol import FactoredLoopBatch, LoopBatch
+
+__all__ = ["GridScan", "extension_brackets", "log_grid", "scan", "scan_factored"]
 
 #: Grid block size: frequency_response is asked for ``max(b, 2**17 // K)`` frequencies at a
 #: time (b = 2 for frequency-major results, else 16), so a block holds ``max(b K, 2**17)``
@@ -30,6 +34,55 @@ _EXTEND_STEPS = 6
 #: factor of 1
 #: on the near side (a maximum below 1, a minimum above): the cap of its tolerance.
 NEAR_FACTOR = 2.0
+
+
+@dataclass(frozen=True)
+class GridScan:
+    """The grid pass's result for ``K`` loops on a grid of ``G`` frequencies.
+
+    Brackets are ``(loop, j)`` pairs of index arrays: a change between grid points ``j`` and
+    ``j + 1`` of that loop. The arrays are the engine's working data: read them, do not write.
+
+    Attributes
+    ----------
+    gain_brackets : (ndarray, ndarray)
+        ``|L| - 1`` changes sign (a gain crossover).
+    phase_brackets : (ndarray, ndarray)
+        ``L`` crosses the negative real axis (a phase crossover; discrete loops: not in the
+        last interval, whose end ``L(-1)`` is checked apart, see ``l_nyquist``).
+    extrema : (ndarray, ndarray, ndarray)
+        ``(loop, j, is_max)``: interior grid extrema of ``|L|`` near 1 on the near side (see
+        :func:`~toolkit.margins.hidden.hidden_crossovers`).
+    s_peak_index, t_peak_index : ndarray of int, shape (K,)
+        Grid index of each loop's largest ``|S|`` and ``|T|`` (lowest frequency on ties).
+    s_peak_sq, t_peak_sq : ndarray, shape (K,)
+        ``|S|^2`` and ``|T|^2`` there.
+    edge_log_mag : Mapping[int, ndarray]
+        ``ln |L|`` of every loop at the grid points ``0, 1, G - 2, G - 1`` (the end slopes).
+    l0 : ndarray, shape (K,)
+        ``L`` at ``w = 0`` (inf or nan at a pole).
+    l_nyquist : ndarray or None
+        Discrete loops: ``L`` at the last grid point, the Nyquist frequency; else None.
+
+    Examples
+    --------
+    >>> from toolkit.margins import TransferFunctionLoops
+    >>> w = np.logspace(-2, 2, 81)
+    >>> g = scan(TransferFunctionLoops([4.0], [1.0, 0.0]), w, False)   # L = 4/s
+    >>> float(w[g.gain_brackets[1][0]]) <= 4.0 <= float(w[g.gain_brackets[1][0] + 1])
+    True
+    """
+
+    gain_brackets: tuple[np.ndarray, np.ndarray]
+    phase_brackets: tuple[np.ndarray, np.ndarray]
+    extrema: tuple[np.ndarray, np.ndarray, np.ndarray]
+    s_peak_index: np.ndarray
+    t_peak_index: np.ndarray
+    s_peak_sq: np.ndarray
+    t_peak_sq: np.ndarray
+    edge_log_mag: Mapping[int, np.ndarray]
+    l0: np.ndarray
+    l_nyquist: np.ndarray | None
 
 
 def log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bool) -> np.ndarray:
@@ -60,19 +113,27 @@ def log_grid(w_lo: float, w_hi: float, top: float, per_decade: int, discrete: bo
     return u
 
 
-def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
+def scan(loops: LoopBatch, w: np.ndarray, discrete: bool) -> GridScan:
     """One pass over the grid: crossing brackets, grid peaks of |S| and |T|, end values.
 
-    Works on ``h.T`` (frequency-major); an implementation returning ``(K, G)`` as the transpose
-    of a C-contiguous ``(G, K)`` array (as :class:`TransferFunctionLoops` does) is fastest.
-    Loops that factorise as ``L = C_n P_m`` (they have ``frequency_response_factors``, as
+    Only ``loops.shape`` and ``loops.frequency_response`` are used. Works on ``h.T``
+    (frequency-major); an implementation returning ``(K, G)`` as the transpose of a
+    C-contiguous ``(G, K)`` array (as :class:`~toolkit.margins.TransferFunctionLoops` does) is
+    fastest. Loops that factorise as ``L = C_n P_m`` (a
+    :class:`~toolkit.margins.protocol.FactoredLoopBatch`, as
     :class:`~toolkit.loops.PIDPlantLoops`) take :func:`scan_factored`.
+
+    Examples
+    --------
+    >>> from toolkit.margins import TransferFunctionLoops
+    >>> g = scan(TransferFunctionLoops([2.0], [1.0, 3.0, 2.0, 0.0]), np.logspace(-2, 2, 81), False)
+    >>> g.gain_brackets[0].size, g.phase_brackets[0].size   # 2/(s(s+1)(s+2)): one of each
+    (1, 1)
     """
     with np.errstate(all="ignore"):
         l0 = loops.frequency_response(np.zeros(1))[:, 0]
-    factors = getattr(loops, "frequency_response_factors", None)
-    if factors is not None:
-        return scan_factored(*factors(w), discrete, l0)
+    if isinstance(loops, FactoredLoopBatch):
+        return scan_factored(*loops.frequency_response_factors(w), discrete, l0)
     n_g = w.size
     k = max(math.prod(loops.shape), 1)
     # frequency-major results (h.T C-contiguous) run fastest in small cache-sized blocks;
@@ -133,7 +194,7 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
     return brackets.result(arg_s, arg_t, 1.0 / best_s, best_t, edge, l0, lnyq)
 
 
-def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) -> dict[str, Any]:
+def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) -> GridScan:
     """:func:`scan` for loops ``L[n * M + m] = c[n] p[m]`` given on the grid as factors.
 
     ``c`` is ``(N, G)`` and ``p`` ``(M, G)`` complex, ``l0`` the ``(N*M,)`` loop values at
@@ -142,6 +203,14 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
     real operations: ``|L|^2 = |c|^2 |p|^2``, ``Re L``, and the quadrant of ``L`` from the sum
     of the factors' angles (which carries the signs of ``Re L`` and ``Im L``). The brackets
     and peaks are those of :func:`scan` on ``c[n] p[m]`` up to rounding at exact ties.
+
+    Examples
+    --------
+    >>> w = np.logspace(-1, 1, 41)
+    >>> c, p = np.array([2.0 + 0j]) * np.ones((1, 41)), 1.0 / (1j * w[None, :])   # L = 2/(jw)
+    >>> g = scan_factored(c, p, False, np.array([np.inf + 0j]))
+    >>> float(w[g.gain_brackets[1][0]]) <= 2.0 <= float(w[g.gain_brackets[1][0] + 1])
+    True
     """
     n_c, n_g = c.shape
     n_p = p.shape[0]
@@ -259,21 +328,30 @@ class _Brackets:
         self.parts["ec"].append(row[keep] + j0)
         self.parts["em"].append(is_max[keep])
 
-    def result(self, arg_s, arg_t, best_s, best_t, edge, l0, lnyq) -> dict[str, Any]:
-        """The grid pass's output (see :func:`scan`)."""
+    def result(
+        self,
+        arg_s: np.ndarray,
+        arg_t: np.ndarray,
+        best_s: np.ndarray,
+        best_t: np.ndarray,
+        edge: dict[int, np.ndarray],
+        l0: np.ndarray,
+        lnyq: np.ndarray | None,
+    ) -> GridScan:
+        """The grid pass's output (see :class:`GridScan`)."""
         cat = {k: np.concatenate(v) for k, v in self.parts.items()}
-        return {
-            "gain": (cat["gr"], cat["gc"]),
-            "phase": (cat["pr"], cat["pc"]),
-            "extrema": (cat["er"], cat["ec"], cat["em"]),
-            "arg_s": arg_s,
-            "arg_t": arg_t,
-            "best_s": best_s,
-            "best_t": best_t,
-            "edge": edge,
-            "l0": l0,
-            "lnyq": lnyq,
-        }
+        return GridScan(
+            gain_brackets=(cat["gr"], cat["gc"]),
+            phase_brackets=(cat["pr"], cat["pc"]),
+            extrema=(cat["er"], cat["ec"], cat["em"]),
+            s_peak_index=arg_s,
+            t_peak_index=arg_t,
+            s_peak_sq=best_s,
+            t_peak_sq=best_t,
+            edge_log_mag=MappingProxyType(edge),
+            l0=l0,
+            l_nyquist=lnyq,
+        )
 
 
 def _rising(m2: np.ndarray, prev_m2: np.ndarray | None) -> np.ndarray:
@@ -342,9 +420,28 @@ def _block_peak(
 
 
 def extension_brackets(
-    ev: Any, u: np.ndarray, edge: dict[int, np.ndarray], discrete: bool
+    ev: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    u: np.ndarray,
+    edge: Mapping[int, np.ndarray],
+    discrete: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Brackets for gain crossovers beyond the grid, predicted from the end slopes of ln|L|."""
+    """Brackets for gain crossovers beyond the grid, predicted from the end slopes of ln|L|.
+
+    ``ev`` is ``loops.frequency_response_at``, ``edge`` the scan's
+    :attr:`GridScan.edge_log_mag`; each predicted crossover is pushed outwards (in steps of
+    ``e^3``, up to ``_EXTEND_STEPS`` times) until ``|L| - 1`` changes sign. Returns the loop
+    and the bracket ``[ua, ub]`` in ``ln w`` of each.
+
+    Examples
+    --------
+    >>> from toolkit.margins import TransferFunctionLoops
+    >>> tf = TransferFunctionLoops([400.0], [1.0, 0.0])             # L = 400/s: w_c = 400
+    >>> u = np.log(np.logspace(-1, 1, 41))
+    >>> g = scan(tf, np.exp(u), False)
+    >>> i, ua, ub = extension_brackets(tf.frequency_response_at, u, g.edge_log_mag, False)
+    >>> bool(np.exp(ua[0]) <= 400.0 <= np.exp(ub[0]))
+    True
+    """
     n_g = u.size
     out_i, out_a, out_b = [], [], []
     ends = [(0, 1, -1.0)] + ([] if discrete else [(n_g - 1, n_g - 2, 1.0)])

@@ -1,10 +1,9 @@
 """Gain crossovers hidden inside a grid interval: touches and narrow bumps of ``|L| = 1``.
 
 The grid pass (:func:`~toolkit.margins.grid.scan`) brackets a gain crossover where ``|L| - 1``
-changes
-sign between two grid points. A maximum of ``|L|`` that rises to 1 (or a little above) between
-two points whose samples are all below 1 (or a minimum that dips to 1 from above) leaves no
-sign change on the grid. :func:`hidden_crossovers` takes the grid extrema of ``|L|`` near 1
+changes sign between two grid points. A maximum of ``|L|`` that rises to 1 (or a little above)
+between two points whose samples are all below 1 (or a minimum that dips to 1 from above) leaves
+no sign change on the grid. :func:`hidden_crossovers` takes the grid extrema of ``|L|`` near 1
 that the scan records, refines each one by Brent's method, and turns those that reach 1 into
 two crossover brackets (or, at exactly 1, a touch), for the Illinois refinement of
 :func:`toolkit.margins.margins`.
@@ -12,11 +11,10 @@ two crossover brackets (or, at exactly 1, a touch), for the Illinois refinement 
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from toolkit.margins.grid import NEAR_FACTOR
+from toolkit.margins.protocol import LoopBatch
 from toolkit.margins.refine import brent_max, rows_evaluator
 
 __all__ = ["TOUCH_TOL", "hidden_crossovers"]
@@ -29,7 +27,7 @@ TOUCH_TOL = 1e-12
 
 
 def hidden_crossovers(
-    loops: Any, u: np.ndarray, extrema: tuple[np.ndarray, np.ndarray, np.ndarray]
+    loops: LoopBatch, u: np.ndarray, extrema: tuple[np.ndarray, np.ndarray, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Brackets of gain crossovers inside grid intervals, and touches of ``|L| = 1``.
 
@@ -41,7 +39,8 @@ def hidden_crossovers(
         The grid, ``ln w``.
     extrema : tuple of ndarray
         ``(loop, j, is_max)``: interior grid extrema of ``|L|`` (``0 < j < u.size - 1``) on the
-        near side of 1, as the scan returns them (``scan(...)["extrema"]``).
+        near side of 1, as the scan returns them
+        (:attr:`toolkit.margins.grid.GridScan.extrema`).
 
     Returns
     -------

@@ -8,9 +8,10 @@ iterations. The variable is ``u = ln(omega)``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
+
+from toolkit.margins.protocol import Evaluate, LoopBatch, RowwiseLoopBatch
 
 __all__ = ["brent_max", "illinois", "rows_evaluator"]
 
@@ -22,18 +23,21 @@ _GOLD_SHORT = (3.0 - np.sqrt(5.0)) / 2.0
 #: that, a smooth peak's objective differs from its maximum only by rounding.
 U_PEAK_TOL = 1.5e-8
 
-Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
-
-def rows_evaluator(loops: Any, idx: np.ndarray) -> Evaluate:
+def rows_evaluator(loops: LoopBatch, idx: np.ndarray) -> Evaluate:
     """``(rows, omega) -> L`` of loops ``idx[rows]``: the refinement's evaluations.
 
-    Loops that can bind a fixed set of rows (``rows_response``, as
-    :class:`~toolkit.loops.PIDPlantLoops`) gather their data once for all iterations.
+    A :class:`~toolkit.margins.protocol.RowwiseLoopBatch` (as
+    :class:`~toolkit.loops.PIDPlantLoops`) binds the rows once and gathers its data once for
+    all iterations; any other batch evaluates ``loops.frequency_response_at(idx[rows], omega)``.
+
+    >>> from toolkit.margins import TransferFunctionLoops
+    >>> ev = rows_evaluator(TransferFunctionLoops([[1.0], [2.0]], [[1.0, 0.0]] * 2), np.array([1]))
+    >>> complex(ev(np.array([0]), np.array([4.0]))[0])                  # 2/s at w = 4
+    -0.5j
     """
-    bind = getattr(loops, "rows_response", None)
-    if bind is not None:
-        return bind(idx)
+    if isinstance(loops, RowwiseLoopBatch):
+        return loops.rows_response(idx)
     ev = loops.frequency_response_at
     return lambda rows, omega: ev(idx[rows], omega)
 
@@ -93,7 +97,7 @@ def illinois(
 
 
 def brent_max(
-    evaluate_rows: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    evaluate_rows: Evaluate,
     objective: Callable[[np.ndarray], np.ndarray],
     ua: np.ndarray,
     uc: np.ndarray,

@@ -88,6 +88,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.signal import lfilter
 
+from toolkit._poly import pad_left, polyadd
 from toolkit._pybullet import p
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotGait
@@ -226,11 +227,6 @@ def _loop_parts(plant: JointPlant, integrator: str, substeps: int, config: PIDCo
     return base, p_part, d_part
 
 
-def _padd(*polys: np.ndarray) -> np.ndarray:
-    n = max(len(q) for q in polys)
-    return sum(np.concatenate([np.zeros(n - len(q)), q]) for q in polys)
-
-
 def predicted_limit(
     plant: JointPlant,
     gains: tuple[float, float, float],
@@ -259,9 +255,9 @@ def predicted_limit(
         raise ToolkitInputError("predicted_limit needs ki = 0")
     base, p_part, d_part = _loop_parts(plant, integrator, substeps, config)
     if which == "kp":
-        gain, num, den = kp, p_part, _padd(base, kd * d_part)
+        gain, num, den = kp, p_part, polyadd(base, kd * d_part)
     elif which == "kd":
-        gain, num, den = kd, d_part, _padd(base, kp * p_part)
+        gain, num, den = kd, d_part, polyadd(base, kp * p_part)
     else:
         raise ToolkitInputError(f"which must be 'kp' or 'kd', got {which!r}")
     if gain <= 0:
@@ -270,7 +266,7 @@ def predicted_limit(
     gm = float(m.gain_margin_db)
 
     def stable(g: float) -> bool:
-        return bool(is_stable(_padd(den, g * num), config.dt))
+        return bool(is_stable(polyadd(den, g * num), config.dt))
 
     if not stable(gain):
         raise ToolkitInputError(f"the loop is unstable at {which} = {gain}")
@@ -308,8 +304,8 @@ def predicted_step(
     config = config or PIDConfig(dt=plant.dt)
     kp, _, kd = (float(g) for g in gains)
     base, p_part, d_part = _loop_parts(plant, integrator, substeps, config)
-    chi = _padd(base, kp * p_part, kd * d_part)
-    num = np.concatenate([np.zeros(len(chi) - len(p_part)), kp * p_part])
+    chi = polyadd(base, kp * p_part, kd * d_part)
+    num = pad_left(kp * p_part, len(chi))
     return lfilter(num, chi, np.full(int(n), float(step)))
 
 

@@ -18,19 +18,18 @@ and the reference-to-angle response is ``C_r P / (1 + C P)``, the torque ``C_r /
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import control
 import numpy as np
 
 from toolkit.errors import ToolkitInputError
-from toolkit.loops import PIDPlantLoops, pid_loops
-from toolkit.margins import Margins, margins
+from toolkit.loops import family_margins, pid_loops
+from toolkit.margins import Margins
 from toolkit.pid import PIDConfig, pid_transfer_function, validate_gains
-from toolkit.plants import PlantFamily, joint_plant_arrays
+from toolkit.plants import PlantFamily
 
 __all__ = [
     "BodeData",
@@ -127,11 +126,13 @@ class MarginMapData:
 # ----------------------------------------------------------------------------- compute
 
 
-def family_loop_margins(gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None):
+def family_loop_margins(
+    gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None
+) -> Margins:
     """Margins of candidate gains (N, 3) over every plant: :class:`Margins` of shape (N, M).
 
-    Like :func:`toolkit.loops.family_margins`, but the ZOH plant polynomials are computed once
-    and not per engine call, which makes margin maps several times faster.
+    The name of :func:`toolkit.loops.family_margins` (the one copy) that ``toolkit.plots``
+    users import; it only forwards.
 
     Examples
     --------
@@ -140,16 +141,7 @@ def family_loop_margins(gains: np.ndarray, family: PlantFamily, config: PIDConfi
     >>> family_loop_margins(np.array([[3.0, 0.0, 0.3]]), fam).ms.shape
     (1, 1)
     """
-    loops = _loops(gains, family, config)
-    n, m = loops.shape
-    step = max(1, 16384 // max(m, 1))
-    parts = [margins(loops.take(slice(i, i + step))) for i in range(0, n, step)]
-    if len(parts) == 1:
-        return parts[0]
-    names = [f for f in Margins.__dataclass_fields__ if f != "dt"]
-    return Margins(
-        dt=parts[0].dt, **{k: np.concatenate([getattr(p, k) for p in parts]) for k in names}
-    )
+    return family_margins(gains, family, config)
 
 
 def representative_plants(
@@ -199,8 +191,8 @@ def bode_response(
     (1, 50)
     """
     g, cfg, w = _prepare(gains, family, config, omega)
-    resp = _loops(g[None, :], family, cfg).frequency_response(w)
-    m = family_loop_margins(g[None, :], family, cfg)[0]
+    resp = pid_loops(g[None, :], family, cfg).frequency_response(w)
+    m = family_margins(g[None, :], family, cfg)[0]
     phase = np.unwrap(np.angle(resp), axis=-1) * 180.0 / np.pi
     wc = np.asarray(m.gain_crossover_rad_s, float)
     for i in range(phase.shape[0]):
@@ -230,8 +222,8 @@ def nyquist_response(
     True
     """
     g, cfg, w = _prepare(gains, family, config, omega)
-    resp = _loops(g[None, :], family, cfg).frequency_response(w)
-    m = family_loop_margins(g[None, :], family, cfg)[0]
+    resp = pid_loops(g[None, :], family, cfg).frequency_response(w)
+    m = family_margins(g[None, :], family, cfg)[0]
     ms = float(np.nanmax(m.ms)) if m.ms.size else math.nan
     return NyquistData(w, resp, family.labels, representative_plants(family, m), ms, ms_limit, g)
 
@@ -254,8 +246,8 @@ def sensitivity_response(
     True
     """
     g, cfg, w = _prepare(gains, family, config, omega)
-    resp = _loops(g[None, :], family, cfg).frequency_response(w)
-    m = family_loop_margins(g[None, :], family, cfg)[0]
+    resp = pid_loops(g[None, :], family, cfg).frequency_response(w)
+    m = family_margins(g[None, :], family, cfg)[0]
     with np.errstate(divide="ignore"):
         s_db = -20.0 * np.log10(np.abs(1.0 + resp))
         t_db = 20.0 * np.log10(np.abs(resp)) + s_db
@@ -356,7 +348,7 @@ def margin_map_response(
     kp, kd = axes
     kpg, kdg = np.meshgrid(kp, kd)
     grid = np.stack([kpg.ravel(), np.full(kpg.size, float(ki)), kdg.ravel()], axis=-1)
-    worst = family_loop_margins(grid, family, config).worst(axis=-1)
+    worst = family_margins(grid, family, config).worst(axis=-1)
 
     def shaped(a: np.ndarray) -> np.ndarray:
         return np.asarray(a).reshape(n, n)
@@ -379,35 +371,6 @@ def margin_map_response(
 
 
 # ----------------------------------------------------------------------------- helpers
-
-
-def _loops(gains, family: PlantFamily, config: PIDConfig | None) -> PIDPlantLoops:
-    """``pid_loops``, with the ZOH plant polynomials computed once per call even where
-    :class:`PIDPlantLoops` does not store them (it recomputed them per engine call)."""
-    base = pid_loops(np.atleast_2d(np.asarray(gains, float)), family, config)
-    names = [f.name for f in fields(base)]
-    if "plant_num" in names or not base.config.discrete:
-        return base
-    num, den = joint_plant_arrays(family)
-    return _cached_loops_class()(**{k: getattr(base, k) for k in names}, _num=num, _den=den)
-
-
-@functools.cache
-def _cached_loops_class() -> type:
-    @dataclass(frozen=True)
-    class _CachedLoops(PIDPlantLoops):
-        _num: np.ndarray | None = None
-        _den: np.ndarray | None = None
-
-        def _plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
-            return self._num, self._den
-
-        def take(self, rows: slice) -> PIDPlantLoops:
-            base = super().take(rows)
-            fixed = {f.name: getattr(base, f.name) for f in fields(PIDPlantLoops)}
-            return type(self)(**fixed, _num=self._num, _den=self._den)
-
-    return _CachedLoops
 
 
 def _prepare(gains, family: PlantFamily, config: PIDConfig | None, omega):
