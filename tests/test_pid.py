@@ -140,3 +140,30 @@ def test_discrete_pid_is_the_scalar_law_to_the_bit():
     for j in range(n):
         law = _scalar_law(gains[j], lim, cfg, ys[0, j], refs[:, j], ys[:, j], rates[:, j])
         assert taus[:, j].tolist() == law
+
+
+def test_step_fast_is_step_to_the_bit():
+    """The hot-path kernel against the readable law: saturated samples and gain changes."""
+    rng = np.random.default_rng(2)
+    n, steps, lim = 12, 300, 2.7
+    cfg = PIDConfig(dt=0.001, derivative_cutoff_hz=200.0, delay_samples=1)
+    refs = 0.3 * np.sin(np.linspace(0, 20, steps))[:, None] + 0.05 * rng.normal(size=(steps, n))
+    ys = np.cumsum(0.002 * rng.normal(size=(steps, n)), axis=0)
+    rates, ffs = rng.normal(size=(steps, n)), 0.1 * rng.normal(size=(steps, n))
+    law, fast = (DiscretePID(PIDGains(3.0, 1.0, 0.3), n, lim, cfg) for _ in range(2))
+    out = {"law": [], "fast": []}
+    for k in range(steps):
+        if k % 50 == 0:
+            g = np.column_stack(
+                [rng.uniform(1, 20, n), rng.uniform(0, 50, n), rng.uniform(0, 1, n)]
+            )
+            g[:, 1] *= k % 100 == 0  # Ki to zero and back
+            law.set_gains(PIDGains(*g.T))
+            fast.set_gains(PIDGains(*g.T))
+        ff = ffs[k] if k % 2 else None
+        out["law"].append(law.step(refs[k], ys[k], rates[k], ff))
+        out["fast"].append(fast.step_fast(refs[k], ys[k], rates[k], ff))
+        assert law.integral.tolist() == fast.integral.tolist()
+    taus = np.array(out["law"])
+    assert (np.abs(taus) == lim).any() and not (np.abs(taus) == lim).all()
+    assert taus.tolist() == np.array(out["fast"]).tolist()

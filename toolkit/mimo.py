@@ -16,6 +16,7 @@ from scipy.linalg import expm
 
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig, validate_gains
+from toolkit.pid_ss import pid_closed_loop
 from toolkit.robots import Robot
 
 __all__ = ["MimoModel", "decentralized_closed_loop", "mimo_linearization"]
@@ -91,9 +92,10 @@ def mimo_linearization(robot: Robot, q_joints: np.ndarray | None = None) -> Mimo
 def decentralized_closed_loop(model: MimoModel, gains: np.ndarray, config: PIDConfig) -> np.ndarray:
     """Closed-loop state matrix of every joint under its own discrete PID.
 
-    The controller state per joint is the previous measurement, the filtered derivative, the
-    integral (only when some ``ki > 0``; with ``ki = 0`` it is a pure, cancelled integrator)
-    and ``delay_samples`` buffered torques.
+    Built by :func:`toolkit.pid_ss.pid_closed_loop`: the state is ``[q (n), qdot (n)]`` then
+    the controller states by kind, each over the ``n`` joints: the previous measurement, the
+    filtered derivative, the integral (only when some ``ki > 0``; with ``ki = 0`` it is a pure,
+    cancelled integrator) and ``delay_samples`` buffered torques.
 
     Parameters
     ----------
@@ -121,49 +123,7 @@ def decentralized_closed_loop(model: MimoModel, gains: np.ndarray, config: PIDCo
     n = model.b.shape[1]
     g = np.broadcast_to(np.asarray(gains, dtype=float), (n, 3))
     validate_gains(g)
-    kp, ki, kd = g[:, 0], g[:, 1], g[:, 2]
     ad, bd = model.discretize(config.dt)
-    a_f, c_f = config.filter_pole, (1 - config.filter_pole) / config.dt
-    d = config.delay_samples
-    use_integral = bool(np.any(ki > 0))
-    # State blocks: x (2n), p = y_{k-1} (n), v_{k-1} (n), [I_{k-1} (n)], w_1..w_d (n each).
-    nx = 2 * n
-    blocks = ["x", "p", "v"] + (["i"] if use_integral else []) + [f"w{k}" for k in range(d)]
-    size = {"x": nx}
-    offset, pos = {}, 0
-    for name in blocks:
-        offset[name] = pos
-        pos += size.get(name, n)
-    acl = np.zeros((pos, pos))
-
-    def sl(name: str) -> slice:
-        return slice(offset[name], offset[name] + size.get(name, n))
-
-    cy = np.zeros((n, nx))
-    cy[:, :n] = np.eye(n)
-    # v_k = a v_{k-1} + c (y_k - p_k);  I_k = I_{k-1} - ki dt y_k;  u_k = -kp y_k + I_k - kd v_k
-    v_row = {"x": c_f * cy, "p": -c_f * np.eye(n), "v": a_f * np.eye(n)}
-    i_row = {"x": -(ki * config.dt)[:, None] * cy, "i": np.eye(n)} if use_integral else {}
-    u_row: dict[str, np.ndarray] = {"x": -kp[:, None] * cy}
-    for key, mat in v_row.items():
-        u_row[key] = u_row.get(key, 0) - kd[:, None] * mat
-    for key, mat in i_row.items():
-        u_row[key] = u_row.get(key, 0) + mat
-    # Plant input: the torque computed d samples ago (or now when d = 0).
-    if d == 0:
-        for key, mat in u_row.items():
-            acl[sl("x"), sl(key)] += bd @ mat
-        acl[sl("x"), sl("x")] += ad
-    else:
-        acl[sl("x"), sl("x")] = ad
-        acl[sl("x"), sl(f"w{d - 1}")] = bd
-        for key, mat in u_row.items():
-            acl[sl("w0"), sl(key)] += mat
-        for k in range(1, d):
-            acl[sl(f"w{k}"), sl(f"w{k - 1}")] = np.eye(n)
-    acl[sl("p"), sl("x")] = cy
-    for key, mat in v_row.items():
-        acl[sl("v"), sl(key)] += mat
-    for key, mat in i_row.items():
-        acl[sl("i"), sl(key)] += mat
+    # The law's one state-space form (toolkit.pid_ss); the integral states only where used.
+    acl, _ = pid_closed_loop(ad, bd, g, config, integral=bool(np.any(g[:, 1] > 0)))
     return acl

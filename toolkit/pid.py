@@ -353,8 +353,8 @@ def pid_transfer_function(
     return control.tf(np.trim_zeros(num, "f") if num.any() else [0.0], np.trim_zeros(den, "f"), dt)
 
 
-# The ufuncs of DiscretePID.step, called by name (see there).
-_add, _sub, _mul, _gt = np.add, np.subtract, np.multiply, np.greater
+# The ufuncs of DiscretePID.step_fast, called by name (see there).
+_add, _sub, _mul, _gt, _negative = np.add, np.subtract, np.multiply, np.greater, np.negative
 _min, _max = np.minimum, np.maximum
 
 
@@ -430,7 +430,7 @@ class DiscretePID:
         """Clear the integral, filter and delay states; ``y0`` is the first measurement."""
         self._dt, self._pole = float(self.config.dt), float(self.config.filter_pole)
         self._gain_v = (1.0 - self._pole) / self._dt  # the derivative filter's input gain
-        self._neg_limit = -self.torque_limit
+        self._neg_limit = -self.torque_limit  # for step_fast
         self._y_prev = np.asarray(y0, dtype=float).copy()
         self._v = np.zeros(self.n)
         self.integral = np.zeros(self.n)
@@ -449,24 +449,59 @@ class DiscretePID:
 
         After the call, :attr:`error` holds this sample's ``reference - measurement``.
         """
-        # Hot path (1 kHz x every joint): constants are cached by reset(); the ufuncs are
-        # called by name (np.multiply(x, y) rather than x * y: on 12 values the operators'
-        # dispatch costs half as much again), np.clip is minimum/maximum and np.where a
-        # copyto into a temporary. The same operations on the same values: the same floats.
+        lim = self.torque_limit
+        y = np.asarray(measurement, dtype=float)
+        e = np.asarray(reference, dtype=float) - y
+        # Filtered derivative of the measurement (not of the error: no kick on a step).
+        v = self._pole * self._v + self._gain_v * (y - self._y_prev)
+        rate_error = -v if reference_rate is None else reference_rate - v
+        u_free = self.kp * e + self.kd * rate_error
+        if feedforward is not None:
+            u_free = u_free + feedforward
+        # The integral state holds Ki * integral(e): a change of Ki is bumpless.
+        candidate = self.integral + self._ki_dt * e
+        u = u_free + candidate
+        # Conditional integration: hold the integral while saturated in the error's direction;
+        # then clamp it to the torque limit (anti-windup).
+        winding = (np.abs(u) > lim) & (u * e > 0.0)
+        self.integral = np.clip(np.where(winding, self.integral, candidate), -lim, lim)
+        u = u_free + self.integral
+        tau = np.clip(u, -lim, lim)
+        self._v, self._y_prev = v, y.copy()
+        self._u, self.error = u, e
+        if self._pending:
+            self._pending.append(tau)
+            return self._pending.pop(0)
+        return tau
+
+    def step_fast(
+        self,
+        reference: np.ndarray,
+        measurement: np.ndarray,
+        reference_rate: np.ndarray | None = None,
+        feedforward: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """:meth:`step` as the simulation's hot-path kernel: the same operations, the same floats.
+
+        At 1 kHz on 12 joints the operators' dispatch is a third of the law's cost
+        (``benchmarks/pid.py``: about 23 us per :meth:`step` against 15 us here, beside a
+        physics step of about 100 us), so the ufuncs are called by name
+        (``np.multiply(x, y)`` for ``x * y``), ``np.clip`` is minimum/maximum and the hold of
+        the integral a ``copyto`` skipped when no joint saturates. ``tests/test_pid.py``
+        checks it against :meth:`step` to the bit, saturated samples included.
+        """
         lim, neg = self.torque_limit, self._neg_limit
         y = np.asarray(measurement, dtype=float)
         e = _sub(np.asarray(reference, dtype=float), y)
         v = _add(_mul(self._pole, self._v), _mul(self._gain_v, _sub(y, self._y_prev)))
         self._v = v
         self._y_prev = y.copy()
-        damping = np.negative(v) if reference_rate is None else _sub(reference_rate, v)
+        damping = _negative(v) if reference_rate is None else _sub(reference_rate, v)
         u_free = _add(_mul(self.kp, e), _mul(self.kd, damping))
         if feedforward is not None:
             u_free = _add(u_free, feedforward)
         candidate = _add(self.integral, _mul(self._ki_dt, e))
         u = _add(u_free, candidate)
-        # Conditional integration: hold the integral while saturated in the error's direction
-        # (no joint saturated, the usual case: nothing to hold).
         saturated = _gt(np.absolute(u), lim)
         if True in saturated.tolist():  # any(), cheaper than a reduction on 12 values
             winding = np.bitwise_and(saturated, _gt(_mul(u, e), 0.0))

@@ -37,7 +37,8 @@ import numpy as np
 
 from toolkit.errors import ToolkitInputError
 from toolkit.margins import Margins
-from toolkit.pid import PIDConfig, pid_polynomials
+from toolkit.pid import PIDConfig
+from toolkit.pid_ss import reference_step
 from toolkit.plants import PlantFamily, joint_plant_arrays
 
 __all__ = [
@@ -320,7 +321,9 @@ def step_peak_torque(
     """Peak ``|u|`` of the computed torque after a reference step, for ``N`` x ``M`` loops.
 
     Simulates the linear closed loop ``U/R`` of the module docstring (no saturation) for
-    ``horizon_s``; loops that diverge report ``inf``.
+    ``horizon_s`` with the law's reference path, :func:`toolkit.pid_ss.reference_step` (the
+    one :func:`toolkit.views.responses.step_response` draws); loops that diverge report
+    ``inf``.
 
     Parameters
     ----------
@@ -345,31 +348,13 @@ def step_peak_torque(
     0.3
     """
     cfg = config or PIDConfig(dt=family.dt)
-    g = np.atleast_2d(np.asarray(gains, dtype=float))
     pn, pd = plant_polynomials if plant_polynomials is not None else joint_plant_arrays(family)
-    cn, cd = pid_polynomials(g, cfg, cancel_integrator=False)  # (N, 3 + d)
-    d, a, dt = cfg.delay_samples, cfg.filter_pole, cfg.dt
-    char = _conv(cn[:, None, :], pn[None]) + _conv(cd[:, None, :], pd[None])  # (N, M, 5 + d)
-    nr = np.stack([g[:, 0] + g[:, 1] * dt, -g[:, 0]], axis=-1)  # Kp (z-1) + Ki dt z
-    nr = _conv(nr, np.array([1.0, -a]))
-    nr = np.pad(nr, [(0, 0), (0, d)])  # times z^d
-    num = _conv(nr[:, None, :], pd[None])  # (N, M, 4 + d)
-    width = char.shape[-1]
-    num = np.concatenate([np.zeros((*num.shape[:-1], width - num.shape[-1])), num], axis=-1)
-    lead = char[..., :1]
-    num, char = num / lead, char / lead
-    n_steps = max(round(horizon_s / dt), 1)
-    order = width - 1
-    y_hist = np.zeros((*char.shape[:-1], order))  # y_{k-1}, ..., y_{k-order}
-    bsum = np.cumsum(num, axis=-1)  # step input: sum of b_0..b_i for the first samples
-    peak = np.zeros(char.shape[:-1])
-    with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(n_steps):
-            b = bsum[..., min(k, order)]
-            y = step_size_rad * b - np.einsum("...i,...i->...", char[..., 1:], y_hist)
-            peak = np.maximum(peak, np.abs(y))
-            y_hist = np.concatenate([y[..., None], y_hist[..., :-1]], axis=-1)
-    return np.where(np.isfinite(peak), peak, np.inf)
+    n_steps = max(round(horizon_s / cfg.dt), 1)
+    # The computed torque u_k over the horizon is the applied one, u_{k-d}, d samples later
+    # (the first d applied torques are exactly 0 and do not change the peak).
+    n_applied = n_steps + cfg.delay_samples
+    _, peak = reference_step(gains, pn, pd, cfg, n_applied, step_size_rad, peak=True)
+    return peak
 
 
 def _conv(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -6,8 +6,9 @@ discrete LTI loop, yet switching between stable modes can diverge; a minimum dwe
 if each mode contracts one common norm ``||x||_P = sqrt(x' P x)`` after ``N`` samples, every
 switching sequence whose segments last at least ``N`` samples is exponentially stable. The
 state of :func:`joint_closed_loops` is physical and the same in every mode, ``[q, qdot, y_prev,
-v, I, w_1..w_d]``, so a switch keeps it, as in :class:`~toolkit.pid.DiscretePID`: the switched
-system is exactly ``x_{k+1} = A_{sigma(k)} x_k``.
+v, I, w_1..w_d]`` (the law's state-space form, :mod:`toolkit.pid_ss`), so a switch keeps it, as
+in :class:`~toolkit.pid.DiscretePID`: the switched system is exactly ``x_{k+1} = A_{sigma(k)}
+x_k`` while no torque saturates (the model has no saturation or anti-windup clamp).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from scipy.linalg import expm, solve_discrete_lyapunov
 
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig, validate_gains
+from toolkit.pid_ss import pid_closed_loop
 
 __all__ = ["common_norm", "dwell_certificate", "joint_closed_loops", "min_dwell_samples"]
 
@@ -73,41 +75,16 @@ def joint_closed_loops(
     j, b, k = (np.broadcast_to(x, (n,)) for x in (j, b, k))
     if not (np.all(np.isfinite(j * b * k)) and np.all(j > 0)):
         raise ToolkitInputError("inertia must be finite and > 0, damping and stiffness finite")
-    kp, ki, kd = np.broadcast_to(g, (n, 3)).T
-    if not integral and np.any(ki > 0):
+    g = np.broadcast_to(g, (n, 3))
+    if not integral and np.any(g[:, 1] > 0):
         raise ToolkitInputError("integral=False needs ki = 0 in every mode")
-    dt, a_f, d = config.dt, config.filter_pole, config.delay_samples
-    c_f = (1.0 - a_f) / dt
     # ZOH of [q, qdot]: expm of the augmented (3, 3) continuous matrices, stacked.
     big = np.zeros((n, 3, 3))
     big[:, 0, 1] = 1.0
     big[:, 1, 0], big[:, 1, 1], big[:, 1, 2] = -k / j, -b / j, 1.0 / j
-    e = expm(big * dt)
-    ad, bd = e[:, :2, :2], e[:, :2, 2]
-    iq, ip, iv, ii = 0, 2, 3, 4  # q, y_prev, v, I; then w_1 (newest) .. w_d
-    w0 = 5 if integral else 4
-    size = w0 + d
-    acl = np.zeros((n, size, size))
-    # v_k = a v_{k-1} + c (q_k - y_prev);  I_k = I_{k-1} - ki dt q_k;  u_k = -kp q_k + I_k - kd v_k
-    v_row = np.zeros((n, size))
-    v_row[:, iq], v_row[:, ip], v_row[:, iv] = c_f, -c_f, a_f
-    u_row = -kd[:, None] * v_row
-    u_row[:, iq] -= kp
-    if integral:
-        acl[:, ii, ii] = 1.0
-        acl[:, ii, iq] = -ki * dt
-        u_row[:, ii] += 1.0
-        u_row[:, iq] -= ki * dt
-    acl[:, :2, :2] = ad
-    if d == 0:
-        acl[:, :2, :] += bd[:, :, None] * u_row[:, None, :]
-    else:
-        acl[:, :2, size - 1] = bd  # the torque computed d samples ago is applied now
-        acl[:, w0, :] = u_row
-        for m in range(1, d):
-            acl[:, w0 + m, w0 + m - 1] = 1.0
-    acl[:, ip, iq] = 1.0
-    acl[:, iv, :] = v_row
+    e = expm(big * config.dt)
+    # The law's one state-space form (toolkit.pid_ss), one joint per mode.
+    acl, _ = pid_closed_loop(e[:, :2, :2], e[:, :2, 2:], g[:, None, :], config, integral=integral)
     return acl
 
 

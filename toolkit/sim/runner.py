@@ -349,7 +349,7 @@ class TrotSimulation:
             if not isfinite(float(add_reduce(q) + add_reduce(qdot))):
                 self.t = times[i + 1]
                 return False, True
-            tau = pid.step(q_ref, q, rate, None if ffs is None else ffs[i])
+            tau = pid.step_fast(q_ref, q, rate, None if ffs is None else ffs[i])
             if hook is not None:
                 tau = np.asarray(hook(t, tau), dtype=float)
             if checked:
@@ -399,7 +399,7 @@ class TrotSimulation:
         if not math.isfinite(float(q.sum() + qdot.sum())):
             return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
         ff = self.feedforward(t) if self.feedforward is not None else None
-        tau = self.pid.step(q_ref, q, self.gait.joint_reference_rate(t), ff)
+        tau = self.pid.step_fast(q_ref, q, self.gait.joint_reference_rate(t), ff)
         if self.torque_hook is not None:
             tau = np.asarray(self.torque_hook(t, tau), dtype=float)
         if tau.shape != q.shape or not math.isfinite(float(tau.sum())):

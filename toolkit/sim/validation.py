@@ -15,8 +15,8 @@ the deviation dynamics the analysis linearises.
 Three checks per group:
 
 (a) **Step response** of ``step_size`` rad under each of ``step_gains``: overshoot and 10-90%
-    rise time, sim against the linear closed loop ``Kp (z - a) N_p / chi(z)`` built from the
-    same PID polynomials (:func:`toolkit.pid.pid_polynomials`) and the plant.
+    rise time, sim against the linear closed loop ``Kp (z - a) N_p / chi(z)`` of the law's
+    reference path (:func:`toolkit.pid_ss.reference_step`) and the plant.
 (b) **Kp limit** at fixed ``limit_kd``: the analysis predicts ``Kp * 10^(GM/20)``, ``GM`` the
     gain margin (margin engine, :func:`toolkit.margins.margins`) of the loop seen by ``Kp``
     alone, ``L_p = N_p (z - a) / (z^d (z - a) D_p + Kd c (z - 1) N_p)``; the exact Schur-Cohn
@@ -86,13 +86,13 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from scipy.signal import lfilter
 
 from toolkit._pybullet import p
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotGait
 from toolkit.margins import TransferFunctionLoops, is_stable, margins
-from toolkit.pid import DiscretePID, PIDConfig, PIDGains, validate_gains
+from toolkit.pid import DiscretePID, PIDConfig, PIDGains, pid_polynomials, validate_gains
+from toolkit.pid_ss import reference_step
 from toolkit.plants import JointPlant, LinearizationConfig, linearize, zoh_joint_plant
 from toolkit.robots import Robot
 from toolkit.sim.world import SimWorld
@@ -215,15 +215,17 @@ def plant_polynomials(
 
 
 def _loop_parts(plant: JointPlant, integrator: str, substeps: int, config: PIDConfig):
+    """``(z^d (z - a) D_p, (z - a) N_p, c (z - 1) N_p)``: the closed-loop polynomial's parts.
+
+    With ``ki = 0`` the law is linear in ``(Kp, Kd)`` over the fixed denominator
+    ``z^d (z - a)`` (:func:`toolkit.pid.pid_polynomials`, integrator cancelled), so
+    ``chi = base + Kp p_part + Kd d_part``.
+    """
     num, den = plant_polynomials(plant, integrator, substeps)
-    a = config.filter_pole
-    c = (1.0 - a) / config.dt
-    zd = np.zeros(config.delay_samples + 1)
-    zd[0] = 1.0
-    base = np.polymul(np.polymul(zd, [1.0, -a]), den)  # z^d (z - a) D_p
-    p_part = np.polymul([1.0, -a], num)  # (z - a) N_p   (times Kp)
-    d_part = c * np.polymul([1.0, -1.0], num)  # c (z - 1) N_p (times Kd)
-    return base, p_part, d_part
+    # Rows: unit Kp, unit Kd; the denominator is the same for both.
+    c_num, c_den = pid_polynomials(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), config)
+    p_num, d_num, c_den = (np.trim_zeros(x, "f") for x in (c_num[0], c_num[1], c_den[0]))
+    return np.polymul(c_den, den), np.polymul(p_num, num), np.polymul(d_num, num)
 
 
 def _padd(*polys: np.ndarray) -> np.ndarray:
@@ -306,11 +308,10 @@ def predicted_step(
     (0.05, 0.0)
     """
     config = config or PIDConfig(dt=plant.dt)
-    kp, _, kd = (float(g) for g in gains)
-    base, p_part, d_part = _loop_parts(plant, integrator, substeps, config)
-    chi = _padd(base, kp * p_part, kd * d_part)
-    num = np.concatenate([np.zeros(len(chi) - len(p_part)), kp * p_part])
-    return lfilter(num, chi, np.full(int(n), float(step)))
+    num, den = plant_polynomials(plant, integrator, substeps)
+    # The law's reference path (toolkit.pid_ss), as for the certificate's torque check.
+    angle, _ = reference_step(np.asarray(gains, dtype=float), num, den, config, n, float(step))
+    return angle[0, 0]
 
 
 def step_metrics(y: np.ndarray, dt: float, final: float | None = None) -> dict[str, float]:

@@ -30,6 +30,7 @@ from toolkit.errors import ToolkitInputError
 from toolkit.loops import PIDPlantLoops, pid_loops
 from toolkit.margins import Margins, margins
 from toolkit.pid import PIDConfig, pid_transfer_function, validate_gains
+from toolkit.pid_ss import reference_step
 from toolkit.plants import PlantFamily, joint_plant_arrays
 
 __all__ = [
@@ -273,11 +274,14 @@ def step_response(
     amplitude: float = 0.1,
     duration: float = 0.5,
 ) -> StepData:
-    """Closed-loop reference steps of size ``amplitude`` (rad), simulated with python-control.
+    """Closed-loop reference steps of size ``amplitude`` (rad) of the linear loop (no saturation).
 
     The reference enters through ``C_r(z) = z^-d [Kp + Ki dt z/(z-1)]`` (derivative on the
-    measurement, see the module docstring); ``plants`` defaults to
-    :func:`representative_plants`.
+    measurement, see the module docstring): the law's reference path
+    :func:`toolkit.pid_ss.reference_step`, the one the certificate's torque check
+    (:func:`toolkit.certify.spec.step_peak_torque`) uses. ``plants`` defaults to
+    :func:`representative_plants`; ``stable`` is python-control's verdict on the closed-loop
+    poles.
 
     Examples
     --------
@@ -296,26 +300,17 @@ def step_response(
         plants = representative_plants(family, family_loop_margins(g[None, :], family, cfg)[0])
     idx = tuple(int(i) for i in plants)
     t = np.arange(0.0, duration + cfg.dt / 2, cfg.dt)
+    pn, pd = joint_plant_arrays(family)
+    # The law's reference path, shared with the certificate's torque check (spec).
+    angle, torque = reference_step(g, pn[list(idx)], pd[list(idx)], cfg, t.size, float(amplitude))
     c_fb = pid_transfer_function(g, cfg)
-    z = control.tf([1.0, 0.0], [1.0], cfg.dt)
-    c_r = (g[0] + g[1] * cfg.dt * z / (z - 1)) * z ** (-cfg.delay_samples)
-    if g[1] == 0:
-        c_r = control.tf([g[0]], [1.0] + [0.0] * cfg.delay_samples, cfg.dt)
-    angle, torque, stable = [], [], []
+    stable = []
     for i in idx:
-        p = family.plants[i].discrete_tf()
-        loop = p * c_fb
-        to_angle = control.feedback(p, c_fb) * c_r
-        to_torque = control.feedback(control.tf([1.0], [1.0], cfg.dt), loop) * c_r
-        r = np.full(t.size, float(amplitude))
-        with np.errstate(all="ignore"):
-            y = control.forced_response(to_angle, t, r).outputs
-            u = control.forced_response(to_torque, t, r).outputs
-        angle.append(np.asarray(y, float).ravel())
-        torque.append(np.asarray(u, float).ravel())
+        loop = family.plants[i].discrete_tf() * c_fb
         stable.append(bool(np.all(np.abs(control.poles(control.feedback(loop))) < 1.0)))
+    angle, torque = angle[0], torque[0]
     labels = tuple(family.labels[i] for i in idx)
-    return StepData(t, np.array(angle), np.array(torque), amplitude, labels, np.array(stable), g)
+    return StepData(t, angle, torque, amplitude, labels, np.array(stable), g)
 
 
 def margin_map_response(
