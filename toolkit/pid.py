@@ -483,9 +483,9 @@ class DiscretePID:
     ) -> np.ndarray:
         """:meth:`step` as the simulation's hot-path kernel: the same operations, the same floats.
 
-        At 1 kHz on 12 joints the operators' dispatch is a third of the law's cost
-        (``benchmarks/pid.py``: about 23 us per :meth:`step` against 15 us here, beside a
-        physics step of about 100 us), so the ufuncs are called by name
+        At 1 kHz on 12 joints the operators' dispatch is a good part of the law's cost
+        (``benchmarks/pid.py``: :meth:`step` 1.2-1.6x slower, 5-8 us more per sample, beside
+        a physics step of about 100 us), so the ufuncs are called by name
         (``np.multiply(x, y)`` for ``x * y``), ``np.clip`` is minimum/maximum and the hold of
         the integral a ``copyto`` skipped when no joint saturates. ``tests/test_pid.py``
         checks it against :meth:`step` to the bit, saturated samples included.
