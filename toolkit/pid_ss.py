@@ -299,6 +299,9 @@ def reference_step(
             for i, j, c in zip(rows, cols, coef, strict=True):
                 new[i] += c * state[j]
             state = new
-    if peak:
-        return tuple(np.where(np.isfinite(x), x, np.inf).reshape(shape) for x in (angle, torque))
-    return tuple(np.moveaxis(x, 0, -1).reshape(*shape, -1) for x in (angle, torque))
+    if peak:  # an overflow (inf, or nan from inf - inf) is a diverging loop
+        angle, torque = (np.where(np.isfinite(x), x, np.inf) for x in (angle, torque))
+        return angle.reshape(shape), torque.reshape(shape)
+    return np.moveaxis(angle, 0, -1).reshape(*shape, -1), np.moveaxis(torque, 0, -1).reshape(
+        *shape, -1
+    )
