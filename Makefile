@@ -64,6 +64,7 @@ bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/certify.py
 	$(BIN)/python benchmarks/env.py
 	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/pid.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -5,8 +5,8 @@ step_fast` is the same operations with the ufuncs called by name (the simulation
 1 kHz). Both run the same random references and measurements (some samples saturated, so
 the anti-windup branch is timed too; the share is printed); the script checks that they return
 the same floats and prints microseconds per sample (best of ``--rounds``, CPU time) and the ratio.
-For scale: a Solo12 physics step of the env costs about 100 us (``benchmarks/env.py``), whose
-target leaves the env at most 25% over a bare PyBullet loop.
+For scale: a bare PyBullet Solo12 trot step costs about 450 us on the shared machine and the
+env about 95 us more (``benchmarks/env.py``, whose target is at most 25% more).
 
 Usage: ``python benchmarks/pid.py [--samples 5000] [--rounds 7]``
 """

@@ -2,7 +2,8 @@
 
 The simulation drives the robot with :class:`DiscretePID`, and the margin analysis uses
 :func:`pid_transfer_function` / :func:`pid_polynomials` of the *same* law, so analysis and
-simulation agree by construction.
+simulation agree by construction. Its state-space form, for closed loops (MIMO check,
+switching certificate, reference steps), is :mod:`toolkit.pid_ss`.
 
 The law, per joint, at sample ``k`` with period ``dt``::
 
@@ -484,8 +485,8 @@ class DiscretePID:
         """:meth:`step` as the simulation's hot-path kernel: the same operations, the same floats.
 
         At 1 kHz on 12 joints the operators' dispatch is a good part of the law's cost
-        (``benchmarks/pid.py``: :meth:`step` 1.2-1.6x slower, 5-8 us more per sample, beside
-        a physics step of about 100 us), so the ufuncs are called by name
+        (``benchmarks/pid.py``: :meth:`step` 1.2-1.6x slower, 5-8 us more per sample, about
+        1.3 points of the env's 1.25x cost over bare PyBullet), so the ufuncs are called by name
         (``np.multiply(x, y)`` for ``x * y``), ``np.clip`` is minimum/maximum and the hold of
         the integral a ``copyto`` skipped when no joint saturates. ``tests/test_pid.py``
         checks it against :meth:`step` to the bit, saturated samples included.
