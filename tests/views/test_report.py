@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from matplotlib.patches import Circle, Rectangle
 
-from toolkit import plots
+from toolkit.views import plots
 from toolkit.commands.report import register
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
