@@ -35,8 +35,8 @@ if str(REPO) not in sys.path:  # running as a script from a checkout
     sys.path.insert(0, str(REPO))
 
 import toolkit  # noqa: E402
-from toolkit.views import plots  # noqa: E402
 from toolkit.pid import PIDConfig, pid_frequency_response  # noqa: E402
+from toolkit.views import plots  # noqa: E402
 
 #: The hand-tuned gains used on the real Solo12: Kp 3 N m/rad, Ki 0, Kd 0.3 N m s/rad.
 HAND = (3.0, 0.0, 0.3)

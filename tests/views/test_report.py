@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from matplotlib.patches import Circle, Rectangle
 
-from toolkit.views import plots
 from toolkit.commands.report import register
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
 from toolkit.plants import LinearizationConfig, linearize
 from toolkit.robots import load_robot
+from toolkit.views import plots
 from toolkit.views.report import SECTION_KINDS, write_report
 
 matplotlib.use("Agg")
