@@ -1,4 +1,5 @@
-# The two commands of the README: `make demo` and `make test`.
+# The two commands of the README: `make demo` and `make test` (lint, mypy on toolkit/ as
+# configured in pyproject.toml, then the tests).
 # Each creates .venv when it is missing; torch is pinned to the CPU build by constraints.txt.
 PY ?= python3
 VENV := .venv
@@ -40,6 +41,7 @@ demo: $(BIN)/.installed
 test: $(BIN)/.installed
 	$(BIN)/ruff check toolkit tests benchmarks
 	$(BIN)/ruff format --check toolkit tests benchmarks
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 lint: $(BIN)/.installed

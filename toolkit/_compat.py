@@ -23,6 +23,7 @@ import importlib.machinery
 import sys
 import warnings
 from types import ModuleType
+from typing import cast
 
 __all__ = ["MOVED_MODULES", "install"]
 
@@ -46,7 +47,7 @@ class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Finds an old module path and loads it as the module at its new path."""
 
     def __init__(self) -> None:
-        self._real_specs: dict[str, importlib.machinery.ModuleSpec] = {}
+        self._real_specs: dict[str, importlib.machinery.ModuleSpec | None] = {}
 
     def find_spec(self, fullname: str, path: object = None, target: object = None):
         if fullname not in MOVED_MODULES:
@@ -67,7 +68,9 @@ class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def exec_module(self, module: ModuleType) -> None:
         """Nothing to run: the module is the new one, already executed. The import machinery
         has just stamped the old name's spec on it; give it back its own."""
-        module.__spec__ = self._real_specs[module.__spec__.name]
+        module.__spec__ = self._real_specs[
+            cast(importlib.machinery.ModuleSpec, module.__spec__).name
+        ]
 
 
 def install() -> None:

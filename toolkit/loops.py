@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,13 +26,18 @@ from toolkit.pid import (
 )
 from toolkit.plants import PlantFamily, joint_plant_arrays
 
+if TYPE_CHECKING:  # toolkit.margins is imported lazily at run time
+    from toolkit.margins import Margins
+
 __all__ = ["PIDPlantLoops", "family_margins", "pid_loops"]
 
 # Loops per margin-engine call: bounds memory to about CHUNK_LOOPS x grid points x 16 bytes.
 CHUNK_LOOPS = 16384
 
 
-def pid_loops(gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None):
+def pid_loops(
+    gains: np.ndarray, family: PlantFamily, config: PIDConfig | None = None
+) -> PIDPlantLoops:
     """Loops of ``N`` gain candidates around every plant of ``family``: shape ``(N, M)``.
 
     Parameters
@@ -257,7 +263,7 @@ def family_margins(
     config: PIDConfig | None = None,
     *,
     chunk: int | None = None,
-):
+) -> Margins:
     """Margins of ``N`` candidates over a plant family, in bounded memory: shape ``(N, M)``.
 
     Examples

@@ -118,7 +118,7 @@ def decentralized_closed_loop(model: MimoModel, gains: np.ndarray, config: PIDCo
     """
     if not config.discrete:
         raise ToolkitInputError("decentralized_closed_loop needs a discrete PIDConfig")
-    n = model.b.shape[1]
+    n: int = model.b.shape[1]
     g = np.broadcast_to(np.asarray(gains, dtype=float), (n, 3))
     validate_gains(g)
     kp, ki, kd = g[:, 0], g[:, 1], g[:, 2]

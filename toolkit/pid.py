@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+from numpy.typing import ArrayLike
 
 from toolkit.errors import ToolkitInputError
 
@@ -158,7 +159,7 @@ class PIDGains:
         return np.stack([kp, ki, kd], axis=-1)
 
 
-def validate_gains(gains: np.ndarray, name: str = "gains") -> np.ndarray:
+def validate_gains(gains: ArrayLike, name: str = "gains") -> np.ndarray:
     """Check that gains are finite and non-negative; return them as a float array.
 
     Parameters
@@ -313,7 +314,7 @@ def pid_response_elementwise(
         z = np.exp(1j * w * config.dt)
         a = config.filter_pole
         with np.errstate(divide="ignore", invalid="ignore"):
-            integ = config.dt * z / (z - 1.0)
+            integ: np.ndarray = config.dt * z / (z - 1.0)
         deriv = (1.0 - a) * (z - 1.0) / (config.dt * (z - a))
         delay = z ** (-config.delay_samples)
         return (kp + _integral_term(ki, integ) + kd * deriv) * delay
@@ -406,7 +407,7 @@ class DiscretePID:
         self.set_gains(gains)
         self.reset(np.zeros(self.n))
 
-    def set_gains(self, gains: PIDGains) -> None:
+    def set_gains(self, gains: PIDGains | np.ndarray) -> None:
         """Change the gains; bumpless because the integral state already holds ``Ki * int(e)``."""
         arr = gains.as_array() if isinstance(gains, PIDGains) else np.asarray(gains, float)
         if arr.shape != (self.n, 3):  # broadcast_to costs more than the rest when not needed

@@ -440,7 +440,9 @@ def _joint_plant_arrays(family: PlantFamily) -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
-def _contact_jacobian(robot: Robot, data: pin.Data, q: np.ndarray, contacts: np.ndarray):
+def _contact_jacobian(
+    robot: Robot, data: pin.Data, q: np.ndarray, contacts: np.ndarray
+) -> np.ndarray:
     model = robot.model
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
@@ -452,7 +454,9 @@ def _contact_jacobian(robot: Robot, data: pin.Data, q: np.ndarray, contacts: np.
     return np.vstack(rows) if rows else np.zeros((0, model.nv))
 
 
-def _joint_parameters(robot: Robot, q: np.ndarray, contacts: np.ndarray, stance_stiffness: str):
+def _joint_parameters(
+    robot: Robot, q: np.ndarray, contacts: np.ndarray, stance_stiffness: str
+) -> tuple[np.ndarray, np.ndarray]:
     """Effective inertia and gravity stiffness of every actuated joint at one point."""
     minv = constrained_inverse_inertia(robot, q, contacts)
     _, forces = static_joint_torque(robot, q, contacts)

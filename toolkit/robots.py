@@ -390,7 +390,7 @@ def _parse_spec(data: Mapping[str, Any]) -> tuple[str, Mapping[str, _RobotSpec]]
     default = data.get("default")
     if default not in specs:
         raise ToolkitInputError(f"robots.toml: default {default!r} is not a robot entry")
-    return default, types.MappingProxyType(specs)
+    return str(default), types.MappingProxyType(specs)
 
 
 def _parse_robot(name: str, entry: Any) -> _RobotSpec:

@@ -66,10 +66,12 @@ class FamilyChecker:
 
     def passes(self, gains: np.ndarray) -> np.ndarray:
         """Whether each candidate meets the spec for every plant: ``(N,)`` bool."""
-        return self.check(gains)[0].passed.all(axis=-1)
+        return np.asarray(self.check(gains)[0].passed.all(axis=-1))
 
 
-def box_points(lo: np.ndarray, hi: np.ndarray, n_random: int, rng, levels: int = 3):
+def box_points(
+    lo: np.ndarray, hi: np.ndarray, n_random: int, rng: np.random.Generator, levels: int = 3
+) -> np.ndarray:
     """Grid (``levels`` per axis: corners, edges, faces, centre) plus random interior points."""
     axes = [np.linspace(lo[i], hi[i], levels) for i in range(3)]
     grid = np.array(list(itertools.product(*axes)))

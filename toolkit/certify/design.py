@@ -35,8 +35,9 @@ import numpy as np
 from toolkit._provenance import __version__
 from toolkit.certify.checker import FamilyChecker, box_points
 from toolkit.certify.gainset import HAND_TUNED, GainSet
-from toolkit.certify.spec import MarginSpec
+from toolkit.certify.spec import MarginSpec, SpecCheck
 from toolkit.errors import ToolkitInputError
+from toolkit.margins import Margins
 from toolkit.pid import PIDConfig, pid_frequency_response
 from toolkit.plants import PlantFamilies, PlantFamily, linearize
 from toolkit.robots import Robot
@@ -154,18 +155,21 @@ def _loop_terms(checker: FamilyChecker, omega: np.ndarray) -> np.ndarray:
     return (c[:, None, :] * p[None]).reshape(3, -1)
 
 
-def _symbolic_loop(g: Any, w: Any, num: np.ndarray, den: np.ndarray, cfg: PIDConfig):
+def _symbolic_loop(
+    g: Any, w: Any, num: np.ndarray, den: np.ndarray, cfg: PIDConfig
+) -> tuple[Any, Any]:
     """``(Re L, Im L)`` of the discrete loop as CasADi expressions of gains and frequency."""
     dt, a, d = cfg.dt, cfg.filter_pole, cfg.delay_samples
     th = w * dt
 
-    def zp(k):  # z**k as (re, im)
+    # CasADi expressions are Any: their operators are untyped in casadi's stubs
+    def zp(k: float) -> tuple[Any, Any]:  # z**k as (re, im)
         return (ca.cos(k * th), ca.sin(k * th))
 
-    def mul(x, y):
+    def mul(x: tuple[Any, Any], y: tuple[Any, Any]) -> tuple[Any, Any]:
         return (x[0] * y[0] - x[1] * y[1], x[0] * y[1] + x[1] * y[0])
 
-    def div(x, y):
+    def div(x: tuple[Any, Any], y: tuple[Any, Any]) -> tuple[Any, Any]:
         n = y[0] ** 2 + y[1] ** 2
         return ((x[0] * y[0] + x[1] * y[1]) / n, (x[1] * y[0] - x[0] * y[1]) / n)
 
@@ -257,7 +261,7 @@ def design_fixed_gains(
     if not ok.any():
         ms = np.where(m.stable.all(axis=-1), m.ms.max(axis=-1), np.inf)
         counts = chk.counts()
-        worst = max(counts, key=counts.get)
+        worst = max(counts, key=counts.__getitem__)
         best = float(np.nanmin(ms))
         raise ToolkitInputError(
             f"no gains meet the spec for group {family.group}: best Ms {best:.3g} > "
@@ -269,7 +273,9 @@ def design_fixed_gains(
     feasible = pool[ok]
     worst_ms = m.ms[ok].max(axis=-1)
     order = np.lexsort((worst_ms, -feasible[:, 1]))  # largest Ki, then smallest Ms
-    verified = [(feasible[i], worst_ms[i]) for i in order[: max(starts, 1)]]
+    verified: list[tuple[np.ndarray, float]] = [
+        (feasible[i], worst_ms[i]) for i in order[: max(starts, 1)]
+    ]
     # 2. IPOPT from the best verified grid points; 3. verify and walk back if needed.
     omega = np.logspace(0.0, math.log10(0.999 * math.pi / cfg.dt), grid_points)
     terms = _loop_terms(checker, omega)
@@ -281,14 +287,16 @@ def design_fixed_gains(
         except RuntimeError:
             continue
         x_opt = np.clip(np.asarray(sol["x"]).ravel(), 0, None) * scale
-        best = _walk_back(checker, x_start, x_opt)
-        if best is not None:
-            verified.append(best)
+        walked = _walk_back(checker, x_start, x_opt)
+        if walked is not None:
+            verified.append(walked)
     gains, _ = max(verified, key=lambda v: (round(float(v[0][1]), 9), -float(v[1])))
     return np.asarray(gains, dtype=float)
 
 
-def _walk_back(checker: FamilyChecker, start: np.ndarray, target: np.ndarray, steps: int = 8):
+def _walk_back(
+    checker: FamilyChecker, start: np.ndarray, target: np.ndarray, steps: int = 8
+) -> tuple[np.ndarray, float] | None:
     """The verified point nearest ``target`` on the segment from the verified ``start``."""
     ts = np.linspace(0.0, 1.0, 9)[1:]
     pts = start + ts[:, None] * (target - start)
@@ -300,7 +308,14 @@ def _walk_back(checker: FamilyChecker, start: np.ndarray, target: np.ndarray, st
     return pts[i], float(m.ms[i].max())
 
 
-def _migo_solver(terms, t_bw, scale, spec, dt, limit):
+def _migo_solver(
+    terms: np.ndarray,
+    t_bw: np.ndarray,
+    scale: np.ndarray,
+    spec: MarginSpec,
+    dt: float,
+    limit: float,
+) -> Any:
     """IPOPT: maximise ``Ki`` s.t. ``|1 + L| >= 1/Ms`` on the grid, bandwidth and torque."""
     x = ca.SX.sym("x", 3)
     g = x * ca.DM(scale)
@@ -312,7 +327,12 @@ def _migo_solver(terms, t_bw, scale, spec, dt, limit):
         cons.append(1.0 - (rb**2 + ib**2))
     cons.append(ca.reshape((g[0] + g[1] * dt) * spec.step_size_rad / limit - 1.0, 1, 1))
     nlp = {"x": x, "f": -x[1], "g": ca.vertcat(*cons)}
-    opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": 80, "ipopt.sb": "yes"}
+    opts: dict[str, Any] = {
+        "ipopt.print_level": 0,
+        "print_time": 0,
+        "ipopt.max_iter": 80,
+        "ipopt.sb": "yes",
+    }
     return ca.nlpsol("migo", "ipopt", nlp, opts)
 
 
@@ -386,7 +406,14 @@ def certify_gain_box(
     return lo, hi, evidence
 
 
-def _grow_box(checker, g0, scale, rng, steps=(0.01, 0.03, 0.1, 0.3, 1.0), bisections=5):
+def _grow_box(
+    checker: FamilyChecker,
+    g0: np.ndarray,
+    scale: np.ndarray,
+    rng: np.random.Generator,
+    steps: Sequence[float] = (0.01, 0.03, 0.1, 0.3, 1.0),
+    bisections: int = 5,
+) -> tuple[np.ndarray, np.ndarray]:
     """Grow the six faces of a box from the point ``g0`` in turn, as far as the spec holds.
 
     Faces advance round-robin with a per-round cap (in units of the gain scale) that widens
@@ -406,7 +433,7 @@ def _grow_box(checker, g0, scale, rng, steps=(0.01, 0.03, 0.1, 0.3, 1.0), bisect
             if limit == cur:
                 continue
 
-            def slab_ok(v, i=i, side=side, cur=cur):
+            def slab_ok(v: float, i: int = i, side: int = side, cur: float = cur) -> bool:
                 slo, shi = lo.copy(), hi.copy()
                 slo[i], shi[i] = (v, cur) if side == 0 else (cur, v)
                 return bool(checker.passes(box_points(slo, shi, 24, rng)).all())
@@ -426,7 +453,14 @@ def _grow_box(checker, g0, scale, rng, steps=(0.01, 0.03, 0.1, 0.3, 1.0), bisect
     return lo, hi
 
 
-def _adversarial(checker, lo, hi, pts, m, starts):
+def _adversarial(
+    checker: FamilyChecker,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    pts: np.ndarray,
+    m: Margins,
+    starts: int,
+) -> dict[str, Any]:
     """Minimise ``|1 + L|`` over the box and frequency, from the worst sampled points."""
     fam, cfg = checker.family, checker.config
     ms = np.where(np.isfinite(m.ms), m.ms, -np.inf)
@@ -436,7 +470,12 @@ def _adversarial(checker, lo, hi, pts, m, starts):
     span = np.maximum(hi - lo, 1e-12)
     x = ca.vertcat(g, w)
     w_top = 0.999 * math.pi / cfg.dt
-    best = {"min_abs_1_plus_l": math.inf, "gains": None, "plant": None, "omega": None}
+    best: dict[str, Any] = {
+        "min_abs_1_plus_l": math.inf,
+        "gains": None,
+        "plant": None,
+        "omega": None,
+    }
     found = []
     for flat in order:
         cand, plant = divmod(int(flat), len(fam))
@@ -447,7 +486,12 @@ def _adversarial(checker, lo, hi, pts, m, starts):
         gy = ca.DM(lo) + y[:3] * ca.DM(span)
         fy = ca.substitute(f, x, ca.vertcat(gy, ca.exp(y[3])))
         nlp = {"x": y, "f": fy}
-        opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": 100, "ipopt.sb": "yes"}
+        opts: dict[str, Any] = {
+            "ipopt.print_level": 0,
+            "print_time": 0,
+            "ipopt.max_iter": 100,
+            "ipopt.sb": "yes",
+        }
         solver = ca.nlpsol("adv", "ipopt", nlp, opts)
         w0 = m.ms_frequency_rad_s.ravel()[flat]
         w0 = float(w0) if np.isfinite(w0) and w0 > 0 else 100.0
@@ -473,8 +517,21 @@ def _adversarial(checker, lo, hi, pts, m, starts):
     return best
 
 
-def _evidence(fam, pts, chk, m, peak, adv, lo, hi) -> dict[str, Any]:
-    def where(arr, fn, key=None):
+def _evidence(
+    fam: PlantFamily,
+    pts: np.ndarray,
+    chk: SpecCheck,
+    m: Margins,
+    peak: np.ndarray,
+    adv: dict[str, Any],
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> dict[str, Any]:
+    def where(
+        arr: np.ndarray,
+        fn: Callable[..., Any],
+        key: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> dict[str, Any]:
         # ``key`` ranks (e.g. |GM|: a gain-reduction margin is as close to instability as an
         # increase margin of the same size); ``value`` is reported signed.
         rank = arr if key is None else key(arr)

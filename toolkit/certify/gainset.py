@@ -41,7 +41,7 @@ from toolkit.certify.checker import FamilyChecker, box_points
 from toolkit.certify.spec import MarginSpec
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import HAND_TUNED_GAINS
-from toolkit.plants import PHASES
+from toolkit.plants import PHASES, PlantFamilies
 
 __all__ = [
     "BOUND_TOL",
@@ -439,14 +439,14 @@ def _load_gain_set(p: Path, check_plants: bool, verify: bool, samples: int) -> G
 
 
 @functools.lru_cache(maxsize=4)
-def _families(robot_name: str):
+def _families(robot_name: str) -> PlantFamilies:
     from toolkit.plants import linearize
     from toolkit.robots import load_robot
 
     return linearize(load_robot(robot_name))
 
 
-def _verify_boxes(gs: GainSet, families, samples: int, source: str) -> None:
+def _verify_boxes(gs: GainSet, families: PlantFamilies, samples: int, source: str) -> None:
     from toolkit.robots import load_robot
 
     robot = load_robot(gs.robot)

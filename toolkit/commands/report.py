@@ -12,8 +12,12 @@ import json
 import math
 import shlex
 import sys
+from typing import TYPE_CHECKING
 
 from toolkit.errors import ToolkitInputError
+
+if TYPE_CHECKING:  # imported lazily at run time
+    from toolkit.certify.gainset import GainSet
 
 __all__ = ["cmd_report", "register"]
 
@@ -62,7 +66,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise ToolkitInputError(f"--map-points must be >= 2, got {args.map_points}")
     robot = load_robot(args.robot)
     families = linearize(robot)
-    gain_set = None
+    gain_set: GainSet | _Overridden | None = None
     if args.gainset:
         from toolkit.certify.gainset import load_gain_set
 

@@ -60,7 +60,7 @@ __all__ = ["EPISODE_METRIC_KEYS", "Solo12GainTuningEnv"]
 import functools
 import math
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -124,7 +124,8 @@ class Solo12GainTuningEnv(gym.Env):
         it to :meth:`set_torque_hook`) to inject faults, e.g. a NaN torque.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+    # not a ClassVar: gymnasium.Env declares it an instance attribute (__init__ overrides it)
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 50}  # noqa: RUF012
 
     def __init__(
         self,
@@ -259,6 +260,7 @@ class Solo12GainTuningEnv(gym.Env):
             )  # fmt: skip
             self._sim_key = key
         else:
+            assert self.sim is not None  # not fresh: a simulation exists
             self.sim.pid.set_gains(pid_gains)
         sim = self.sim
         if self._ref_height is None:
@@ -403,7 +405,7 @@ class Solo12GainTuningEnv(gym.Env):
         contacts = None
         if self.grouping.contact_dependent:
             contacts = self.gait.contacts(sim.t)
-            if not force and np.array_equal(contacts, self._contacts):
+            if not force and np.array_equal(contacts, self._contacts):  # type: ignore[arg-type]
                 return
             self._contacts = contacts
         elif not force:

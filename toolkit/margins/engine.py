@@ -10,8 +10,9 @@ blocks and refinement iterations. Conventions follow :func:`control.stability_ma
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 
@@ -217,8 +218,12 @@ class LoopBatch(Protocol):
     True
     """
 
-    dt: float
-    shape: tuple[int, ...]
+    # read-only in the protocol, so frozen dataclasses and properties satisfy it
+    @property
+    def dt(self) -> float: ...
+
+    @property
+    def shape(self) -> tuple[int, ...]: ...
 
     def frequency_response(self, omega: np.ndarray) -> np.ndarray: ...
 
@@ -284,7 +289,11 @@ class TransferFunctionLoops:
         pad = lambda c: np.concatenate([np.zeros(n - len(c)), c])  # noqa: E731
         num = np.stack([pad(c) for c in nums])
         den = np.stack([pad(c) for c in dens])
-        return cls(num[0] if single else num, den[0] if single else den, dts.pop() if dts else 0)
+        return cls(
+            num[0] if single else num,
+            den[0] if single else den,
+            cast(float, dts.pop()) if dts else 0,
+        )
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -421,7 +430,7 @@ class Margins:
             gain_crossover_rad_s=pick(self.gain_crossover_rad_s, pm.argmin(axis=axis)),
             phase_crossover_rad_s=pick(self.phase_crossover_rad_s, gm.argmin(axis=axis)),
             ms_frequency_rad_s=pick(self.ms_frequency_rad_s, ms.argmax(axis=axis)),
-            stable=self.stable.all(axis=axis),
+            stable=cast(np.ndarray, self.stable.all(axis=axis)),
             dt=self.dt,
         )
 
@@ -551,6 +560,8 @@ def _peaks(
             ub[ext_i[win]] = ul[r, np.minimum(j + 1, loc.size - 1)][win]
     peaks = getattr(loops, "rows_peak_objectives", None)
     fast = peaks(rows) if peaks is not None else None
+    obj_s: Callable[[np.ndarray], np.ndarray]
+    obj_t: Callable[[np.ndarray], np.ndarray]
     if fast is not None:  # |S|^2 and |T|^2 straight from the loops' polynomials
         ev_s, ev_t = fast
         obj_s = obj_t = _identity

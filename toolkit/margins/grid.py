@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -72,7 +72,8 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
         l0 = loops.frequency_response(np.zeros(1))[:, 0]
     factors = getattr(loops, "frequency_response_factors", None)
     if factors is not None:
-        return scan_factored(*factors(w), discrete, l0)
+        c_n, p_m = factors(w)
+        return scan_factored(c_n, p_m, discrete, l0)
     n_g = w.size
     k = max(math.prod(loops.shape), 1)
     # frequency-major results (h.T C-contiguous) run fastest in small cache-sized blocks;
@@ -82,8 +83,9 @@ def scan(loops: Any, w: np.ndarray, discrete: bool) -> dict[str, Any]:
     blk = max(2 if probe.T.flags.c_contiguous else _MIN_BLOCK, blk)
     brackets = _Brackets()
     prev = prev_m2 = None
-    best_s = best_t = arg_s = arg_t = lnyq = None
-    edge = {}
+    # set by the first block; Any as numpy's stubs cannot follow the None-then-array pattern
+    best_s = best_t = arg_s = arg_t = lnyq = cast(Any, None)
+    edge: dict[int, np.ndarray] = {}
     for j0 in range(0, n_g, blk):
         ht = loops.frequency_response(w[j0 : j0 + blk]).T  # (c, K)
         hr, hi = ht.real, ht.imag
@@ -159,7 +161,7 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
     blk = max(2, _BLOCK_ELEMS // max(k, 1))
     brackets = _Brackets()
     prev = prev_m2 = None
-    edge = {}
+    edge: dict[int, np.ndarray] = {}
     starts = range(0, n_g, blk)
     blk_s, blk_t = np.empty((len(starts), k)), np.empty((len(starts), k))
     for b, j0 in enumerate(starts):
@@ -259,7 +261,16 @@ class _Brackets:
         self.parts["ec"].append(row[keep] + j0)
         self.parts["em"].append(is_max[keep])
 
-    def result(self, arg_s, arg_t, best_s, best_t, edge, l0, lnyq) -> dict[str, Any]:
+    def result(
+        self,
+        arg_s: np.ndarray,
+        arg_t: np.ndarray,
+        best_s: np.ndarray,
+        best_t: np.ndarray,
+        edge: dict[int, np.ndarray],
+        l0: np.ndarray,
+        lnyq: np.ndarray | None,
+    ) -> dict[str, Any]:
         """The grid pass's output (see :func:`scan`)."""
         cat = {k: np.concatenate(v) for k, v in self.parts.items()}
         return {

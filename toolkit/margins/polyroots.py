@@ -7,6 +7,8 @@ present in the batch or over the steps of a recursion, never over the rows.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 __all__ = [
@@ -67,10 +69,10 @@ def _eig_decide(coef: np.ndarray, discrete: bool) -> np.ndarray:
     roots = batched_roots(coef)
     with np.errstate(invalid="ignore"):
         inside = np.abs(roots) < 1.0 if discrete else roots.real < 0.0
-    return np.where(np.isnan(roots), True, inside).all(axis=1)
+    return np.asarray(np.where(np.isnan(roots), True, inside).all(axis=1))
 
 
-def _left_aligned_groups(coef: np.ndarray):
+def _left_aligned_groups(coef: np.ndarray) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     deg = row_degrees(coef)
     m = coef.shape[1]
     for d in np.unique(deg):

@@ -92,7 +92,7 @@ def load_curves(specs: Sequence[str]) -> list[Curve]:
     """
     from toolkit.rl.result_plots import curve_path, read_curve
 
-    curves = []
+    curves: list[Curve] = []
     for spec in specs:
         name, eq, path = spec.partition("=")
         if not eq or not name.strip() or not path.strip():

@@ -161,7 +161,7 @@ def _model(controller: Controller) -> Any:
     if key not in _MODEL_CACHE:
         from stable_baselines3 import DDPG, SAC, TD3
 
-        cls = {"sac": SAC, "ddpg": DDPG, "td3": TD3}[controller.meta.get("algo", "sac")]
+        cls: Any = {"sac": SAC, "ddpg": DDPG, "td3": TD3}[controller.meta.get("algo", "sac")]
         _MODEL_CACHE[key] = cls.load(key, device="cpu")
     return _MODEL_CACHE[key]
 
@@ -220,7 +220,7 @@ def run_episode(
 
     cfg = _env_for(controller, base_config, terrain_level)
     steps = max(1, round(seconds * cfg.decision_hz))
-    env = gym.make(ENV_ID, config=cfg, max_episode_steps=steps)
+    env: Any = gym.make(ENV_ID, config=cfg, max_episode_steps=steps)  # unwrapped: GainTuningEnv
     model = _model(controller) if controller.is_policy else None
     rec: dict[str, list] = {"t": [], "power_mech_w": [], "gains": [], "gait_phase": []}
     torque = _TorqueStats(env.unwrapped.robot.torque_limits())
@@ -256,7 +256,7 @@ def run_episode(
     return EpisodeResult(controller.label, terrain_level, int(seed), out, arrays)
 
 
-def summarize(values: Sequence[float], confidence: float = 0.95) -> dict[str, Any]:
+def summarize(values: Sequence[float | None], confidence: float = 0.95) -> dict[str, Any]:
     """Mean and Student-t confidence interval of the finite values (``n`` counts them).
 
     With one value the interval is the point; with none, all are NaN.

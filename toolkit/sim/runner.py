@@ -431,8 +431,9 @@ class TrotSimulation:
         fell = not blowup and (
             height < self.fall_height or max(abs(rpy[0]), abs(rpy[1])) > self.fall_angle
         )
-        pos = np.array(pos)
-        return StepRecord(t, q, qdot, q_ref, tau, pos, rpy, height, bool(fell), bool(blowup))
+        return StepRecord(
+            t, q, qdot, q_ref, tau, np.array(pos), rpy, height, bool(fell), bool(blowup)
+        )
 
     def close(self) -> None:
         """Release the PyBullet world."""

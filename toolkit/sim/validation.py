@@ -82,7 +82,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -228,7 +228,7 @@ def _loop_parts(plant: JointPlant, integrator: str, substeps: int, config: PIDCo
 
 def _padd(*polys: np.ndarray) -> np.ndarray:
     n = max(len(q) for q in polys)
-    return sum(np.concatenate([np.zeros(n - len(q)), q]) for q in polys)
+    return cast(np.ndarray, sum(np.concatenate([np.zeros(n - len(q)), q]) for q in polys))
 
 
 def predicted_limit(
@@ -490,7 +490,7 @@ class LegRig:
             if g not in cache:
                 gg = list(gains)
                 gg[i] = g
-                y, sat = self.run(tuple(gg), cfg.perturbation, n)
+                y, sat = self.run(cast(tuple[float, float, float], tuple(gg)), cfg.perturbation, n)
                 cache[g] = oscillates(y, self.world.dt, cfg.window_s, sat)
             return cache[g]
 

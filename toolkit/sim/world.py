@@ -141,13 +141,14 @@ def rotor_urdf(robot: Robot) -> Path:
         inertial = ET.SubElement(link, "inertial")
         ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
         ET.SubElement(inertial, "mass", value=repr(_ROTOR_MASS))
-        ET.SubElement(inertial, "inertia", **{
+        ET.SubElement(inertial, "inertia", **{  # type: ignore[arg-type]  # typeshed: attrib
             k: repr(float(ten[i, j]))
             for k, (i, j) in {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1),
                               "iyz": (1, 2), "izz": (2, 2)}.items()
         })  # fmt: skip
         rj = ET.SubElement(root, "joint", name=f"{name}{ROTOR_SUFFIX}", type="continuous")
-        ET.SubElement(rj, "parent", link=joint.find("parent").get("link"))
+        # every URDF joint has a parent link
+        ET.SubElement(rj, "parent", link=joint.find("parent").get("link"))  # type: ignore[union-attr,arg-type]
         ET.SubElement(rj, "child", link=f"{name}_ROTOR")
         ET.SubElement(rj, "axis", xyz=axis_text)
         origin = joint.find("origin")

@@ -286,8 +286,8 @@ def _axes(ax, count: int, *, sharex: bool = False, figsize=(7, 5), ncols: int = 
 
     fig = Figure(figsize=figsize, layout="constrained" if ncols == 1 else None)
     shape = (1, ncols) if ncols > 1 else (count, 1)
-    axes = fig.subplots(*shape, sharex=sharex, squeeze=False).ravel()
-    return fig, list(axes)
+    grid = fig.subplots(*shape, sharex=sharex, squeeze=False).ravel()
+    return fig, list(grid)
 
 
 def _edges(centres: np.ndarray) -> np.ndarray:

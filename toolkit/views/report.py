@@ -118,7 +118,7 @@ def write_report(
     >>> res.sections[:2], out.exists()
     (('KFE-bode', 'KFE-nyquist'), True)
     """
-    from toolkit import plots
+    from toolkit.views import plots
 
     robot_name = robot if isinstance(robot, str) else getattr(robot, "name", str(robot))
     selected = list(groups) if groups is not None else list(families)

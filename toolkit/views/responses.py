@@ -400,9 +400,9 @@ def _cached_loops_class() -> type:
         _den: np.ndarray | None = None
 
         def _plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
-            return self._num, self._den
+            return self._num, self._den  # type: ignore[return-value]  # set by _loops
 
-        def take(self, rows: slice) -> PIDPlantLoops:
+        def take(self, rows: slice | np.ndarray) -> PIDPlantLoops:
             base = super().take(rows)
             fixed = {f.name: getattr(base, f.name) for f in fields(PIDPlantLoops)}
             return type(self)(**fixed, _num=self._num, _den=self._den)
