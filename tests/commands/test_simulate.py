@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+import toolkit.certify.gainset as gainset
 from toolkit.cli import main
 from toolkit.commands.simulate import JSON_KEYS, joint_gains, parse_gains
 from toolkit.errors import ToolkitInputError
@@ -87,7 +88,6 @@ def test_per_group_gains_map_to_joints() -> None:
 
 
 def test_nominal_gains_from_a_gain_set_file(tmp_path, capsys) -> None:
-    gainset = pytest.importorskip("toolkit.certify.gainset")
     from toolkit.plants import linearize
 
     robot = load_robot("solo12")
