@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.certify import box_points, certify_gain_box
+from toolkit.certify.checker import box_points
+from toolkit.certify.design import certify_gain_box
 from toolkit.certify.gainset import GainSet
 from toolkit.certify.switching import dwell_certificate
 from toolkit.errors import ToolkitInputError
