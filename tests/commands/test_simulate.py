@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-import toolkit.certify.gainset as gainset
+from toolkit.certify.gainset import GainSet, save_gain_set
 from toolkit.cli import main
 from toolkit.commands.simulate import JSON_KEYS, joint_gains, parse_gains
 from toolkit.errors import ToolkitInputError
@@ -93,14 +93,14 @@ def test_nominal_gains_from_a_gain_set_file(tmp_path, capsys) -> None:
     robot = load_robot("solo12")
     groups = robot.group_names
     nominal = {"HAA": [3.0, 0.0, 0.3], "HFE": [4.0, 0.0, 0.35], "KFE": [3.0, 0.0, 0.25]}
-    gs = gainset.GainSet(
+    gs = GainSet(
         robot="solo12", groups=groups,
         bounds={g: (np.array(v) * [0.5, 1, 0.5], np.array(v) * [1.5, 1, 1.5])
                 for g, v in nominal.items()},
         nominal=nominal, hand_tuned={g: [3.0, 0.0, 0.3] for g in groups},
         plant_hash=linearize(robot).hash(), certified=False,
     )  # fmt: skip
-    path = gainset.save_gain_set(gs, tmp_path / "solo12.json")
+    path = save_gain_set(gs, tmp_path / "solo12.json")
     d = _run_json(capsys, "--gains", "nominal", "--gainset", str(path), "--seconds", "0.3")
     assert d["fell"] is False and tuple(d) == JSON_KEYS
 
