@@ -13,12 +13,14 @@ True
 The RL stack (:mod:`toolkit.envs`, :mod:`toolkit.rl`) loads only when first used.
 """
 
+# The stage-4 package itself, callable as its main function (``tk.certify(robot)``), so that the
+# name is not shadowed by the function and ``import toolkit.certify.gainset`` keeps working.
+import toolkit.certify as certify
 from toolkit import _compat
 from toolkit._provenance import __version__
 from toolkit.certify import (
     GainSet,
     MarginSpec,
-    certify,
     certify_gain_box,
     design_fixed_gains,
     load_gain_set,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from toolkit.pid import (
     validate_gains,
 )
 from toolkit.plants import PlantFamily, joint_plant_arrays
+
+if TYPE_CHECKING:  # toolkit.margins is imported lazily at run time
+    from toolkit.margins import Margins
 
 __all__ = ["PIDPlantLoops", "family_margins", "pid_loops"]
 

@@ -11,12 +11,24 @@ Modules, in flow order:
 - :mod:`~toolkit.certify.gainset`: the :class:`GainSet` artefact and its JSON I/O (imports the
   checker, never the design).
 
+The package is also callable as the stage's main function: ``toolkit.certify(robot, spec)`` is
+:func:`~toolkit.certify.design.certify` (so ``from toolkit import certify`` keeps meaning the
+function it always did), and ``import toolkit.certify.gainset`` still finds the submodule.
+
 Examples
 --------
 >>> from toolkit.certify import MarginSpec
 >>> MarginSpec().min_phase_margin_deg
 45.0
+>>> import toolkit
+>>> import toolkit.certify.gainset as gainset_module
+>>> callable(toolkit.certify), gainset_module.__name__
+(True, 'toolkit.certify.gainset')
 """
+
+import sys
+import types
+from typing import Any
 
 from toolkit.certify.checker import FamilyChecker, box_points
 from toolkit.certify.design import certify, certify_gain_box, design_fixed_gains
@@ -39,3 +51,14 @@ __all__ = [
     "schedule_gain_set",
     "spec_violations",
 ]
+
+
+class _StagePackage(types.ModuleType):
+    """``toolkit.certify``: the stage-4 package, callable as :func:`certify`."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> GainSet:
+        return certify(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _StagePackage
+

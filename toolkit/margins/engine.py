@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -138,7 +138,9 @@ def margins(loops: LoopBatch, *, points_per_decade: int = 40) -> Margins:
     keep = pl.real < 0
     pi_, pw, pl = pi_[keep], np.exp(pu[keep]), pl[keep]
     # explicit crossings at w = 0 and (discrete) at the Nyquist frequency
-    extra = [(scan.l0, 0.0)] + ([(scan.l_nyquist, top)] if dt else [])
+    extra: list[tuple[np.ndarray, float]] = [(scan.l0, 0.0)]
+    if dt and scan.l_nyquist is not None:
+        extra.append((scan.l_nyquist, top))
     for lv, wx in extra:
         on = np.flatnonzero(np.isfinite(lv) & (lv.real < 0))
         pi_ = np.concatenate([pi_, on])
@@ -257,7 +259,8 @@ class TransferFunctionLoops(LoopBatch):
         n = max(len(c) for c in nums + dens)
         num = np.stack([pad_left(c, n) for c in nums])
         den = np.stack([pad_left(c, n) for c in dens])
-        return cls(num[0] if single else num, den[0] if single else den, dts.pop() if dts else 0)
+        dt = dts.pop() or 0.0  # one numeric dt, checked above
+        return cls(num[0] if single else num, den[0] if single else den, dt)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -394,7 +397,7 @@ class Margins:
             gain_crossover_rad_s=pick(self.gain_crossover_rad_s, pm.argmin(axis=axis)),
             phase_crossover_rad_s=pick(self.phase_crossover_rad_s, gm.argmin(axis=axis)),
             ms_frequency_rad_s=pick(self.ms_frequency_rad_s, ms.argmax(axis=axis)),
-            stable=self.stable.all(axis=axis),
+            stable=cast(np.ndarray, self.stable.all(axis=axis)),
             dt=self.dt,
         )
 

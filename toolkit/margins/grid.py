@@ -15,6 +15,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any, cast
 
 import numpy as np
 
@@ -143,8 +144,9 @@ def scan(loops: LoopBatch, w: np.ndarray, discrete: bool) -> GridScan:
     blk = max(2 if probe.T.flags.c_contiguous else _MIN_BLOCK, blk)
     brackets = _Brackets()
     prev = prev_m2 = None
-    best_s = best_t = arg_s = arg_t = lnyq = None
-    edge = {}
+    # set by the first block; Any as numpy's stubs cannot follow the None-then-array pattern
+    best_s = best_t = arg_s = arg_t = lnyq = cast(Any, None)
+    edge: dict[int, np.ndarray] = {}
     for j0 in range(0, n_g, blk):
         ht = loops.frequency_response(w[j0 : j0 + blk]).T  # (c, K)
         hr, hi = ht.real, ht.imag
@@ -228,7 +230,7 @@ def scan_factored(c: np.ndarray, p: np.ndarray, discrete: bool, l0: np.ndarray) 
     blk = max(2, _BLOCK_ELEMS // max(k, 1))
     brackets = _Brackets()
     prev = prev_m2 = None
-    edge = {}
+    edge: dict[int, np.ndarray] = {}
     starts = range(0, n_g, blk)
     blk_s, blk_t = np.empty((len(starts), k)), np.empty((len(starts), k))
     for b, j0 in enumerate(starts):

@@ -9,6 +9,8 @@ loops) ``w -> inf``. ``S = 1 / (1 + L)`` and ``T = L / (1 + L)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from toolkit.margins.grid import GridScan
@@ -91,7 +93,8 @@ def sensitivity_peaks(
     fast = loops.rows_peak_objectives(rows) if isinstance(loops, RowwiseLoopBatch) else None
     if fast is not None:  # |S|^2 and |T|^2 straight from the loops' polynomials
         ev_s, ev_t = fast
-        obj_s = obj_t = _identity
+        obj_s: Callable[[np.ndarray], np.ndarray] = _identity
+        obj_t: Callable[[np.ndarray], np.ndarray] = _identity
     else:
         ev_s = ev_t = rows_evaluator(loops, rows)
         obj_s, obj_t = _sensitivity_sq, _complementary_sq
