@@ -18,7 +18,14 @@ from toolkit.envs import (
     load_env_config,
     resolve_gain_set,
 )
-from toolkit.envs.config import TOML_SECTIONS
+from toolkit.envs.config import (
+    FLAT_FIELDS,
+    TOML_SECTIONS,
+    ActionConfig,
+    GaitConfig,
+    RewardConfig,
+    TerrainLevelConfig,
+)
 from toolkit.errors import ToolkitInputError
 from toolkit.robots import load_robot
 
@@ -38,9 +45,110 @@ def test_committed_toml_is_the_default_config() -> None:
     )
 
 
-def test_toml_sections_cover_every_field_once() -> None:
+#: The flat fields of EnvConfig before it had sections, in their order: the keys (and key
+#: order) of the ``env_config`` stored in policy.json and tuned-baseline files.
+_LEGACY_FLAT_ORDER = (
+    "robot", "gain_set", "feedforward", "terrain_level", "max_terrain_level", "decision_hz",
+    "grouping", "action_mode", "max_delta_fraction", "initial_gains", "project_gains",
+    "trot_speed", "trot_period", "step_height", "settle_s", "obs_gait_phase", "obs_base",
+    "obs_gains", "obs_clip", "w_power", "w_energy", "w_stability", "w_delta_kp", "w_delta_kd",
+    "w_tracking", "energy_term", "fall_penalty", "stability_window_s", "stability_rp_scale",
+    "stability_com_scale", "fall_height", "fall_angle", "fallback", "monitor_angle",
+    "monitor_height", "monitor_tracking_rad", "fallback_hold_s", "push_force_n", "push_start_s",
+    "push_interval_s", "push_duration_s", "render_width", "render_height",
+)  # fmt: skip
+
+
+def test_flat_names_are_the_section_fields_once_in_the_legacy_order() -> None:
+    assert tuple(FLAT_FIELDS) == _LEGACY_FLAT_ORDER
+    assert tuple(EnvConfig().to_dict()) == _LEGACY_FLAT_ORDER
+    for f in dataclasses.fields(EnvConfig):
+        if FLAT_FIELDS.get(f.name) == "":  # a top-level field
+            continue
+        section_fields = [g.name for g in dataclasses.fields(getattr(EnvConfig(), f.name))]
+        assert [n for n, s in FLAT_FIELDS.items() if s == f.name] == section_fields
+        assert TOML_SECTIONS[f.name] == tuple(section_fields)
     listed = [name for names in TOML_SECTIONS.values() for name in names]
-    assert sorted(listed) == sorted(f.name for f in dataclasses.fields(EnvConfig))
+    assert sorted(listed) == sorted(_LEGACY_FLAT_ORDER)
+
+
+def test_the_committed_toml_tables_are_the_sections() -> None:
+    """Each table of the committed file lists exactly its section's fields (in any order)."""
+    import tomllib
+
+    data = tomllib.loads((REPO / "configs" / "env_solo12.toml").read_text())
+    cfg = EnvConfig()
+    for key, value in data.items():
+        if isinstance(value, dict):
+            section = getattr(cfg, key)
+            assert sorted(value) == sorted(f.name for f in dataclasses.fields(section))
+            for name, v in value.items():  # and it writes the defaults
+                assert getattr(section, name) == (tuple(v) if isinstance(v, list) else v)
+        else:
+            assert FLAT_FIELDS[key] == ""
+
+
+def test_flat_names_build_read_and_replace_the_sections() -> None:
+    flat = EnvConfig(grouping="stance_swing", w_power=0.3, terrain_level=2, settle_s=0.1)
+    nested = EnvConfig(
+        action=ActionConfig(grouping="stance_swing"),
+        reward=RewardConfig(w_power=0.3),
+        terrain=TerrainLevelConfig(terrain_level=2),
+        settle_s=0.1,
+    )
+    assert flat == nested and hash(flat) == hash(nested)
+    assert flat.grouping == flat.action.grouping == "stance_swing" and flat.w_power == 0.3
+    # dataclasses.replace and .replace take flat names; the other fields of a section stay.
+    changed = dataclasses.replace(flat, w_tracking=1.0)
+    assert changed.reward == RewardConfig(w_power=0.3, w_tracking=1.0)
+    assert changed.replace(w_tracking=0.0) == flat
+    # A flat name wins over the section passed beside it.
+    assert EnvConfig(reward=RewardConfig(w_power=2.0), w_power=0.5).w_power == 0.5
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        flat.grouping = "joint_type"  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"w_powr": 1.0}, r"unknown EnvConfig field\(s\): w_powr"),
+        ({"zeta": 1, "alpha": 2}, r"field\(s\): alpha, zeta"),
+        ({"reward": {"w_power": 1.0}}, "reward must be a RewardConfig, got dict"),
+        ({"trot_period": -0.1}, "trot_period must be finite and > 0"),
+        ({"max_terrain_level": 1, "terrain_level": 2}, r"terrain_level must be in 0\.\.1"),
+    ],
+)
+def test_bad_flat_names_and_sections_are_refused(kwargs: dict, match: str) -> None:
+    with pytest.raises(ToolkitInputError, match=match):
+        EnvConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        *sorted((REPO / "data" / "policies").glob("sac_*.json")),
+        *sorted((REPO / "data" / "baselines").glob("tuned_*.json")),
+    ],
+    ids=lambda p: p.name,
+)
+def test_stored_env_configs_round_trip_through_the_flat_dict(path: Path) -> None:
+    """The env config embedded in shipped JSON builds an EnvConfig whose flat dict is it."""
+    import json
+
+    stored = json.loads(path.read_text())["env_config"]
+    back = json.loads(json.dumps(EnvConfig(**stored).to_dict()))
+    assert list(back) == list(stored) and back == stored
+
+
+def test_sections_build_the_simulator_configs() -> None:
+    from toolkit.gait import TrotConfig
+    from toolkit.sim.terrain import TerrainConfig
+
+    cfg = EnvConfig(trot_speed=0.3, trot_period=0.5, step_height=0.04, max_terrain_level=6)
+    assert cfg.gait.trot() == TrotConfig(period=0.5, speed=0.3, step_height=0.04)
+    assert GaitConfig().trot() == TrotConfig()  # the env's default gait is the prototype's
+    assert cfg.terrain.terrain(5) == TerrainConfig(level=5, max_level=6)
+    assert cfg.terrain.terrain() == TerrainConfig(level=0, max_level=6)
 
 
 @pytest.mark.parametrize(

@@ -7,17 +7,17 @@ import dataclasses
 import pytest
 
 from toolkit.rl.config import (
+    AgentConfig,
     CheckpointConfig,
     CurriculumConfig,
     EnvSection,
     LearningConfig,
-    SACConfig,
 )
 
 
-def _tiny_config(**changes) -> SACConfig:
+def _tiny_config(**changes) -> AgentConfig:
     """A few hundred steps of SAC on short Solo12 episodes (1 s), small nets."""
-    cfg = SACConfig(
+    cfg = AgentConfig(
         algo="sac",
         steps=300,
         seed=0,
@@ -33,7 +33,7 @@ def _tiny_config(**changes) -> SACConfig:
 
 @pytest.fixture(scope="session")
 def tiny_config():
-    """``tiny_config(**changes) -> SACConfig``: the smoke-training config."""
+    """``tiny_config(**changes) -> AgentConfig``: the smoke-training config."""
     return _tiny_config
 
 

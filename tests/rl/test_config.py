@@ -1,4 +1,4 @@
-"""SACConfig: TOML loading, typos refused with the key named, validation."""
+"""AgentConfig: TOML loading, typos refused with the key named, validation."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import (
-    SACConfig,
+    AgentConfig,
     config_from_dict,
     config_hash,
     config_to_dict,
@@ -66,7 +66,7 @@ def test_bad_values_refused(data):
 
 
 def test_frozen_and_hash_ignores_budget():
-    cfg = SACConfig()
+    cfg = AgentConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.steps = 3  # type: ignore[misc]
     assert config_hash(cfg) == config_hash(dataclasses.replace(cfg, steps=5))
@@ -111,3 +111,13 @@ def test_shipped_policy_was_trained_by_its_config(policy, config):
     shipped = config_from_dict(meta["train_config"])
     cfg = dataclasses.replace(load_config(REPO / "configs" / config), seed=meta["seed"])
     assert config_hash(cfg) == config_hash(shipped)
+
+
+def test_sacconfig_is_the_former_name_of_agentconfig():
+    """One config for every algorithm; the old name stays for one release."""
+    from toolkit.rl.config import SACConfig
+
+    assert SACConfig is AgentConfig
+    td3 = load_config(REPO / "configs" / "sac_solo12.toml")
+    td3 = dataclasses.replace(td3, algo="td3")
+    assert isinstance(td3, AgentConfig) and config_hash(td3) == config_hash(SACConfig(**vars(td3)))

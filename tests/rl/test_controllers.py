@@ -4,13 +4,13 @@ differences (reward weights, delta bound, grouping) are allowed, since ablations
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 
 from toolkit.envs import EnvConfig
+from toolkit.envs.config import FLAT_FIELDS
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.controllers import (
     SCENARIO_FIELDS,
@@ -24,14 +24,14 @@ from toolkit.rl.evaluate import evaluate
 
 
 def _tuned_like(**changes) -> Controller:
-    cfg = dataclasses.asdict(EnvConfig().replace(**changes))
+    cfg = EnvConfig().replace(**changes).to_dict()
     return Controller(
         "tuned", "tuned", initial_gains="nominal", meta={"tuned": "t.json", "env_config": cfg}
     )
 
 
 def test_scenario_fields_are_env_config_fields():
-    names = {f.name for f in dataclasses.fields(EnvConfig)}
+    names = set(FLAT_FIELDS)
     assert set(SCENARIO_FIELDS) <= names
     # Controller-side choices must stay comparable across an ablation.
     for knob in ("w_power", "max_delta_fraction", "grouping", "decision_hz", "gain_set"):
@@ -74,7 +74,7 @@ def test_evaluate_refuses_policies_from_two_gaits(tmp_path: Path):
             "algo": "sac",
             "seed": 0,
             "setting": {"feedforward": None},
-            "env_config": dataclasses.asdict(EnvConfig(trot_speed=speed)),
+            "env_config": EnvConfig(trot_speed=speed).to_dict(),
         }
         zip_path.with_suffix(".json").write_text(json.dumps(meta))
         specs.append(load_policy(f"{name}={zip_path}", feedforward=None))

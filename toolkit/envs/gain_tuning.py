@@ -136,10 +136,7 @@ class Solo12GainTuningEnv(gym.Env):
         if config is not None and not isinstance(config, EnvConfig):
             raise ToolkitInputError(f"config must be an EnvConfig, got {type(config).__name__}")
         cfg = config or EnvConfig()
-        if overrides:
-            unknown = sorted(set(overrides) - set(EnvConfig.__dataclass_fields__))
-            if unknown:
-                raise ToolkitInputError(f"unknown EnvConfig field(s): {', '.join(unknown)}")
+        if overrides:  # flat names; an unknown one is refused by EnvConfig, naming it
             cfg = cfg.replace(**overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ToolkitInputError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")

@@ -1,6 +1,7 @@
 """Constrained SAC: training, checkpoints, callbacks and evaluation of gain-adapting agents.
 
-- :mod:`toolkit.rl.config`: the frozen :class:`SACConfig` from TOML (typos refused);
+- :mod:`toolkit.rl.config`: the frozen :class:`AgentConfig` from TOML (typos refused;
+  ``SACConfig`` is its former name);
 - :mod:`toolkit.rl.checkpoint`: atomic, verified checkpoints with fallback;
 - :mod:`toolkit.rl.callbacks`: curriculum, gain-set guard, logs;
 - :mod:`toolkit.rl.train`: :func:`train` with resume;
@@ -12,11 +13,11 @@ evaluation.
 
 Examples
 --------
->>> from toolkit.rl import SACConfig, TRAIN_SEED_LIMIT
->>> SACConfig().learning.ent_coef, TRAIN_SEED_LIMIT
+>>> from toolkit.rl import AgentConfig, TRAIN_SEED_LIMIT
+>>> AgentConfig().learning.ent_coef, TRAIN_SEED_LIMIT
 ('auto', 10000)
 """
 
-from toolkit.rl.config import TRAIN_SEED_LIMIT, SACConfig, load_config
+from toolkit.rl.config import TRAIN_SEED_LIMIT, AgentConfig, SACConfig, load_config
 
-__all__ = ["TRAIN_SEED_LIMIT", "SACConfig", "load_config"]
+__all__ = ["TRAIN_SEED_LIMIT", "AgentConfig", "SACConfig", "load_config"]

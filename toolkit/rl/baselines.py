@@ -34,7 +34,6 @@ Examples
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as _dt
 import json
 import math
@@ -182,7 +181,7 @@ def tune_fixed_gains(
         if progress is not None:
             progress(i + 1, total, rows[best]["score"])
     b = rows[best]
-    env_cfg = dataclasses.asdict(base.replace(initial_gains=_as_tuple(b["gains"])))
+    env_cfg = base.replace(initial_gains=_as_tuple(b["gains"])).to_dict()
     provenance = {
         "command": command,
         "seed": seed,

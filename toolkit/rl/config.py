@@ -1,4 +1,7 @@
-"""Training configuration: a frozen :class:`SACConfig` read from TOML, typos refused.
+"""Training configuration: a frozen :class:`AgentConfig` read from TOML, typos refused.
+
+One :class:`AgentConfig` configures every algorithm the trainer knows (SAC, DDPG, TD3);
+``SACConfig``, its former name, stays an alias of it for one release.
 
 The TOML file has top-level run keys and four tables; every key is optional and an unknown key
 (a typo) raises :class:`~toolkit.errors.ToolkitInputError` naming it::
@@ -23,7 +26,7 @@ The TOML file has top-level run keys and four tables; every key is optional and 
     id = "toolkit/Solo12GainTuning-v0"
     config = "configs/env_solo12.toml"   # optional EnvConfig TOML
     max_episode_steps = 500
-    [env.overrides]         # EnvConfig fields, e.g. feedforward = "static"
+    [env.overrides]         # EnvConfig flat names, e.g. feedforward = "static" (FLAT_FIELDS)
 
 Examples
 --------
@@ -53,6 +56,7 @@ from toolkit.errors import ToolkitInputError
 __all__ = [
     "ALGOS",
     "TRAIN_SEED_LIMIT",
+    "AgentConfig",
     "CheckpointConfig",
     "CurriculumConfig",
     "EnvSection",
@@ -189,8 +193,9 @@ class EnvSection:
 
 
 @dataclass(frozen=True)
-class SACConfig:
-    """The whole training configuration (frozen; change it with :func:`dataclasses.replace`).
+class AgentConfig:
+    """The whole training configuration of any algorithm (frozen; change it with
+    :func:`dataclasses.replace`).
 
     Attributes
     ----------
@@ -223,6 +228,10 @@ class SACConfig:
                 raise ToolkitInputError(f"{name} must be an integer >= {low}, got {v!r}")
 
 
+#: The former name of :class:`AgentConfig` (it also configures DDPG and TD3), kept for one
+#: release.
+SACConfig = AgentConfig
+
 _SECTIONS = {
     "learning": LearningConfig,
     "checkpoint": CheckpointConfig,
@@ -242,8 +251,8 @@ def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
         raise ToolkitInputError(f"bad training config table '{prefix}': {exc}") from exc
 
 
-def config_from_dict(data: dict[str, Any]) -> SACConfig:
-    """Build a :class:`SACConfig` from a nested dict (the parsed TOML); unknown keys raise."""
+def config_from_dict(data: dict[str, Any]) -> AgentConfig:
+    """Build a :class:`AgentConfig` from a nested dict (the parsed TOML); unknown keys raise."""
     if not isinstance(data, dict):
         raise ToolkitInputError(f"training config must be a table, got {type(data).__name__}")
     top: dict[str, Any] = {}
@@ -254,10 +263,10 @@ def config_from_dict(data: dict[str, Any]) -> SACConfig:
             top[key] = _build(_SECTIONS[key], value, f"{key}.")
         else:
             top[key] = value
-    return _build(SACConfig, top, "")
+    return _build(AgentConfig, top, "")
 
 
-def load_config(path: str | Path) -> SACConfig:
+def load_config(path: str | Path) -> AgentConfig:
     """Read a training config TOML file.
 
     Examples
@@ -278,13 +287,13 @@ def load_config(path: str | Path) -> SACConfig:
     return config_from_dict(data)
 
 
-def config_to_dict(config: SACConfig) -> dict[str, Any]:
+def config_to_dict(config: AgentConfig) -> dict[str, Any]:
     """The config as a JSON-ready nested dict (``None`` values kept).
 
     Examples
     --------
-    >>> d = config_to_dict(SACConfig(steps=10))
-    >>> config_from_dict(d) == SACConfig(steps=10)
+    >>> d = config_to_dict(AgentConfig(steps=10))
+    >>> config_from_dict(d) == AgentConfig(steps=10)
     True
     """
     d = dataclasses.asdict(config)
@@ -292,14 +301,14 @@ def config_to_dict(config: SACConfig) -> dict[str, Any]:
     return d
 
 
-def config_hash(config: SACConfig, *, ignore: tuple[str, ...] = ("steps", "checkpoint")) -> str:
+def config_hash(config: AgentConfig, *, ignore: tuple[str, ...] = ("steps", "checkpoint")) -> str:
     """A short hash of what makes checkpoints compatible (budget and checkpoint policy excluded).
 
     Examples
     --------
-    >>> config_hash(SACConfig(steps=1)) == config_hash(SACConfig(steps=2))
+    >>> config_hash(AgentConfig(steps=1)) == config_hash(AgentConfig(steps=2))
     True
-    >>> config_hash(SACConfig(algo="sac")) == config_hash(SACConfig(algo="td3"))
+    >>> config_hash(AgentConfig(algo="sac")) == config_hash(AgentConfig(algo="td3"))
     False
     """
     d = config_to_dict(config)

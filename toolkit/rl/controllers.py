@@ -23,7 +23,6 @@ True
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -202,11 +201,12 @@ def _check_feedforward(what: str, pronoun: str, have: Any, want: str | None) -> 
 def controller_env_config(controller: Controller) -> Any:
     """The env config a policy trained in, or a tuned baseline was tuned in (its metadata)."""
     from toolkit.envs import EnvConfig
+    from toolkit.envs.config import FLAT_FIELDS
 
     d = dict(controller.meta["env_config"])
     if isinstance(d.get("initial_gains"), list):
         d["initial_gains"] = tuple(d["initial_gains"])
-    known = {f.name for f in dataclasses.fields(EnvConfig)}
+    known = FLAT_FIELDS
     return EnvConfig(**{k: v for k, v in d.items() if k in known})
 
 

@@ -64,6 +64,7 @@ def env_config(section: EnvSection, **overrides: Any):
             )
         return None
     from toolkit.envs import EnvConfig, load_env_config
+    from toolkit.envs.config import FLAT_FIELDS
 
     cfg = load_env_config(section.config) if section.config else EnvConfig()
     merged = {**section.overrides, **overrides}
@@ -73,7 +74,7 @@ def env_config(section: EnvSection, **overrides: Any):
         merged["gain_set"] = None
     if isinstance(merged.get("initial_gains"), list):
         merged["initial_gains"] = tuple(merged["initial_gains"])
-    known = {f.name for f in dataclasses.fields(cfg)}
+    known = FLAT_FIELDS
     for key in merged:
         if key not in known:
             raise ToolkitInputError(f"unknown env override '{key}' (not an EnvConfig field)")

@@ -404,12 +404,10 @@ def _jsonable(cfg: Any) -> dict[str, Any] | None:
     that a certified file appearing later does not silently change the policy's set."""
     if cfg is None:
         return None
-    import dataclasses
-
     from toolkit.envs.actions import resolve_gain_set
     from toolkit.robots import load_robot
 
-    d = dataclasses.asdict(cfg)
+    d = cfg.to_dict()
     if (
         cfg.gain_set is not None
         and not resolve_gain_set(cfg.gain_set, load_robot(cfg.robot)).certified
