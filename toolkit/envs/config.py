@@ -102,7 +102,7 @@ class EnvConfig:
     default section). Flat names also read: ``cfg.w_power is cfg.reward.w_power``. The field
     order keeps the flat order of :meth:`to_dict` (that of the JSON outputs).
 
-    Parameters
+    Attributes
     ----------
     robot : str
         Robot name for :func:`toolkit.robots.load_robot`.
@@ -135,8 +135,6 @@ class EnvConfig:
         TOML table ``[disturbance]``: pushes on the base.
     render : RenderConfig
         TOML table ``[render]``: the size of ``rgb_array`` frames.
-    **flat
-        Flat names of :data:`FLAT_FIELDS` (``grouping="stance_swing"``).
 
     Raises
     ------
@@ -260,11 +258,18 @@ _GETTERS: dict[str, Any] = {
     flat: operator.attrgetter(f"{section}.{flat}" if section else flat)
     for flat, section in FLAT_FIELDS.items()
 }
-for _flat, _section in FLAT_FIELDS.items():
-    if _section:  # read-only flat attribute (cfg.w_power), C-speed for the env's hot loop
-        setattr(
-            EnvConfig, _flat, property(_GETTERS[_flat], doc=f"``{_section}.{_flat}`` (flat name).")
-        )
+
+
+def _install_flat_properties() -> None:
+    # Read-only flat attributes (cfg.w_power): an attrgetter property, C-speed for the env's
+    # per-step reads.
+    for flat, section in FLAT_FIELDS.items():
+        if section:
+            doc = f"``{section}.{flat}`` (flat name)."
+            setattr(EnvConfig, flat, property(_GETTERS[flat], doc=doc))
+
+
+_install_flat_properties()
 
 #: TOML table -> the keys it may hold (``""`` is the top level); derived from the sections,
 #: kept for one release for readers of the former mapping.
