@@ -233,8 +233,8 @@ class EnvConfig:
 _FIELDS: dict[str, dataclasses.Field[Any]] = {f.name: f for f in fields(EnvConfig)}
 
 #: EnvConfig field -> its section class (the TOML table of the same name).
-_SECTIONS: dict[str, type] = {
-    name: f.default_factory  # type: ignore[misc]
+_SECTIONS: dict[str, Any] = {
+    name: f.default_factory
     for name, f in _FIELDS.items()
     if f.default_factory is not dataclasses.MISSING
 }
@@ -249,10 +249,8 @@ FLAT_FIELDS: Mapping[str, str] = {
     for name in _FIELDS
     for flat in _SECTION_FIELDS.get(name, (name,))
 }
-if len(FLAT_FIELDS) != sum(len(v) for v in _SECTION_FIELDS.values()) + len(_FIELDS) - len(
-    _SECTIONS
-):  # pragma: no cover - a programming error: two sections share a key
-    raise RuntimeError("EnvConfig sections must not share a field name")
+if len(FLAT_FIELDS) != sum(len(_SECTION_FIELDS.get(n, (n,))) for n in _FIELDS):
+    raise RuntimeError("EnvConfig sections must not share a key")  # pragma: no cover
 
 _GETTERS: dict[str, Any] = {
     flat: operator.attrgetter(f"{section}.{flat}" if section else flat)
@@ -265,6 +263,8 @@ def _install_flat_properties() -> None:
     # per-step reads.
     for flat, section in FLAT_FIELDS.items():
         if section:
+            if hasattr(EnvConfig, flat):  # pragma: no cover - a key shadowing a method
+                raise RuntimeError(f"EnvConfig key {flat!r} shadows an attribute")
             doc = f"``{section}.{flat}`` (flat name)."
             setattr(EnvConfig, flat, property(_GETTERS[flat], doc=doc))
 
