@@ -4,8 +4,10 @@ Modules, in flow order:
 
 - :mod:`~toolkit.certify.spec`: the frozen :class:`MarginSpec` and its check;
 - :mod:`~toolkit.certify.checker`: :class:`FamilyChecker`, the spec check of many candidates;
-- :mod:`~toolkit.certify.design`: :func:`design_fixed_gains`, :func:`certify_gain_box`,
-  :func:`certify` (CasADi + IPOPT);
+- :mod:`~toolkit.certify.casadi_loop`: the loop ``C P`` as CasADi expressions;
+- :mod:`~toolkit.certify.box`: :func:`certify_gain_box`, the largest verified gain box;
+- :mod:`~toolkit.certify.design`: :func:`design_fixed_gains` and :func:`certify`, which runs
+  both for every joint group of a robot (CasADi + IPOPT);
 - :mod:`~toolkit.certify.schedule`: stance/swing boxes (:func:`schedule_gain_set`);
 - :mod:`~toolkit.certify.switching`: the switched closed loops and the dwell certificate;
 - :mod:`~toolkit.certify.gainset`: the :class:`GainSet` artefact and its JSON I/O (imports the
@@ -61,4 +63,3 @@ class _StagePackage(types.ModuleType):
 
 
 sys.modules[__name__].__class__ = _StagePackage
-
