@@ -51,6 +51,7 @@ import numpy as np
 
 from toolkit.envs.config import ENV_ID
 from toolkit.errors import ToolkitInputError
+from toolkit.rl.algorithms import algorithm_class
 from toolkit.rl.config import TRAIN_SEED_LIMIT
 from toolkit.rl.controllers import (
     BASELINES,
@@ -159,9 +160,7 @@ _MODEL_CACHE: dict[str, Any] = {}
 def _model(controller: Controller) -> Any:
     key = str(controller.policy_path)
     if key not in _MODEL_CACHE:
-        from stable_baselines3 import DDPG, SAC, TD3
-
-        cls = {"sac": SAC, "ddpg": DDPG, "td3": TD3}[controller.meta.get("algo", "sac")]
+        cls = algorithm_class(controller.meta.get("algo", "sac"))
         _MODEL_CACHE[key] = cls.load(key, device="cpu")
     return _MODEL_CACHE[key]
 

@@ -47,6 +47,7 @@ import numpy as np
 from toolkit._io import atomic_write_text
 from toolkit._provenance import __version__
 from toolkit.errors import ToolkitInputError
+from toolkit.rl.algorithms import algorithm_class
 from toolkit.rl.callbacks import (
     CheckpointEveryCallback,
     Curriculum,
@@ -69,12 +70,6 @@ __all__ = [
     "policy_metadata_path",
     "train",
 ]
-
-
-def _algo_classes() -> dict[str, Any]:
-    from stable_baselines3 import DDPG, SAC, TD3
-
-    return {"sac": SAC, "ddpg": DDPG, "td3": TD3}
 
 
 @dataclass(frozen=True)
@@ -130,7 +125,7 @@ def make_vec_env(config: SACConfig, start_level: int):
 
 def build_model(config: SACConfig, vec_env):
     """A fresh SB3 model (SAC, DDPG or TD3) of the config on ``vec_env``."""
-    cls = _algo_classes()[config.algo]
+    cls = algorithm_class(config.algo)
     ln = config.learning
     kwargs: dict[str, Any] = dict(
         learning_rate=ln.learning_rate,
@@ -269,7 +264,7 @@ def train(
     vec_env = make_vec_env(config, curriculum.level)
     expect = _expectations(config, vec_env)
     if ckpt is not None:
-        cls = _algo_classes()[config.algo]
+        cls = algorithm_class(config.algo)
         model = cls.load(ckpt.model_path, env=vec_env, device=config.learning.device)
         if ckpt.replay_buffer_path.is_file():
             model.load_replay_buffer(ckpt.replay_buffer_path)
