@@ -120,22 +120,24 @@ def _toml(d: dict, prefix: str = "") -> str:
 
 def test_checkpoints_record_the_gain_set_and_resume_refuses_another(trained_run):
     from toolkit.rl.checkpoint import Checkpoint, CheckpointError
-    from toolkit.rl.env_factory import env_config
-    from toolkit.rl.train import _check_gain_set_unchanged, _gain_set_record
+    from toolkit.rl.train import TrainingSetup, _check_gain_set_unchanged
 
     cfg, res = trained_run
-    env_cfg = env_config(cfg.env)
     ckpt = load_latest(res.run_dir)
-    rec = _gain_set_record(env_cfg)
-    sha = rec["sha256"]
+    setup = TrainingSetup.build(cfg)
+    sha = setup.gain_set_sha256
     assert sha and ckpt.state["gain_set_sha256"] == sha
-    _check_gain_set_unchanged(ckpt, rec, env_cfg)  # same file: accepted silently
+    assert (
+        setup.gain_set_record.as_dict()
+        == json.loads(res.policy_path.with_suffix(".json").read_text())["gain_set"]
+    )
+    _check_gain_set_unchanged(ckpt, setup)  # same file: accepted silently
     # A re-certified gain set (another file content) under the same path is refused.
     changed = Checkpoint(ckpt.step, ckpt.path, {**ckpt.state, "gain_set_sha256": "0" * 64})
     with pytest.raises(CheckpointError, match="another gain set than the current"):
-        _check_gain_set_unchanged(changed, rec, env_cfg)
+        _check_gain_set_unchanged(changed, setup)
     # Checkpoints written before the hash was recorded resume with a warning.
     old = dict(ckpt.state)
     old.pop("gain_set_sha256")
     with pytest.warns(UserWarning, match="predates gain-set hashing"):
-        _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), rec, env_cfg)
+        _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), setup)

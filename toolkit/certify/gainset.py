@@ -235,18 +235,68 @@ class GainSet:
 
     # ------------------------------------------------------------------ what the env uses
     def contains(
-        self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None
+        self,
+        gains: Mapping[str, Sequence[float]] | np.ndarray,
+        phase: str | Sequence[str | None] | None = None,
     ) -> bool:
-        """Whether every group's gains lie in its box (NaN is never inside); ``phase`` selects
-        that phase's boxes of a scheduled set.
+        """Whether gains lie in the boxes (NaN is never inside), within :data:`BOUND_TOL`.
 
+        The one membership test: the env's action map and the training guard ask it too.
+
+        Parameters
+        ----------
+        gains : mapping or array_like
+            One row per group, ``(len(groups), 3)`` (or ``group -> (Kp, Ki, Kd)``); with a
+            sequence of phases, ``len(phase)`` consecutive blocks of such rows,
+            ``(len(phase) * len(groups), 3)``.
+        phase : str or sequence of (str or None) or None
+            The boxes: ``None`` the common ones, ``"stance"`` or ``"swing"`` that phase's
+            boxes of a scheduled set; or one of those per block (block ``i`` in the boxes of
+            ``phase[i]``, as :func:`toolkit.envs.actions.block_phases` gives them).
+
+        Raises
+        ------
+        ToolkitInputError
+            On gains of another shape, or an unknown phase.
+
+        Examples
+        --------
         >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
         >>> gs.contains([[1.5, 0, 0.5]]), gs.contains([[2.5, 0, 0.5]])
         (True, False)
+        >>> gs.contains([[1.5, 0, 0.5], [1.0, 0, 1.0]], ("stance", "swing"))
+        True
         """
-        arr = self.as_array(gains)
-        lo, hi = self.phase_lower(phase), self.phase_upper(phase)
-        return bool(np.all(arr >= lo - BOUND_TOL) and np.all(arr <= hi + BOUND_TOL))
+        if phase is None or isinstance(phase, str):
+            arr = self.as_array(gains)
+            lo, hi = self._tolerant_bounds((phase,))
+        else:
+            phases = tuple(phase)
+            arr = np.asarray(gains, dtype=float)
+            shape = (len(phases) * len(self.groups), 3)
+            if arr.shape != shape:
+                raise ToolkitInputError(
+                    f"gains of {len(phases)} block(s) of groups {self.groups} must have shape "
+                    f"{shape}, got {arr.shape}"
+                )
+            lo, hi = self._tolerant_bounds(phases)
+        inside = np.logical_and.reduce  # ndarray.all without its Python wrapper (per decision)
+        return bool(inside(arr >= lo, axis=None)) and bool(inside(arr <= hi, axis=None))
+
+    def _tolerant_bounds(self, phases: tuple[str | None, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower - BOUND_TOL, upper + BOUND_TOL)`` of consecutive blocks in ``phases``' boxes,
+        built once per phase tuple (the env asks at every decision)."""
+        # A plain per-instance cache outside the dataclass fields (eq, repr, replace and
+        # the JSON ignore it); the bounds it holds are a function of the frozen fields.
+        cache = self.__dict__.setdefault("_tolerant_bounds_cache", {})
+        if phases not in cache:
+            # reshape: no block at all is an empty (0, 3) set of rows, all inside.
+            lo = np.array([self.phase_lower(p) for p in phases]).reshape(-1, 3) - BOUND_TOL
+            hi = np.array([self.phase_upper(p) for p in phases]).reshape(-1, 3) + BOUND_TOL
+            lo.setflags(write=False)
+            hi.setflags(write=False)
+            cache[phases] = (lo, hi)
+        return cache[phases]
 
     def clip(
         self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.certify.gainset import BOUND_TOL, HAND_TUNED, GainSet, load_gain_set
+from toolkit.certify.gainset import HAND_TUNED, GainSet, load_gain_set
 from toolkit.envs.config import DEFAULT_GAIN_SET, GROUPINGS
 from toolkit.errors import ToolkitInputError
 from toolkit.plants import PHASES
@@ -237,6 +237,7 @@ class GainActionMap:
         self.upper = np.array(
             [gain_set.phase_upper(p)[b] for p, b in zip(phases, grouping.box_of, strict=True)]
         )
+        # The phase of each block's boxes (None: the common ones), for GainSet.contains.
         self._block_phases = grouping.block_phases or (None,) * len(grouping.blocks)
         self.width = self.upper - self.lower
         self._inv_width = np.divide(
@@ -246,10 +247,6 @@ class GainActionMap:
         self._max_step = self.max_delta_fraction * self.width  # per decision, delta mode
         self.nominal = gain_set.nominal_array[grouping.box_of]
         self.hand = gain_set.hand_tuned_array[grouping.box_of]
-        # GainSet.contains' bounds per action group, built once: project and contains run
-        # every decision and do GainSet.clip's and contains' arithmetic on all blocks at once.
-        self._inside_lower = self.lower - BOUND_TOL
-        self._inside_upper = self.upper + BOUND_TOL
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -323,17 +320,9 @@ class GainActionMap:
         return out
 
     def contains(self, gains: np.ndarray) -> bool:
-        """Whether the gains lie in the gain set (every block)."""
-        g = np.asarray(gains, dtype=float)
-        if g.shape == self.shape:  # every block at once, as GainSet.contains compares
-            inside = np.logical_and.reduce  # ndarray.all without its Python wrapper
-            return bool(inside(g >= self._inside_lower, axis=None)) and bool(
-                inside(g <= self._inside_upper, axis=None)
-            )
-        return all(
-            self.gain_set.contains(g[block], phase)
-            for block, phase in zip(self.grouping.blocks, self._block_phases, strict=True)
-        )
+        """Whether the gains ``(n_groups, 3)`` lie in the gain set, each block in its phase's
+        boxes (:meth:`GainSet.contains`)."""
+        return self.gain_set.contains(gains, self._block_phases)
 
     def apply(self, current: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(requested, applied)`` gains for ``action`` from the ``current`` gains.

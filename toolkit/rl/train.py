@@ -37,7 +37,7 @@ import os
 import tempfile
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,12 +56,15 @@ from toolkit.rl.callbacks import (
     GainGuardCallback,
     TrainingLogCallback,
 )
-from toolkit.rl.checkpoint import CheckpointError, load_latest, write_checkpoint
+from toolkit.rl.checkpoint import Checkpoint, CheckpointError, load_latest, write_checkpoint
 from toolkit.rl.config import SACConfig, config_from_dict, config_hash, config_to_dict
 from toolkit.rl.env_factory import env_config, env_setting, make_env
+from toolkit.rl.training_setup import GainSetRecord, TrainingSetup, gain_set_checker
 
 __all__ = [
+    "GainSetRecord",
     "TrainResult",
+    "TrainingSetup",
     "build_model",
     "export_policy",
     "gain_set_checker",
@@ -164,38 +167,6 @@ def _logger(run_dir: Path):
     return configure(str(run_dir / "logs"), formats)
 
 
-def _gain_guard(config: SACConfig) -> GainGuard:
-    """A guard over the same gain set the env projects into (checked on its own)."""
-    cfg = env_config(config.env)
-    if cfg is None:
-        return GainGuard(None)
-    from toolkit.envs.actions import block_phases, resolve_gain_set
-    from toolkit.robots import load_robot
-
-    gain_set = resolve_gain_set(cfg.gain_set, load_robot(cfg.robot))
-    return GainGuard(gain_set_checker(gain_set, block_phases(gain_set, cfg.grouping)))
-
-
-def gain_set_checker(gain_set: Any, phases: Sequence[str | None] | None = None):
-    """``contains(gains)`` for action-group gains ``(n_groups, 3)``: every consecutive block of
-    ``len(gain_set.groups)`` rows (one per joint type) must lie in the set; ``phases`` (one
-    per block, from :func:`toolkit.envs.actions.block_phases`) selects the phase boxes of a
-    scheduled set, ``None`` the common boxes for every block."""
-    n = len(gain_set.groups)
-
-    def contains(gains: np.ndarray) -> bool:
-        g = np.asarray(gains, dtype=float).reshape(-1, 3)
-        if g.shape[0] % n:
-            return False
-        blocks = [g[i : i + n] for i in range(0, g.shape[0], n)]
-        per_block = list(phases) if phases is not None else [None] * len(blocks)
-        if len(per_block) != len(blocks):
-            return False
-        return all(gain_set.contains(b, p) for b, p in zip(blocks, per_block, strict=True))
-
-    return contains
-
-
 def _expectations(config: SACConfig, vec_env) -> dict[str, Any]:
     return {
         "algo": config.algo,
@@ -216,6 +187,11 @@ def train(
 ) -> TrainResult:
     """Train (or resume) one run; returns a :class:`TrainResult`.
 
+    The steps: resolve the :class:`TrainingSetup` once; build the curriculum and the gain
+    guard; on resume, load the newest checkpoint that verifies (and check its gain set); build
+    or load the model on the training ``VecEnv``; learn with the callbacks, checkpointing;
+    save the policy and its metadata.
+
     Parameters
     ----------
     config : SACConfig
@@ -235,71 +211,23 @@ def train(
     t0 = time.perf_counter()
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
-    env_cfg = env_config(config.env)
-    max_level = 0
-    if env_cfg is not None:
-        cap = config.curriculum.max_level
-        max_level = (
-            env_cfg.max_terrain_level if cap is None else min(cap, env_cfg.max_terrain_level)
-        )
-    curriculum = Curriculum(
-        config.curriculum.start_level if config.curriculum.enabled else 0,
-        max_level if config.curriculum.enabled else 0,
-        window=config.curriculum.window,
-        max_fall_rate=config.curriculum.max_fall_rate,
-        min_length_fraction=config.curriculum.min_length_fraction,
-        episode_steps=config.env.max_episode_steps,
-    )
-    guard = _gain_guard(config)
-    gain_set_rec = _gain_set_record(env_cfg)  # once: every checkpoint and the metadata use it
-    ckpt = None
-    if resume:
-        probe = make_vec_env(config, 0)
-        expect = _expectations(config, probe)
-        probe.close()
-        ckpt = load_latest(run, expect)
-        _check_gain_set_unchanged(ckpt, gain_set_rec, env_cfg)
-        curriculum.load_state(ckpt.state["curriculum"])
-        guard.load_state(ckpt.state.get("guard", {}))
+    setup = TrainingSetup.build(config)
+    curriculum = _curriculum(setup)
+    guard = setup.gain_guard()
+    ckpt = _resume_checkpoint(setup, run, curriculum, guard) if resume else None
     vec_env = make_vec_env(config, curriculum.level)
     expect = _expectations(config, vec_env)
-    if ckpt is not None:
-        cls = algorithm_class(config.algo)
-        model = cls.load(ckpt.model_path, env=vec_env, device=config.learning.device)
-        if ckpt.replay_buffer_path.is_file():
-            model.load_replay_buffer(ckpt.replay_buffer_path)
-        model.num_timesteps = ckpt.step
-    else:
-        model = build_model(config, vec_env)
+    model = _model(config, vec_env, ckpt)
     start = int(model.num_timesteps)
     atomic_write_text(run / "config.json", json.dumps(config_to_dict(config), indent=2))
     model.set_logger(_logger(run))
-
-    def save(step: int) -> None:
-        fd, tmp_zip = tempfile.mkstemp(suffix=".zip", dir=run)
-        os.close(fd)
-        model.save(tmp_zip)
-        files: dict[str, Path] = {"model.zip": Path(tmp_zip)}
-        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
-            fd, tmp_rb = tempfile.mkstemp(suffix=".pkl", dir=run)
-            os.close(fd)
-            model.save_replay_buffer(tmp_rb)
-            files["replay_buffer.pkl"] = Path(tmp_rb)
-        state = {
-            **expect,
-            "curriculum": curriculum.state(),
-            "guard": guard.state(),
-            "gain_set_sha256": (gain_set_rec or {}).get("sha256"),
-            "version": __version__,
-        }
-        write_checkpoint(run, step, files, state, keep_last=config.checkpoint.keep_last)
-
+    save = _checkpoint_writer(setup, run, model, expect, curriculum, guard)
     callbacks = [
         GainGuardCallback(guard, verbose),
         TrainingLogCallback(run / "episodes.csv", resume_step=start, verbose=verbose),
         CheckpointEveryCallback(config.checkpoint.interval, save, verbose),
     ]
-    if env_cfg is not None:
+    if setup.env_config is not None:
         callbacks.insert(0, CurriculumCallback(curriculum, verbose))
     remaining = config.steps - start
     try:
@@ -317,26 +245,7 @@ def train(
         vec_env.close()
     policy = run / "policy.zip"
     model.save(policy)
-    meta = {
-        "algo": config.algo,
-        "env_id": config.env.id,
-        "setting": env_setting(env_cfg),
-        "env_config": _jsonable(env_cfg),
-        "train_config": config_to_dict(config),
-        "steps": done,
-        "seed": config.seed,
-        "train_terrain_seeds": "drawn per reset from [0, 10000); evaluation uses >= 10000",
-        "gain_set": gain_set_rec,
-        "gain_violations": guard.violations,
-        "gains_checked": guard.checked,
-        "curriculum": curriculum.state(),
-        "obs_shape": expect["obs_shape"],
-        "action_shape": expect["action_shape"],
-        "version": __version__,
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "wall_s": round(time.perf_counter() - t0, 1),
-        "resumed_from_step": start if ckpt is not None else None,
-    }
+    meta = _policy_metadata(setup, done, guard, curriculum, expect, t0, ckpt, start)
     atomic_write_text(policy_metadata_path(policy), json.dumps(meta, indent=2))
     return TrainResult(
         run,
@@ -350,7 +259,114 @@ def train(
     )
 
 
-def _check_gain_set_unchanged(ckpt: Any, gain_set_rec: dict | None, env_cfg: Any) -> None:
+def _curriculum(setup: TrainingSetup) -> Curriculum:
+    """The terrain curriculum of the config (level 0 throughout when disabled)."""
+    c = setup.config.curriculum
+    return Curriculum(
+        c.start_level if c.enabled else 0,
+        setup.max_terrain_level if c.enabled else 0,
+        window=c.window,
+        max_fall_rate=c.max_fall_rate,
+        min_length_fraction=c.min_length_fraction,
+        episode_steps=setup.config.env.max_episode_steps,
+    )
+
+
+def _resume_checkpoint(
+    setup: TrainingSetup, run: Path, curriculum: Curriculum, guard: GainGuard
+) -> Checkpoint:
+    """The newest checkpoint of ``run`` that verifies against the config (its gain set
+    unchanged); the curriculum and the guard continue from its state."""
+    probe = make_vec_env(setup.config, 0)
+    expect = _expectations(setup.config, probe)
+    probe.close()
+    ckpt = load_latest(run, expect)
+    _check_gain_set_unchanged(ckpt, setup)
+    curriculum.load_state(ckpt.state["curriculum"])
+    guard.load_state(ckpt.state.get("guard", {}))
+    return ckpt
+
+
+def _model(config: SACConfig, vec_env, ckpt: Checkpoint | None):
+    """The checkpoint's model (and replay buffer) on ``vec_env``, or a fresh one."""
+    if ckpt is None:
+        return build_model(config, vec_env)
+    cls = algorithm_class(config.algo)
+    model = cls.load(ckpt.model_path, env=vec_env, device=config.learning.device)
+    if ckpt.replay_buffer_path.is_file():
+        model.load_replay_buffer(ckpt.replay_buffer_path)
+    model.num_timesteps = ckpt.step
+    return model
+
+
+def _checkpoint_writer(
+    setup: TrainingSetup,
+    run: Path,
+    model: Any,
+    expect: dict[str, Any],
+    curriculum: Curriculum,
+    guard: GainGuard,
+) -> Callable[[int], None]:
+    """``save(step)``: an atomic checkpoint of the model, its replay buffer and the run state."""
+
+    def save(step: int) -> None:
+        fd, tmp_zip = tempfile.mkstemp(suffix=".zip", dir=run)
+        os.close(fd)
+        model.save(tmp_zip)
+        files: dict[str, Path] = {"model.zip": Path(tmp_zip)}
+        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+            fd, tmp_rb = tempfile.mkstemp(suffix=".pkl", dir=run)
+            os.close(fd)
+            model.save_replay_buffer(tmp_rb)
+            files["replay_buffer.pkl"] = Path(tmp_rb)
+        state = {
+            **expect,
+            "curriculum": curriculum.state(),
+            "guard": guard.state(),
+            "gain_set_sha256": setup.gain_set_sha256,
+            "version": __version__,
+        }
+        write_checkpoint(run, step, files, state, keep_last=setup.config.checkpoint.keep_last)
+
+    return save
+
+
+def _policy_metadata(
+    setup: TrainingSetup,
+    done: int,
+    guard: GainGuard,
+    curriculum: Curriculum,
+    expect: dict[str, Any],
+    t0: float,
+    ckpt: Checkpoint | None,
+    start: int,
+) -> dict[str, Any]:
+    """``policy.json``: what the policy is, how it was trained, in which gain set."""
+    config = setup.config
+    record = setup.gain_set_record
+    return {
+        "algo": config.algo,
+        "env_id": config.env.id,
+        "setting": env_setting(setup.env_config),
+        "env_config": setup.env_config_json(),
+        "train_config": config_to_dict(config),
+        "steps": done,
+        "seed": config.seed,
+        "train_terrain_seeds": "drawn per reset from [0, 10000); evaluation uses >= 10000",
+        "gain_set": record.as_dict() if record is not None else None,
+        "gain_violations": guard.violations,
+        "gains_checked": guard.checked,
+        "curriculum": curriculum.state(),
+        "obs_shape": expect["obs_shape"],
+        "action_shape": expect["action_shape"],
+        "version": __version__,
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "resumed_from_step": start if ckpt is not None else None,
+    }
+
+
+def _check_gain_set_unchanged(ckpt: Checkpoint, setup: TrainingSetup) -> None:
     """Refuse to resume when the gain-set file changed since the checkpoint (re-certified, say):
     the policy and replay buffer were learnt in the old set, and the config hash only sees the
     file's path."""
@@ -362,55 +378,14 @@ def _check_gain_set_unchanged(ckpt: Any, gain_set_rec: dict | None, env_cfg: Any
         )
         return
     have = ckpt.state["gain_set_sha256"]
-    want = (gain_set_rec or {}).get("sha256")
+    want = setup.gain_set_sha256
     if have != want:
-        path = getattr(env_cfg, "gain_set", None)
+        path = getattr(setup.env_config, "gain_set", None)
         raise CheckpointError(
             f"checkpoint {ckpt.path.name} was trained in another gain set than the current "
             f"{path or 'provisional'} (SHA-256 {str(have)[:12]} then, {str(want)[:12]} now): "
             "start a new run (--out) instead of resuming"
         )
-
-
-def _gain_set_record(cfg: Any) -> dict[str, Any] | None:
-    """Which gain set the env used: file, whether certified, SHA-256 of the file."""
-    if cfg is None:
-        return None
-    import hashlib
-
-    from toolkit.envs.actions import resolve_gain_set
-    from toolkit.robots import load_robot
-
-    gs = resolve_gain_set(cfg.gain_set, load_robot(cfg.robot))
-    rec: dict[str, Any] = {"path": None, "certified": bool(gs.certified), "sha256": None}
-    if gs.certified and cfg.gain_set is not None:
-        root = Path(__file__).resolve().parents[2]
-        for cand in (Path(cfg.gain_set), root / cfg.gain_set):
-            if cand.is_file():
-                rec["path"] = str(cfg.gain_set)
-                rec["sha256"] = hashlib.sha256(cand.read_bytes()).hexdigest()
-                break
-    return rec
-
-
-def _jsonable(cfg: Any) -> dict[str, Any] | None:
-    """The env config as stored with a policy; a default gain-set path that did not exist when
-    training ran (so the env used its provisional box) is stored as ``None`` (provisional), so
-    that a certified file appearing later does not silently change the policy's set."""
-    if cfg is None:
-        return None
-    import dataclasses
-
-    from toolkit.envs.actions import resolve_gain_set
-    from toolkit.robots import load_robot
-
-    d = dataclasses.asdict(cfg)
-    if (
-        cfg.gain_set is not None
-        and not resolve_gain_set(cfg.gain_set, load_robot(cfg.robot)).certified
-    ):
-        d["gain_set"] = None
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
 def export_policy(run_dir: str | os.PathLike[str], dest: str | os.PathLike[str]) -> list[Path]:
