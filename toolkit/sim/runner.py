@@ -34,9 +34,7 @@ __all__ = [
 
 import functools
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
-from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -46,9 +44,10 @@ from toolkit.pid import DiscretePID, PIDConfig, PIDGains
 from toolkit.robots import Robot
 from toolkit.sim.energy import EnergyMeter
 from toolkit.sim.feedforward import FEEDFORWARDS, GaitTorqueTable, id_floor_power
+from toolkit.sim.records import SIMULATE_KEYS, SimResult, StepRecord
 from toolkit.sim.steplog import StepLog
 from toolkit.sim.terrain import TerrainConfig, parse_terrain
-from toolkit.sim.world import SimWorld
+from toolkit.sim.world import SimWorld, roll_pitch, roll_pitch_yaw
 
 #: ``torque_hook(t, tau) -> tau``: a last change to the torques before they are applied
 #: (disturbances, fault injection).
@@ -59,26 +58,8 @@ TorqueHook = Callable[[float, np.ndarray], np.ndarray]
 StepCallback = Callable[["TrotSimulation", "StepRecord"], None]
 
 
-@dataclass(slots=True)  # not frozen: built every 1 kHz step, frozen init costs ~2 us
-class StepRecord:
-    """What one control step did: time, states, reference, applied torque, end flags."""
-
-    t: float
-    q: np.ndarray
-    qdot: np.ndarray
-    q_ref: np.ndarray
-    tau: np.ndarray
-    base_position: np.ndarray
-    rpy: np.ndarray
-    height: float
-    fell: bool
-    blowup: bool
-
-    @property
-    def done(self) -> bool:
-        """Whether the episode must end here."""
-        return self.fell or self.blowup
-
+# add.reduce is what ndarray.sum calls, without its Python wrapper (every 1 kHz step).
+_add_reduce = np.add.reduce
 
 #: Base speed (m/s) and angular speed (rad/s) beyond which a step counts as a blow-up.
 _MAX_BASE_SPEED, _MAX_BASE_SPIN = 50.0, 500.0
@@ -96,72 +77,6 @@ def _base_exploded(lin: tuple[float, ...], ang: tuple[float, ...]) -> bool:
 #: :meth:`TrotSimulation.run`.
 BeforeStep = Callable[[], None]
 TripTest = Callable[[float, float, float], bool]
-
-#: The metrics every fixed-gain run reports, in order: the JSON keys of ``sacpid simulate``,
-#: and the first keys of the env's episode metrics and of ``sacpid evaluate``.
-SIMULATE_KEYS: tuple[str, ...] = (
-    "avg_mech_power_w",
-    "avg_elec_power_w",
-    "cot",
-    "tracking_rmse_rad",
-    "roll_pitch_var",
-    "distance_m",
-    "fell",
-    "id_floor_power_w",
-)
-
-
-@dataclass(frozen=True)
-class SimResult:
-    """Measured averages of one run (the fields are the JSON keys, see :meth:`as_dict`).
-
-    Attributes
-    ----------
-    avg_mech_power_w : float
-        Mean of ``sum |tau qdot|``, W.
-    avg_elec_power_w : float
-        Mean of positive mechanical power plus copper losses, W.
-    cot : float
-        Electrical cost of transport ``E_elec / (m g d)`` (``inf`` without progress).
-    tracking_rmse_rad : float
-        RMS of ``q_ref - q`` over joints and steps, rad.
-    roll_pitch_var : float
-        ``var(roll) + var(pitch)``, rad^2.
-    distance_m : float
-        Base displacement along ``x`` over the measured window, m.
-    fell : bool
-        The run ended with a fall.
-    id_floor_power_w : float
-        Inverse-dynamics floor of the reference gait, W
-        (:func:`~toolkit.sim.feedforward.id_floor_power`).
-    duration_s : float
-        Measured time, s (shorter than asked when the run ended early).
-    steps : int
-        Measured control steps.
-    blowups : int
-        1 when the run ended on a non-finite or exploding state, else 0.
-    avg_joule_power_w, cot_mech, base_height_m : float
-        Mean copper losses, mechanical cost of transport, mean base height above ground.
-    """
-
-    avg_mech_power_w: float
-    avg_elec_power_w: float
-    cot: float
-    tracking_rmse_rad: float
-    roll_pitch_var: float
-    distance_m: float
-    fell: bool
-    id_floor_power_w: float
-    duration_s: float
-    steps: int
-    blowups: int
-    avg_joule_power_w: float
-    cot_mech: float
-    base_height_m: float
-
-    def as_dict(self) -> dict[str, Any]:
-        """The result as a JSON-ready dict (non-finite floats stay floats)."""
-        return asdict(self)
 
 
 @functools.lru_cache(maxsize=32)
@@ -237,6 +152,9 @@ class TrotSimulation:
         # One limit for all joints (Solo12): |qdot| beyond it anywhere = its maximum beyond it.
         uniform = (self._blowup_speed == self._blowup_speed[0]).all()
         self._top_speed = float(self._blowup_speed[0]) if uniform else None
+        # Flat ground: height_at is 0.0 everywhere, no call needed (x - 0.0 is x's float).
+        terrain = self.world.terrain
+        self._height_at = None if terrain.heights is None else terrain.height_at
         self.t = 0.0
 
     @property
@@ -321,7 +239,6 @@ class TrotSimulation:
         trip: TripTest | None,
         on_trip: BeforeStep | None,
     ) -> tuple[bool, bool]:
-        world, pid, hook = self.world, self.pid, self.torque_hook
         dt = self.dt
         times = [self.t]  # accumulated as step() does: t += dt
         for _ in range(n):
@@ -330,53 +247,26 @@ class TrotSimulation:
         refs, rates = self.gait.joint_references(stamps)
         ffs = self.feedforward.at(stamps) if self.feedforward is not None else None
         # The PID clips to the world's limits, so its output needs no second clip.
-        checked = hook is None and bool((pid.torque_limit == world.torque_limit).all())
-        speed, top_speed = self._blowup_speed, self._top_speed
-        # Flat ground: height_at is 0.0 everywhere, no call needed (x - 0.0 is x's float).
-        height_at = None if world.terrain.heights is None else world.terrain.height_at
+        checked = self.torque_hook is None and bool(
+            (self.pid.torque_limit == self.world.torque_limit).all()
+        )
+        advance, attitude, pid = self._advance, self._attitude, self.pid
         fall_height, fall_angle = self.fall_height, self.fall_angle
         log_tau, log_qdot, log_error = log._tau.append, log._qdot.append, log._error.append
         log_rp, log_height = log._rp.append, log._height.append
-        isfinite, atan2, asin = math.isfinite, math.atan2, math.asin
-        # add.reduce is what ndarray.sum calls, without its Python wrapper.
-        add_reduce = np.add.reduce
         # Row views from iterating the arrays: cheaper than indexing them every step.
         for i, (q_ref, rate) in enumerate(zip(refs, rates, strict=True)):
             if before is not None:
                 before()
-            t = times[i]
-            q, qdot = world.joint_states()
-            if not isfinite(float(add_reduce(q) + add_reduce(qdot))):
+            _, qdot, tau, blowup = advance(
+                times[i], q_ref, rate, None if ffs is None else ffs[i], checked
+            )
+            if tau is None:  # non-finite state or torque: no physics step
                 self.t = times[i + 1]
                 return False, True
-            tau = pid.step(q_ref, q, rate, None if ffs is None else ffs[i])
-            if hook is not None:
-                tau = np.asarray(hook(t, tau), dtype=float)
-            if checked:
-                # Clipped, so each torque is finite or NaN: the plain sum is finite exactly
-                # when numpy's is (Python on 12 floats costs less than a reduction).
-                finite = tau.shape == q.shape and isfinite(sum(tau.tolist()))
-            else:
-                finite = tau.shape == q.shape and isfinite(float(add_reduce(tau)))
-            if not finite:
-                self.t = times[i + 1]
-                return False, True
-            tau = world.apply_torques(tau, checked=checked)
-            world.step()
-            if top_speed is not None:  # qdot is finite here: its largest |qdot| is exact
-                blowup = max(map(abs, qdot.tolist())) > top_speed
-            else:
-                blowup = bool((np.absolute(qdot) > speed).any())
-            pos, orn, lin, ang = world.base_state_tuples()
-            finite = isfinite(sum(pos) + sum(orn))
-            if finite:
-                # _roll_pitch_yaw's roll and pitch, inline (no yaw, no array).
-                x, y, z, w = orn
-                roll = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-                pitch = asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-                height = pos[2] - (0.0 if height_at is None else height_at(pos[0], pos[1]))
+            pos, _, roll, pitch, height, broken = attitude()
             self.t = times[i + 1]
-            if blowup or not finite or _base_exploded(lin, ang):
+            if blowup or broken:
                 return False, True
             log_tau(tau)
             log_qdot(qdot)
@@ -394,20 +284,71 @@ class TrotSimulation:
         return False, False
 
     def _step(self, t: float) -> StepRecord:
-        q, qdot = self.world.joint_states()
         q_ref = self.gait.joint_reference(t)
-        if not math.isfinite(float(q.sum() + qdot.sum())):
-            return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
         ff = self.feedforward(t) if self.feedforward is not None else None
-        tau = self.pid.step(q_ref, q, self.gait.joint_reference_rate(t), ff)
-        if self.torque_hook is not None:
-            tau = np.asarray(self.torque_hook(t, tau), dtype=float)
-        if tau.shape != q.shape or not math.isfinite(float(tau.sum())):
+        rate = self.gait.joint_reference_rate(t)
+        q, qdot, tau, blowup = self._advance(t, q_ref, rate, ff, False)
+        if tau is None:
             return self._record(t, q, qdot, q_ref, np.zeros_like(q), blowup=True)
-        tau = self.world.apply_torques(tau)
-        self.world.step()
-        blowup = bool((np.abs(qdot) > self._blowup_speed).any())
         return self._record(t, q, qdot, q_ref, tau, blowup=blowup)
+
+    def _advance(
+        self,
+        t: float,
+        q_ref: np.ndarray,
+        rate: np.ndarray,
+        ff: np.ndarray | None,
+        checked: bool,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, bool]:
+        """The step kernel of :meth:`step` and :meth:`run`: read the joints, run the PID (and
+        the torque hook), apply the torques and step the physics once.
+
+        ``checked``: the torques go to PyBullet without a second clip (no hook, and the PID
+        clips to the world's limits: the same floats).
+
+        Returns ``(q, qdot, tau, blowup)``: the joint state read before the step, the torques
+        applied (``None`` when the state or the torques were not finite: then nothing was
+        applied nor stepped) and whether a joint spun past its blow-up speed.
+        """
+        world = self.world
+        q, qdot = world.joint_states()
+        if not math.isfinite(float(_add_reduce(q) + _add_reduce(qdot))):
+            return q, qdot, None, True
+        tau = self.pid.step(q_ref, q, rate, ff)
+        hook = self.torque_hook
+        if hook is not None:
+            tau = np.asarray(hook(t, tau), dtype=float)
+        if checked:
+            # Clipped, so each torque is finite or NaN: the plain sum is finite exactly
+            # when numpy's is (Python on 12 floats costs less than a reduction).
+            finite = tau.shape == q.shape and math.isfinite(sum(tau.tolist()))
+        else:
+            finite = tau.shape == q.shape and math.isfinite(float(_add_reduce(tau)))
+        if not finite:
+            return q, qdot, None, True
+        tau = world.apply_torques(tau, checked=checked)
+        world.step()
+        top_speed = self._top_speed
+        if top_speed is not None:  # qdot is finite here: its largest |qdot| is exact
+            blowup = max(map(abs, qdot.tolist())) > top_speed
+        else:
+            blowup = bool((np.absolute(qdot) > self._blowup_speed).any())
+        return q, qdot, tau, blowup
+
+    def _attitude(
+        self,
+    ) -> tuple[tuple[float, ...], tuple[float, ...] | None, float, float, float, bool]:
+        """The base after a step: ``(position, quaternion, roll, pitch, height above ground,
+        broken)``; ``broken`` when the pose is not finite (then the quaternion is ``None``, the
+        angles and height NaN) or the base moves impossibly fast. Plain floats on PyBullet's
+        tuples: this runs every 1 kHz step."""
+        pos, orn, lin, ang = self.world.base_state_tuples()
+        if not math.isfinite(sum(pos) + sum(orn)):
+            return pos, None, math.nan, math.nan, math.nan, True
+        roll, pitch = roll_pitch(orn)
+        height_at = self._height_at
+        height = pos[2] - (0.0 if height_at is None else height_at(pos[0], pos[1]))
+        return pos, orn, roll, pitch, height, _base_exploded(lin, ang)
 
     def _record(
         self,
@@ -419,20 +360,14 @@ class TrotSimulation:
         *,
         blowup: bool = False,
     ) -> StepRecord:
-        # Plain floats on PyBullet's tuples: this runs every 1 kHz step.
-        pos, orn, lin, ang = self.world.base_state_tuples()
-        finite = math.isfinite(sum(pos) + sum(orn))
-        if finite:
-            rpy = _roll_pitch_yaw(orn)
-            height = pos[2] - self.world.terrain.height_at(pos[0], pos[1])
-        else:
-            rpy, height = np.full(3, np.nan), math.nan
-        blowup = blowup or not finite or _base_exploded(lin, ang)
+        pos, orn, roll, pitch, height, broken = self._attitude()
+        rpy = np.full(3, np.nan) if orn is None else np.array(roll_pitch_yaw(orn))
+        blowup = blowup or broken
         fell = not blowup and (
-            height < self.fall_height or max(abs(rpy[0]), abs(rpy[1])) > self.fall_angle
+            height < self.fall_height or max(abs(roll), abs(pitch)) > self.fall_angle
         )
-        pos = np.array(pos)
-        return StepRecord(t, q, qdot, q_ref, tau, pos, rpy, height, bool(fell), bool(blowup))
+        pos_array = np.array(pos)
+        return StepRecord(t, q, qdot, q_ref, tau, pos_array, rpy, height, bool(fell), bool(blowup))
 
     def close(self) -> None:
         """Release the PyBullet world."""
@@ -443,21 +378,6 @@ class TrotSimulation:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _roll_pitch_yaw(q: Sequence[float]) -> np.ndarray:
-    """Roll, pitch, yaw (rad) of a unit quaternion ``(x, y, z, w)``: PyBullet's convention.
-
-    Inline math, not ``getEulerFromQuaternion``: it runs every 1 kHz step.
-
-    >>> _roll_pitch_yaw((0.0, 0.0, 0.0, 1.0)).tolist()
-    [0.0, 0.0, 0.0]
-    """
-    x, y, z, w = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
 
 
 def simulate(

@@ -22,41 +22,14 @@ every step into ``n`` PyBullet substeps with the torque held, which converges to
 Rotor inertia
 -------------
 PyBullet has no joint armature and the URDF carries none, yet the reflected rotor inertia
-``N^2 J_r`` (3.645e-4 kg m^2 on Solo12) is as large as a lower leg's own inertia. Two methods
-(``rotor_inertia=``):
+``N^2 J_r`` is as large as a lower leg's own inertia: ``rotor_inertia="gear"`` (default) adds
+geared rotor links, ``"links"`` link-inertia increments (:mod:`toolkit.sim.rotors` tells how
+and what each costs).
 
-``"gear"`` (default, also ``True``): **physical rotors**. The URDF is rewritten (once, to a
-cached temporary file with absolute mesh paths) with one rotor link per actuated joint, of
-inertia ``J_r`` about the joint axis (``J_r / 2`` across it, mass 1e-4 kg on the axis), hung
-on the joint's *parent* link by a continuous joint coaxial with the actuated one, and tied to
-it by a PyBullet ``JOINT_GEAR`` constraint ``q_rotor = N q`` (solved with the contacts; the
-ratio holds to 1e-4). The joint-space inertia is then that of a real geared motor:
-``N^2 J_r`` on the joint's diagonal, plus the physical couplings the armature model drops:
-``N J_r`` between a joint and a parallel upstream joint (its rotor rides on the thigh), a few
-``J_r`` on upstream diagonals. :meth:`SimWorld.joint_mass_matrix` returns it (the rotor dofs
-eliminated); ``tests/sim/test_world.py`` checks it against Pinocchio with armature: diagonal
-within 0.5%, HFE-KFE exactly ``N J_r``, other entries within ``J_r``. In the Kp 3 trot the
-1 kHz knee chatter then sets in between Kd 0.7 and 0.8, where the analysis' plant family with
-PyBullet's integrator puts it (0.77; ``"links"``: between 0.5 and 0.6, no rotors: below 0.5).
-The rotor spin sense (``+N``) only flips
-the sign of the ``N J_r`` coupling (2% of the free knee inertia). It costs speed: about
-1.9k against 3.3k trot steps/s for ``"links"`` (2 loaded cores), which an RL setup may
-prefer, accepting its free-leg error.
-
-``"links"``: ``N^2 J_r`` added to link inertias with ``changeDynamics(localInertiaDiagonal=
-...)``, chosen so that the mass-matrix **diagonal** equals Pinocchio's with armature (within
-3e-4): each increment goes on the joint's child link along the principal axis of its inertial
-frame closest to the joint axis (scaled by ``1 / (u . e)^2``), solving the unit-triangular
-system ``D c = N^2 J_r`` of what each increment adds to ancestor joints with non-orthogonal
-axes (for Solo12: ``N^2 J_r`` about ``y`` on the lower leg, seen by KFE and HFE, none on the
-upper leg, ``N^2 J_r`` near ``x`` on the shoulder). A link inertia cannot act on one joint
-alone, so the HFE-KFE off-diagonal gains ``+N^2 J_r`` (physically ``N J_r``): the knee seen
-with the hip free, ``1 / [M^-1]_ii``, is 22% lighter than the armature model's, and its 1 kHz
-chatter starts about 20% lower in Kd (:mod:`toolkit.sim.validation`, free-leg check). Exact with
-the other joints held still.
-
-Gyroscopic rotor torques are neglected by both the analysis and ``"links"``; ``"gear"`` has
-them.
+Base attitude
+-------------
+:func:`roll_pitch` and :func:`roll_pitch_yaw` are the one conversion of a base quaternion to
+angles, used by the 1 kHz loop, its records, the env's observation and :meth:`SimWorld.base_rpy`.
 
 Positions and orientations are those of the URDF base *link* frame (the frame Pinocchio's
 free-flyer uses), not PyBullet's base inertial frame; the two coincide for Solo12.
@@ -73,92 +46,74 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["ROTOR_METHODS", "ROTOR_SUFFIX", "SimWorld", "rotor_urdf"]
+__all__ = [
+    "FRICTION",
+    "ROTOR_METHODS",
+    "ROTOR_SUFFIX",
+    "SimWorld",
+    "roll_pitch",
+    "roll_pitch_yaw",
+    "rotor_urdf",
+]
 
 import functools
-import hashlib
 import math
 import operator
-import tempfile
-import xml.etree.ElementTree as ET
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from toolkit._io import atomic_write_text, silence_c_stdout
+from toolkit._io import silence_c_stdout
 from toolkit._pybullet import bullet_client, p
 from toolkit.errors import ToolkitInputError
 from toolkit.robots import Robot
+from toolkit.sim.rotors import (
+    ROTOR_METHODS,
+    ROTOR_SUFFIX,
+    add_rotor_gears,
+    add_rotor_inertia,
+    rotor_urdf,
+)
 from toolkit.sim.terrain import Terrain, TerrainConfig, make_terrain
 
 #: Coulomb friction coefficient of the ground and of every robot link.
 FRICTION = 1.0
 
-#: Rotor-inertia methods of :class:`SimWorld` (``rotor_inertia=``), the default first.
-ROTOR_METHODS = ("gear", "links")
-
-#: Name of the rotor joint added for joint ``J`` by :func:`rotor_urdf`: ``J + ROTOR_SUFFIX``.
-ROTOR_SUFFIX = "_ROTOR_JOINT"
-
-_ROTOR_MASS = 1e-4
-
 _first, _second = operator.itemgetter(0), operator.itemgetter(1)
 
 
-def rotor_urdf(robot: Robot) -> Path:
-    """The robot's URDF with one geared rotor link per actuated joint (module docstring).
+def roll_pitch(orn: Sequence[float]) -> tuple[float, float]:
+    """Roll and pitch (rad) of a unit quaternion ``(x, y, z, w)``: PyBullet's convention.
 
-    Written once per URDF and actuator data to the temporary directory (atomically, so
-    concurrent processes agree), with absolute mesh paths.
+    The one attitude conversion of the toolkit (the 1 kHz loop, its records, the env's
+    observation). Plain math on floats, not ``getEulerFromQuaternion``: it runs every 1 kHz
+    step, and the same expressions everywhere give the same floats.
 
     Examples
     --------
-    >>> from toolkit.robots import load_robot
-    >>> text = rotor_urdf(load_robot("solo12")).read_text()
-    >>> text.count(ROTOR_SUFFIX), "package://" in text
-    (12, False)
+    >>> roll_pitch((0.0, 0.0, 0.0, 1.0))
+    (0.0, 0.0)
+    >>> [round(a, 6) for a in roll_pitch((math.sin(0.1), 0.0, 0.0, math.cos(0.1)))]
+    [0.2, 0.0]
     """
-    source = Path(robot.urdf_path).read_text()
-    rotors = [(n, robot.actuator_of(i).rotor_inertia) for i, n in enumerate(robot.joint_names)]
-    key = hashlib.sha256(repr((source, str(robot.package_root), rotors)).encode()).hexdigest()
-    path = Path(tempfile.gettempdir()) / f"sacpid-{robot.name}-rotors-{key[:16]}.urdf"
-    if path.is_file():
-        return path
-    root = ET.fromstring(source)
-    joints = {j.get("name"): j for j in root.findall("joint")}
-    for name, inertia in rotors:
-        joint = joints.get(name)
-        if joint is None:
-            raise ToolkitInputError(f"URDF of '{robot.name}' lacks joint {name!r}")
-        axis_el = joint.find("axis")
-        axis_text = axis_el.get("xyz", "1 0 0") if axis_el is not None else "1 0 0"
-        u = np.array([float(x) for x in axis_text.split()])
-        u /= np.linalg.norm(u)
-        # A disc: J_r about its axis, J_r / 2 across it.
-        ten = inertia * np.outer(u, u) + 0.5 * inertia * (np.eye(3) - np.outer(u, u))
-        link = ET.SubElement(root, "link", name=f"{name}_ROTOR")
-        inertial = ET.SubElement(link, "inertial")
-        ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
-        ET.SubElement(inertial, "mass", value=repr(_ROTOR_MASS))
-        ET.SubElement(inertial, "inertia", **{
-            k: repr(float(ten[i, j]))
-            for k, (i, j) in {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1),
-                              "iyz": (1, 2), "izz": (2, 2)}.items()
-        })  # fmt: skip
-        rj = ET.SubElement(root, "joint", name=f"{name}{ROTOR_SUFFIX}", type="continuous")
-        ET.SubElement(rj, "parent", link=joint.find("parent").get("link"))
-        ET.SubElement(rj, "child", link=f"{name}_ROTOR")
-        ET.SubElement(rj, "axis", xyz=axis_text)
-        origin = joint.find("origin")
-        if origin is not None:
-            ET.SubElement(rj, "origin", xyz=origin.get("xyz", "0 0 0"),
-                          rpy=origin.get("rpy", "0 0 0"))  # fmt: skip
-    text = ET.tostring(root, encoding="unicode").replace(
-        "package://", str(robot.package_root).rstrip("/") + "/"
-    )
-    atomic_write_text(path, text)
-    return path
+    x, y, z, w = orn
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    return roll, pitch
+
+
+def roll_pitch_yaw(orn: Sequence[float]) -> tuple[float, float, float]:
+    """Roll, pitch (:func:`roll_pitch`) and yaw (rad) of a unit quaternion ``(x, y, z, w)``.
+
+    Examples
+    --------
+    >>> [round(a, 6) for a in roll_pitch_yaw((0.0, 0.0, math.sin(0.2), math.cos(0.2)))]
+    [0.0, 0.0, 0.4]
+    """
+    x, y, z, w = orn
+    roll, pitch = roll_pitch(orn)
+    return roll, pitch, math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 class SimWorld:
@@ -275,9 +230,10 @@ class SimWorld:
         self.rotor_ids: tuple[int, ...] = ()
         self._gear = np.array([robot.actuator_of(i).gear_ratio for i in range(len(self._ids))])
         if method == "links":
-            self.rotor_increments = self._add_rotor_inertia()
+            self.rotor_increments = add_rotor_inertia(c, self.body, robot, self._ids)
         elif method == "gear":
-            self._add_rotor_gears(names)
+            self.rotor_ids = tuple(names[f"{n}{ROTOR_SUFFIX}"] for n in robot.joint_names)
+            add_rotor_gears(c, self.body, robot, self._ids, self.rotor_ids, self._gear)
         # PyBullet's non-fixed joints in index order: the dofs of calculateMassMatrix.
         self._dofs = [
             j for j in range(c.getNumJoints(self.body))
@@ -297,24 +253,6 @@ class SimWorld:
         self._get_vel = functools.partial(p.getBaseVelocity, physicsClientId=cid)
         self.time = 0.0
         self.steps = 0
-
-    def _add_rotor_gears(self, names: dict[str, int]) -> None:
-        """Free the rotor joints and gear each to its joint: ``q_rotor = N q``."""
-        c = self.client
-        self.rotor_ids = tuple(names[f"{n}{ROTOR_SUFFIX}"] for n in self.robot.joint_names)
-        rotors = list(self.rotor_ids)
-        c.setJointMotorControlArray(self.body, rotors, p.VELOCITY_CONTROL, forces=[0.0] * 12)
-        vmax = self.robot.velocity_limits()
-        for k, (rotor, jid) in enumerate(zip(rotors, self._ids, strict=True)):
-            # Bullet clamps joint speeds to 100 rad/s by default: a rotor turns N times faster.
-            c.changeDynamics(self.body, rotor, maxJointVelocity=float(20 * self._gear[k] * vmax[k]))
-            c.changeDynamics(self.body, jid, maxJointVelocity=float(20 * vmax[k]))
-            cid = c.createConstraint(
-                self.body, rotor, self.body, jid, p.JOINT_GEAR, [0.0, 1.0, 0.0],
-                [0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
-            )  # fmt: skip
-            # Bullet's gear row: qdot_rotor + ratio * qdot_joint = 0.
-            c.changeConstraint(cid, gearRatio=-float(self._gear[k]), maxForce=1000.0, erp=0.2)
 
     def joint_mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space mass matrix PyBullet uses at joint angles ``q`` (12,), rotors included.
@@ -345,46 +283,6 @@ class SimWorld:
         for row, j in enumerate(self._dofs):
             g[base + row, col[j][0]] = col[j][1]
         return g.T @ m @ g
-
-    def _add_rotor_inertia(self) -> dict[str, float]:
-        """Add ``N^2 J_r`` per actuated joint to link inertias (module docstring); returns the
-        increment per joint."""
-        c = self.client
-        n = len(self._ids)
-        link_of = {jid: i for i, jid in enumerate(self._ids)}
-        axes, principal, scale = [], [], []
-        for jid in self._ids:
-            # PyBullet's link frame is the link's (principal) inertial frame; the joint axis
-            # is given in it.
-            u = np.asarray(c.getJointInfo(self.body, jid)[13], dtype=float)
-            u /= np.linalg.norm(u)
-            k = int(np.argmax(np.abs(u)))
-            rot = np.array(c.getMatrixFromQuaternion(c.getLinkState(self.body, jid)[1]))
-            rot = rot.reshape(3, 3)
-            axes.append(rot @ u)
-            principal.append((k, rot[:, k]))
-            scale.append(1.0 / u[k] ** 2)
-        # D[i, l]: what a unit increment on joint l's child link adds to M_ii.
-        d = np.zeros((n, n))
-        for i in range(n):
-            for l_ in range(n):
-                if self._is_ancestor_or_self(self._ids[i], self._ids[l_], link_of):
-                    d[i, l_] = float(axes[i] @ principal[l_][1]) ** 2 * scale[l_]
-        target = np.array([self.robot.actuator_of(i).reflected_inertia for i in range(n)])
-        inc = np.clip(np.linalg.solve(d, target), 0.0, None)
-        for l_, jid in enumerate(self._ids):
-            diag = list(c.getDynamicsInfo(self.body, jid)[2])
-            diag[principal[l_][0]] += inc[l_] * scale[l_]
-            c.changeDynamics(self.body, jid, localInertiaDiagonal=diag)
-        return {name: float(v) for name, v in zip(self.robot.joint_names, inc, strict=True)}
-
-    def _is_ancestor_or_self(self, joint: int, link: int, link_of: dict[int, int]) -> bool:
-        """Whether PyBullet joint ``joint`` moves link ``link``."""
-        while link >= 0:
-            if link == joint:
-                return True
-            link = self.client.getJointInfo(self.body, link)[16]
-        return False
 
     # -- state -------------------------------------------------------------------------------
     def reset(self, q: np.ndarray, *, on_ground: bool = True) -> None:
@@ -451,8 +349,8 @@ class SimWorld:
         return pos, orn, lin, ang
 
     def base_rpy(self) -> np.ndarray:
-        """Base roll, pitch, yaw, rad."""
-        return np.array(self.client.getEulerFromQuaternion(self.base_state()[1]))
+        """Base roll, pitch, yaw, rad (:func:`roll_pitch_yaw`)."""
+        return np.array(roll_pitch_yaw(self.base_state_tuples()[1]))
 
     # -- actuation ---------------------------------------------------------------------------
     def apply_torques(self, tau: np.ndarray, *, checked: bool = False) -> np.ndarray:
