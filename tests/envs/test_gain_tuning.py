@@ -7,6 +7,7 @@ import warnings
 
 import gymnasium as gym
 import numpy as np
+import pybullet as p
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -341,6 +342,25 @@ def test_observation_layout() -> None:
     assert bare.observation_space.shape == (3 * n + 1,)
     env.close()
     bare.close()
+
+
+def test_observation_attitude_is_the_simulations() -> None:
+    from toolkit.sim.world import roll_pitch
+
+    env = Solo12GainTuningEnv(terrain_level=2)
+    env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        obs, *_ = env.step(rng.uniform(-1, 1, 9).astype(np.float32))
+        orn = env.sim.world.base_state_tuples()[1]
+        roll, pitch = roll_pitch(orn)
+        # The attitude part: the same floats as the 1 kHz loop's roll and pitch, / 0.5 rad.
+        assert obs[39:41].tolist() == np.array([roll / 0.5, pitch / 0.5], np.float32).tolist()
+        # ... which is PyBullet's conversion for an upright base (float32 equal).
+        euler = p.getEulerFromQuaternion(orn)[:2]
+        assert obs[39:41].tolist() == (np.array(euler) / 0.5).astype(np.float32).tolist()
+    assert env.observation_builder.size == env.observation_space.shape[0]
+    env.close()
 
 
 def test_episode_metrics_agree_with_simulate() -> None:

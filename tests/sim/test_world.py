@@ -222,3 +222,27 @@ def test_integrator_is_semi_implicit_euler_converging_to_zoh(solo12, substeps) -
 def test_bad_substeps(solo12) -> None:
     with pytest.raises(ToolkitInputError, match="substeps"):
         SimWorld(solo12, substeps=0)
+
+
+def test_roll_pitch_is_pybullets_convention() -> None:
+    from toolkit.sim.world import roll_pitch, roll_pitch_yaw
+
+    rng = np.random.default_rng(3)
+    for rpy in rng.uniform(-1.2, 1.2, (500, 3)):  # away from pitch +-pi/2 (gimbal lock)
+        quat = p.getQuaternionFromEuler(rpy.tolist())
+        got = roll_pitch_yaw(quat)
+        assert_allclose(got, rpy, atol=1e-12)
+        assert_allclose(got, p.getEulerFromQuaternion(quat), atol=1e-12)
+        assert roll_pitch(quat) == got[:2]  # the same floats: one formula
+
+
+def test_base_rpy_is_the_records_attitude(solo12) -> None:
+    from toolkit.pid import PIDGains
+    from toolkit.sim import TrotSimulation
+
+    with TrotSimulation(solo12, PIDGains(3.0, 0.0, 0.3), "rough:2", seed=1) as sim:
+        sim.reset()
+        for _ in range(50):
+            rec = sim.step()
+        assert abs(rec.rpy[0]) > 1e-4  # a tilted base, not a trivial zero
+        assert rec.rpy.tolist() == sim.world.base_rpy().tolist()

@@ -20,12 +20,13 @@ pitch and their rates, and the current gains normalised over the box. A fall or 
 terminates (a blow-up never raises: ``info["blowup"]``); the time limit comes from the
 registration (500 decisions = 10 s).
 
-Observation (float32, each entry clipped to ``[-obs_clip, obs_clip]``, NaN read as 0), in
-order: ``(q - q_stand) / 0.5 rad`` (12), ``qdot / 10 rad/s`` (12), last applied
-``tau / tau_max`` (12), the decision's mean mechanical power ``/ 10 W`` (1); then, each
-optional: ``sin, cos`` of ``2 pi`` gait phase (2); roll and pitch ``/ 0.5 rad`` and the base
-frame roll and pitch rates ``/ 5 rad/s`` (4); the gains mapped to ``[-1, 1]`` over their box
-(``3 x groups``, group-major as the action; 0 where a box has zero width).
+Observation (:class:`~toolkit.envs.observation.ObservationBuilder`; float32, each entry clipped
+to ``[-obs_clip, obs_clip]``, NaN read as 0), in order: ``(q - q_stand) / 0.5 rad`` (12),
+``qdot / 10 rad/s`` (12), last applied ``tau / tau_max`` (12), the decision's mean mechanical
+power ``/ 10 W`` (1); then, each optional: ``sin, cos`` of ``2 pi`` gait phase (2); roll and
+pitch ``/ 0.5 rad`` and the base frame roll and pitch rates ``/ 5 rad/s`` (4); the gains mapped
+to ``[-1, 1]`` over their box (``3 x groups``, group-major as the action; 0 where a box has zero
+width).
 
 Safe fallback: when the monitor trips (checked on every physics step for attitude and height,
 once per decision for tracking), the nominal gains of the set replace the agent's at once and
@@ -71,6 +72,7 @@ from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
 from toolkit.envs.config import EnvConfig
 from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats
 from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
+from toolkit.envs.observation import ObservationBuilder
 from toolkit.envs.reward import REWARD_TERMS, PaperReward
 from toolkit.errors import ToolkitInputError
 from toolkit.gait import TrotConfig, TrotGait
@@ -80,13 +82,6 @@ from toolkit.sim.feedforward import id_floor_power
 from toolkit.sim.runner import TrotSimulation, trot_gait
 from toolkit.sim.steplog import StepLog
 from toolkit.sim.terrain import TerrainConfig
-
-# Normalisation of the observation (divide by these).
-_Q_SCALE = 0.5  # rad, joint angle about the standing pose
-_QDOT_SCALE = 10.0  # rad/s
-_POWER_SCALE = 10.0  # W
-_ANGLE_SCALE = 0.5  # rad, base roll and pitch
-_RATE_SCALE = 5.0  # rad/s, base roll and pitch rates
 
 #: ``hook(t, tau) -> tau`` run after the PID on every physics step (faults, disturbances).
 TorqueHook = Callable[[float, np.ndarray], np.ndarray]
@@ -117,6 +112,8 @@ class Solo12GainTuningEnv(gym.Env):
     gain_set : toolkit.certify.gainset.GainSet
     grouping : GainGrouping
     action_map : GainActionMap
+    observation_builder : ObservationBuilder
+        Builds the observation after every reset and decision.
     sim : TrotSimulation or None
         The running simulation (``None`` before the first reset).
     torque_hook : callable or None
@@ -175,14 +172,12 @@ class Solo12GainTuningEnv(gym.Env):
         ]
         self._tau_limit = self.robot.torque_limits()
         self.stats = EpisodeStats(self.robot, self.id_floor_power_w)
-        size = 3 * n + 1
-        size += 2 * cfg.obs_gait_phase + 4 * cfg.obs_base
-        size += self.action_map.action_size * cfg.obs_gains
+        self.observation_builder = ObservationBuilder(
+            cfg, self._q_stand, self._tau_limit, self.gait, self.action_map
+        )
         clip = float(cfg.obs_clip)
-        self.observation_space = spaces.Box(-clip, clip, (size,), dtype=np.float32)
-        self._obs = np.zeros(size)  # float64 work buffer of _observation
-        self._joint_scale = np.concatenate(
-            (np.full(n, _Q_SCALE), np.full(n, _QDOT_SCALE), self._tau_limit)
+        self.observation_space = spaces.Box(
+            -clip, clip, (self.observation_builder.size,), dtype=np.float32
         )
         self.action_space = spaces.Box(-1.0, 1.0, (self.action_map.action_size,), np.float32)
         # What TrotSimulation.run keeps of each decision's physics steps.
@@ -440,42 +435,8 @@ class Solo12GainTuningEnv(gym.Env):
         self._apply_joint_gains(force=True)
 
     def _observation(self, power_w: float) -> np.ndarray:
-        sim = self.sim
-        assert sim is not None
-        cfg, world, obs = self.config, sim.world, self._obs
-        n = len(self._q_stand)
-        q, qdot = world.joint_states()
-        # Filled in place: the same floats as concatenating the scaled parts (the joint
-        # parts in one division, each by its own scale).
-        np.divide(
-            np.concatenate((q - self._q_stand, qdot, self._last_tau)), self._joint_scale,
-            out=obs[: 3 * n],
-        )  # fmt: skip
-        obs[3 * n] = power_w / _POWER_SCALE
-        i = 3 * n + 1
-        if cfg.obs_gait_phase:
-            phi = 2.0 * math.pi * self.gait.phase(sim.t)
-            obs[i], obs[i + 1] = math.sin(phi), math.cos(phi)
-            i += 2
-        if cfg.obs_base:
-            _, orn, _, ang = world.base_state_tuples()
-            if all(map(math.isfinite, orn)) and all(map(math.isfinite, ang)):
-                roll, pitch, _ = p.getEulerFromQuaternion(orn)
-                rot = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
-                rates = rot.T @ np.array(ang)
-            else:
-                roll = pitch = 0.0
-                rates = np.zeros(3)
-            obs[i : i + 4] = (
-                roll / _ANGLE_SCALE, pitch / _ANGLE_SCALE, rates[0] / _RATE_SCALE,
-                rates[1] / _RATE_SCALE,
-            )  # fmt: skip
-            i += 4
-        if cfg.obs_gains:
-            obs[i:] = self.action_map.normalised(self._gains).ravel()
-        np.copyto(obs, 0.0, where=np.isnan(obs))  # then clipping maps +-inf to +-obs_clip
-        # minimum/maximum: np.clip's floats here (no NaN, obs_clip > 0), without its wrappers.
-        return np.minimum(np.maximum(obs, -cfg.obs_clip), cfg.obs_clip).astype(np.float32)
+        assert self.sim is not None
+        return self.observation_builder(self.sim, power_w, self._last_tau, self._gains)
 
     def episode_metrics(self) -> dict[str, Any]:
         """Running aggregates of the episode (:data:`EPISODE_METRIC_KEYS`, see
