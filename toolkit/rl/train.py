@@ -1,9 +1,11 @@
 """Training an off-policy agent (SAC by default) that adapts PID gains, with resume.
 
-:func:`train` builds the vectorised env (``DummyVecEnv`` for one worker, ``SubprocVecEnv``
-for more), the stable-baselines3 model (``SAC`` with automatic entropy tuning, or ``DDPG`` /
-``TD3`` with Gaussian action noise), the callbacks of :mod:`toolkit.rl.callbacks`, and learns
-until ``config.steps`` agent steps in total. A run directory holds::
+:func:`train` resolves the run's :class:`~toolkit.rl.training_setup.TrainingSetup` once
+(env config, gain set, its file hash), then builds the vectorised env (``DummyVecEnv`` for one
+worker, ``SubprocVecEnv`` for more), the stable-baselines3 model (``SAC`` with automatic
+entropy tuning, or ``DDPG`` / ``TD3`` with Gaussian action noise,
+:mod:`toolkit.rl.algorithms`), the callbacks of :mod:`toolkit.rl.callbacks`, and learns until
+``config.steps`` agent steps in total. A run directory holds::
 
     config.json      the SACConfig (resume reads it when no config is given)
     episodes.csv     one row per finished episode: the learning curve
