@@ -5,7 +5,10 @@ Every control period (1 kHz for Solo12) :class:`TrotSimulation` reads the joint 
 included; D acts on ``qdot_ref`` minus the filtered derivative of the measurement) on the
 :class:`toolkit.gait.TrotGait` reference, optionally adds a model feedforward
 (:mod:`toolkit.sim.feedforward`), applies the torques clipped to the robot's limits and steps
-the physics once. :func:`simulate` runs one episode and returns a :class:`SimResult`.
+the physics once; one step kernel does this for :meth:`TrotSimulation.step` (a
+:class:`StepRecord` per step) and for the block path :meth:`TrotSimulation.run` (a
+:class:`~toolkit.sim.steplog.StepLog` per block). :func:`simulate` runs one episode and returns
+a :class:`SimResult` (the record types live in :mod:`toolkit.sim.records`).
 
 A run ends early, never raising, when the robot falls (base below ``fall_height`` above the
 ground, or ``|roll|`` or ``|pitch|`` beyond ``fall_angle``) or blows up (a non-finite torque or
@@ -200,9 +203,10 @@ class TrotSimulation:
     ) -> tuple[bool, bool]:
         """Up to ``n`` gait steps, each exactly as :meth:`step`, logged into ``log``.
 
-        The block path of the 1 kHz loop: the references of all ``n`` steps are looked up at
-        once (:meth:`toolkit.gait.TrotGait.joint_references`), the PID's clipped output goes
-        to PyBullet unclipped again, and only what ``log`` holds is kept (no record, no yaw).
+        The block path of the 1 kHz loop, on the same step kernel as :meth:`step`: the
+        references of all ``n`` steps are looked up at once
+        (:meth:`toolkit.gait.TrotGait.joint_references`), the PID's clipped output goes to
+        PyBullet unclipped again, and only what ``log`` holds is kept (no record, no yaw).
         A step that blows up is not logged and ends the run; one that falls is logged and
         ends it. A raised error leaves ``log`` with the steps logged so far (and, as with
         :meth:`step`, the time of the step that raised not advanced).
