@@ -239,28 +239,15 @@ class GainSet:
         gains: Mapping[str, Sequence[float]] | np.ndarray,
         phase: str | Sequence[str | None] | None = None,
     ) -> bool:
-        """Whether gains lie in the boxes (NaN is never inside), within :data:`BOUND_TOL`.
+        """Whether gains lie in the boxes within :data:`BOUND_TOL` (NaN is never inside): the
+        one membership test, which the env's action map and the training guard ask too.
 
-        The one membership test: the env's action map and the training guard ask it too.
+        ``gains`` has one row per group, ``(len(groups), 3)`` (or is a group mapping), in the
+        boxes of ``phase``: ``None`` the common ones, ``"stance"``/``"swing"`` that phase's of
+        a scheduled set. With a sequence of phases (one per block, as
+        :func:`toolkit.envs.actions.block_phases` gives them), ``gains`` is that many blocks of
+        such rows, block ``i`` in the boxes of ``phase[i]``. Another shape raises.
 
-        Parameters
-        ----------
-        gains : mapping or array_like
-            One row per group, ``(len(groups), 3)`` (or ``group -> (Kp, Ki, Kd)``); with a
-            sequence of phases, ``len(phase)`` consecutive blocks of such rows,
-            ``(len(phase) * len(groups), 3)``.
-        phase : str or sequence of (str or None) or None
-            The boxes: ``None`` the common ones, ``"stance"`` or ``"swing"`` that phase's
-            boxes of a scheduled set; or one of those per block (block ``i`` in the boxes of
-            ``phase[i]``, as :func:`toolkit.envs.actions.block_phases` gives them).
-
-        Raises
-        ------
-        ToolkitInputError
-            On gains of another shape, or an unknown phase.
-
-        Examples
-        --------
         >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
         >>> gs.contains([[1.5, 0, 0.5]]), gs.contains([[2.5, 0, 0.5]])
         (True, False)
@@ -268,35 +255,25 @@ class GainSet:
         True
         """
         if phase is None or isinstance(phase, str):
-            arr = self.as_array(gains)
-            lo, hi = self._tolerant_bounds((phase,))
+            arr, phases = self.as_array(gains), (phase,)
         else:
-            phases = tuple(phase)
-            arr = np.asarray(gains, dtype=float)
+            arr, phases = np.asarray(gains, dtype=float), tuple(phase)
             shape = (len(phases) * len(self.groups), 3)
             if arr.shape != shape:
                 raise ToolkitInputError(
-                    f"gains of {len(phases)} block(s) of groups {self.groups} must have shape "
-                    f"{shape}, got {arr.shape}"
+                    f"gains of {len(phases)} block(s) must be {shape}, got {arr.shape}"
                 )
-            lo, hi = self._tolerant_bounds(phases)
-        inside = np.logical_and.reduce  # ndarray.all without its Python wrapper (per decision)
-        return bool(inside(arr >= lo, axis=None)) and bool(inside(arr <= hi, axis=None))
-
-    def _tolerant_bounds(self, phases: tuple[str | None, ...]) -> tuple[np.ndarray, np.ndarray]:
-        """``(lower - BOUND_TOL, upper + BOUND_TOL)`` of consecutive blocks in ``phases``' boxes,
-        built once per phase tuple (the env asks at every decision)."""
-        # A plain per-instance cache outside the dataclass fields (eq, repr, replace and
-        # the JSON ignore it); the bounds it holds are a function of the frozen fields.
-        cache = self.__dict__.setdefault("_tolerant_bounds_cache", {})
+        # Bounds with the slack, per phase tuple, built once: the env asks every decision. A
+        # plain per-instance cache, outside the dataclass fields (eq, repr, JSON ignore it).
+        cache = self.__dict__.setdefault("_tolerant_bounds", {})
         if phases not in cache:
             # reshape: no block at all is an empty (0, 3) set of rows, all inside.
             lo = np.array([self.phase_lower(p) for p in phases]).reshape(-1, 3) - BOUND_TOL
             hi = np.array([self.phase_upper(p) for p in phases]).reshape(-1, 3) + BOUND_TOL
-            lo.setflags(write=False)
-            hi.setflags(write=False)
             cache[phases] = (lo, hi)
-        return cache[phases]
+        lo, hi = cache[phases]
+        inside = np.logical_and.reduce  # ndarray.all without its Python wrapper
+        return bool(inside(arr >= lo, axis=None)) and bool(inside(arr <= hi, axis=None))
 
     def clip(
         self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None
