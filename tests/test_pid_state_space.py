@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from toolkit.certify.design import _symbolic_loop
+from toolkit.certify.casadi_loop import _symbolic_loop
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import DiscretePID, PIDConfig, PIDGains, pid_frequency_response
 from toolkit.pid_ss import pid_closed_loop, pid_state_space, reference_step
@@ -165,7 +165,7 @@ def _casadi_loop(num: np.ndarray, den: np.ndarray, cfg: PIDConfig, gains, omega)
 
 @pytest.mark.parametrize("delay", [0, 1, 2])
 def test_casadi_loop_is_the_law_times_the_plant(delay):
-    """design._symbolic_loop (the adversarial search's CasADi form) against the law."""
+    """casadi_loop._symbolic_loop (the adversarial search's CasADi form) against the law."""
     cfg = PIDConfig(dt=0.001, delay_samples=delay)
     rng = np.random.default_rng(3)
     gains = rng.uniform([0.0, 0.0, 0.0], [20.0, 60.0, 1.0], (40, 3))

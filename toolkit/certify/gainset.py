@@ -235,18 +235,46 @@ class GainSet:
 
     # ------------------------------------------------------------------ what the env uses
     def contains(
-        self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None
+        self,
+        gains: Mapping[str, Sequence[float]] | np.ndarray,
+        phase: str | Sequence[str | None] | None = None,
     ) -> bool:
-        """Whether every group's gains lie in its box (NaN is never inside); ``phase`` selects
-        that phase's boxes of a scheduled set.
+        """Whether gains lie in the boxes within :data:`BOUND_TOL` (NaN is never inside): the
+        one membership test, which the env's action map and the training guard ask too.
+
+        ``gains`` has one row per group, ``(len(groups), 3)`` (or is a group mapping), in the
+        boxes of ``phase``: ``None`` the common ones, ``"stance"``/``"swing"`` that phase's of
+        a scheduled set. With a sequence of phases (one per block, as
+        :func:`toolkit.envs.actions.block_phases` gives them), ``gains`` is that many blocks of
+        such rows, block ``i`` in the boxes of ``phase[i]``. Another shape raises.
 
         >>> gs = GainSet.provisional("solo12", ("A",), lower=(1, 0, 0), upper=(2, 0, 1))
         >>> gs.contains([[1.5, 0, 0.5]]), gs.contains([[2.5, 0, 0.5]])
         (True, False)
+        >>> gs.contains([[1.5, 0, 0.5], [1.0, 0, 1.0]], ("stance", "swing"))
+        True
         """
-        arr = self.as_array(gains)
-        lo, hi = self.phase_lower(phase), self.phase_upper(phase)
-        return bool(np.all(arr >= lo - BOUND_TOL) and np.all(arr <= hi + BOUND_TOL))
+        phases: tuple[str | None, ...]
+        if phase is None or isinstance(phase, str):
+            arr, phases = self.as_array(gains), (phase,)
+        else:
+            arr, phases = np.asarray(gains, dtype=float), tuple(phase)
+            shape = (len(phases) * len(self.groups), 3)
+            if arr.shape != shape:
+                raise ToolkitInputError(
+                    f"gains of {len(phases)} block(s) must be {shape}, got {arr.shape}"
+                )
+        # Bounds with the slack, per phase tuple, built once: the env asks every decision. A
+        # plain per-instance cache, outside the dataclass fields (eq, repr, JSON ignore it).
+        cache = self.__dict__.setdefault("_tolerant_bounds", {})
+        if phases not in cache:
+            # reshape: no block at all is an empty (0, 3) set of rows, all inside.
+            lo = np.array([self.phase_lower(p) for p in phases]).reshape(-1, 3) - BOUND_TOL
+            hi = np.array([self.phase_upper(p) for p in phases]).reshape(-1, 3) + BOUND_TOL
+            cache[phases] = (lo, hi)
+        lo, hi = cache[phases]
+        inside = np.logical_and.reduce  # ndarray.all without its Python wrapper
+        return bool(inside(arr >= lo, axis=None)) and bool(inside(arr <= hi, axis=None))
 
     def clip(
         self, gains: Mapping[str, Sequence[float]] | np.ndarray, phase: str | None = None
