@@ -107,6 +107,12 @@ def test_a_wrong_lyapunov_matrix_is_refused(cert):
     perturbed[1] = perturbed[1] * np.outer([1, 1, 1, 1, 1.3, 1], [1, 1, 1, 1, 1.3, 1])
     with pytest.raises(ToolkitInputError):
         verify_certificate(dataclasses.replace(cert, lyapunov={**lyap, "stance": perturbed}))
+    # The matrices are homogeneous together, not one by one: the coupling lives in their ratio.
+    verify_certificate(dataclasses.replace(cert, lyapunov={ph: 10 * p for ph, p in lyap.items()}))
+    one = lyap["stance"].copy()
+    one[0] = 10 * one[0]
+    with pytest.raises(ToolkitInputError, match=r"phase-switching|decay rate"):
+        verify_certificate(dataclasses.replace(cert, lyapunov={**lyap, "stance": one}))
     indefinite = lyap["stance"].copy()
     indefinite[0] = -indefinite[0]
     with pytest.raises(ToolkitInputError, match="positive definite"):

@@ -436,10 +436,12 @@ def _setup(family, boxes, cfg, phase_samples, plants) -> dict[str, Any]:
 def _cover(problem: dict[str, Any], found: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Solved matrices back in the physical state; each plant takes the one it likes best."""
     r = problem["scale"][0]
+    back = {ph: r.T @ p @ r for ph, p in found.items()}
+    # One scale for all: relative scales across plants and phases carry the coupling.
+    top = max(float(np.abs(p).max()) for p in back.values())
     lyap = {}
-    for ph, p in found.items():
-        p = r.T @ p @ r
-        p /= np.abs(p).max(axis=(1, 2), keepdims=True)
+    for ph, p in back.items():
+        p = p / top
         mats, k = problem["mats"][ph], p.shape[0]
         tried = p_norms({ph: np.repeat(p[:, None], mats.shape[0], 1).reshape(-1, *p.shape[1:])},
                         {ph: np.tile(mats, (k, 1, 1, 1))}, problem["group"])[0][ph]  # fmt: skip
