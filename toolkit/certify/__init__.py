@@ -8,6 +8,9 @@ Modules, in flow order:
   :func:`certify` (CasADi + IPOPT);
 - :mod:`~toolkit.certify.schedule`: stance/swing boxes (:func:`schedule_gain_set`);
 - :mod:`~toolkit.certify.switching`: the switched closed loops and the dwell certificate;
+- :mod:`~toolkit.certify.lmi` (with :mod:`~toolkit.certify.sdp`): the switched-system LMI
+  certificate of a group's phase boxes, through cvxpy (not imported here: cvxpy loads on use);
+- :mod:`~toolkit.certify.falsify`: adversarial switching sequences beside the proof;
 - :mod:`~toolkit.certify.gainset`: the :class:`GainSet` artefact and its JSON I/O (imports the
   checker, never the design).
 
