@@ -181,3 +181,27 @@ def test_largest_box_certifies_and_a_larger_one_does_not():
     assert np.all(lo <= NOMINAL) and np.all(np.array(NOMINAL) <= hi)
     with pytest.raises(NoCertificateError):
         certify_switching(FAMILY, {"swing": ((0.8, 11.0, 0.10), (5.6, 55.0, 0.24))})
+
+
+def test_many_plants_couple_through_shared_matrices_that_imply_every_pair():
+    from toolkit.certify.sdp import LyapunovProgram
+
+    rng = np.random.default_rng(2)
+    mats = {
+        ph: np.array(
+            [
+                [np.diag(rng.uniform(0.3, 0.6, 2)) + np.triu(np.full((2, 2), 0.1), 1)]
+                for _ in range(m)
+            ]
+        )
+        for ph, m in (("stance", 5), ("swing", 4))
+    }
+    prog = LyapunovProgram((("stance", 5), ("swing", 4)), 2, 1)
+    samples = {"stance": 3, "swing": 3}
+    rho, gamma = {"stance": 0.8, "swing": 0.8}, 0.85
+    p = prog.solve(mats, rho, gamma, samples, "CLARABEL")
+    assert p is not None
+    a = (gamma / 0.8) ** 12
+    for pi, pj in itertools.product(p["stance"], p["swing"]):
+        assert np.linalg.eigvalsh(pj - pi).min() >= -1e-6
+        assert np.linalg.eigvalsh(a * pi - pj).min() >= -1e-6 * a

@@ -171,8 +171,8 @@ def certify_switching(
         Samples per agent decision (recorded: arbitrary switching covers every period).
     plants : {"extreme", "all"}
         ``"extreme"``: per phase the plants of least and greatest inertia and stiffness;
-        ``"all"``: every plant of the phase (the SDP grows from the extreme ones by the
-        plants their matrices miss). The certificate covers the plants it lists.
+        ``"all"``: every plant of the phase (slower: one matrix per plant in the SDP). The
+        certificate covers the plants it lists, no others.
     solver : str
         A cvxpy SDP solver (``"CLARABEL"`` or ``"SCS"``).
     bisection_steps : int
@@ -202,28 +202,15 @@ def certify_switching(
     cfg = config or PIDConfig(dt=family.dt)
     problem = _setup(family, boxes, cfg, phase_samples, plants)
     start = time.perf_counter()
-    solve = {ph: list(i) for ph, i in problem["ext"].items()}
-    for _ in range(4 if problem["stable"] else 0):
+    if problem["stable"]:
         r, r_inv = problem["scale"]
-        scaled = {ph: r @ problem["all"][ph][i] @ r_inv for ph, i in solve.items()}
+        scaled = {ph: r @ m @ r_inv for ph, m in problem["mats"].items()}
         found = search_lyapunov(scaled, problem["samples"], solver=solver, steps=bisection_steps)
-        if found is None:
-            break
-        found = _cover(problem, found)
-        try:
-            cert = _certificate(problem, found, cfg, decision_samples, solver, start)
-        except NoCertificateError:
-            # The plant that the solved matrices cover worst joins the SDP.
-            rho = p_norms(found, problem["mats"], problem["group"])[0]
-            add = {ph: problem["keep"][ph][int(np.argmax(rho[ph]))] for ph in solve}
-            add = {ph: i for ph, i in add.items() if i not in solve[ph]}
-            if not add:
-                break
-            for ph, i in add.items():
-                solve[ph].append(i)
-            continue
-        verify_certificate(cert)
-        return cert
+        if found is not None:
+            cert = _certificate(problem, _cover(problem, found), cfg, decision_samples, solver,
+                                start)  # fmt: skip
+            verify_certificate(cert)
+            return cert
     raise NoCertificateError(
         f"no switching certificate for {family.group} boxes "
         + ", ".join(f"{ph} {_fmt(*b)}" for ph, b in problem["boxes"].items())
@@ -418,8 +405,6 @@ def _setup(family, boxes, cfg, phase_samples, plants) -> dict[str, Any]:
             for i in range(len(sub))
         )
         out["boxes"][ph] = (tuple(map(float, lo)), tuple(map(float, hi)))
-        # The SDP starts on the extreme plants; with "all", every plant takes the best of the
-        # solved matrices and one it does not cover joins the SDP (certify_switching).
         keep = ext if plants == "extreme" else list(range(len(sub)))
         out["all"][ph] = vertex_closed_loops(rows, lo, hi, cfg)
         out["ext"][ph], out["keep"][ph] = ext, keep
@@ -434,7 +419,7 @@ def _setup(family, boxes, cfg, phase_samples, plants) -> dict[str, Any]:
 
 
 def _cover(problem: dict[str, Any], found: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Solved matrices back in the physical state; each plant takes the one it likes best."""
+    """Solved matrices back in the physical state; each plant takes the one that suits it best."""
     r = problem["scale"][0]
     back = {ph: r.T @ p @ r for ph, p in found.items()}
     # One scale for all: relative scales across plants and phases carry the coupling.

@@ -4,9 +4,11 @@ For fixed per-phase factors ``rho`` the conditions are LMIs in the Lyapunov matr
 ``rho^2 P - A_v' P A_v >= 0`` at every vertex ``v`` (equivalent, for ``P > 0``, to the Schur
 form ``[[rho^2 P, A_v' P], [P A_v, P]] >= 0``, at half the cone size; ``A' P A`` is matrix
 convex in ``A``, so the vertices cover the box either way), ``P_i >= I`` for the first phase
-and ``P_i <= P_j <= a P_i`` between the two phases. ``A_v' P A_v`` enters as
-``kron(A_v', A_v') vec(P)`` with the Kronecker factor a cvxpy parameter, so each program is
-compiled once per shape (DPP) and re-solved for every box, factor and decay rate. The solver's
+and ``P_i <= P_j <= a P_i`` between the two phases (for more than 4 x 4 plants through two
+shared matrices, ``P_i <= Q <= P_j`` and ``P_j <= Q2 <= a P_i``, which imply it).
+``A_v' P A_v`` enters as ``kron(A_v', A_v') vec(P)`` with the Kronecker factor a cvxpy
+parameter, so each program is compiled once per shape (DPP) and re-solved for every box,
+factor and decay rate. The solver's
 answer is a proposal only: :func:`toolkit.certify.lmi.verify_certificate` re-checks it with
 :func:`p_norms` and :func:`cycle_bound`, numpy only.
 """
@@ -109,9 +111,14 @@ class LyapunovProgram:
         first = self.p[self.phases[0]]
         cons += [v >> eye for v in first]
         if len(self.phases) == 2:
-            for pi in first:
-                for pj in self.p[self.phases[1]]:
+            second = self.p[self.phases[1]]
+            if len(first) * len(second) <= 16:
+                for pi, pj in itertools.product(first, second):
                     cons += [pj - pi >> 0, self.a * pi - pj >> 0]
+            else:  # P_i <= Q <= P_j and P_j <= Q2 <= a P_i: linear in the plant count
+                q, q2 = (cp.Variable((n, n), symmetric=True) for _ in range(2))
+                cons += [q - pi >> 0 for pi in first] + [pj - q >> 0 for pj in second]
+                cons += [q2 - pj >> 0 for pj in second] + [self.a * pi - q2 >> 0 for pi in first]
         total = sum(cp.trace(v) for vs in self.p.values() for v in vs)
         self.problem = cp.Problem(cp.Minimize(total), cons)
 
