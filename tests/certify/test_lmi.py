@@ -19,6 +19,7 @@ from toolkit.certify.lmi import (
     verify_certificate,
     vertex_closed_loops,
 )
+from toolkit.certify.sdp import LyapunovProgram
 from toolkit.certify.switching import joint_closed_loops
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
@@ -184,8 +185,6 @@ def test_largest_box_certifies_and_a_larger_one_does_not():
 
 
 def test_many_plants_couple_through_shared_matrices_that_imply_every_pair():
-    from toolkit.certify.sdp import LyapunovProgram
-
     rng = np.random.default_rng(2)
     mats = {
         ph: np.array(
