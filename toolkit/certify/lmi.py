@@ -19,8 +19,9 @@ then multiplies the squared norm by ``prod rho_i^{2N} kappa_ij rho_j^{2M} kappa_
 factor is below ``C = max_j (max_i rho_i^{2N} kappa_ij) (max_i' rho_j^{2M} kappa_ji')``: with
 ``C < 1`` every trajectory decays at least as ``gamma = C^(1 / (2 (N + M)))`` per sample (up
 to a bounded transient within a cycle), for any gains in the boxes at every sample, any phase
-durations of at least ``N`` and ``M`` samples, and any certified plant in each phase (the plant
-may change at each phase switch, not within a phase). Every number is vertex-checkable with
+durations of at least ``N`` and ``M`` samples (longer phases only shrink the bound; the rate
+per sample is then at most ``max(gamma, rho_p)``), and any certified plant in each phase (the
+plant may change at each phase switch, not within a phase). Every number is vertex-checkable with
 numpy eigenvalues (:func:`verify_certificate`); the solver only proposes the ``P``.
 
 The SDP (:mod:`toolkit.certify.sdp`) couples the phases: stance ``P_i >= I``, swing
