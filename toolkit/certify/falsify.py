@@ -165,17 +165,17 @@ def vertex_search(mats: np.ndarray, *, block_samples: int = 1, max_blocks: int =
         # Normalised per power, so that slow and fast vertices stay representable.
         powers[:, m] = block @ powers[:, m - 1]
     best = Growth(0.0, 1, "vertex", ())
-    m = np.arange(1, max_blocks + 1)
+    mult = np.arange(1, max_blocks + 1)
     for i, j in itertools.combinations_with_replacement(range(v), 2):
         prod = powers[j, 1:][None, :] @ powers[i, 1:][:, None]  # (m1, m2, n, n)
         rho = np.abs(np.linalg.eigvals(prod)).max(axis=-1)
-        length = (m[:, None] + m[None, :]) * int(block_samples)
+        length = (mult[:, None] + mult[None, :]) * int(block_samples)
         with np.errstate(divide="ignore"):
             growth = np.exp(np.log(rho) / length)
         k1, k2 = np.unravel_index(int(np.argmax(growth)), growth.shape)
         if growth[k1, k2] > best.growth:
-            blocks = ((f"vertex {i}", int(m[k1]) * block_samples),
-                      (f"vertex {j}", int(m[k2]) * block_samples))  # fmt: skip
+            blocks = ((f"vertex {i}", int(mult[k1]) * block_samples),
+                      (f"vertex {j}", int(mult[k2]) * block_samples))  # fmt: skip
             best = Growth(float(growth[k1, k2]), int(length[k1, k2]), "vertex", blocks)
     return best
 
@@ -285,6 +285,7 @@ def gait_search(
         val = growth(u)
         if val > best_val:
             best_val, best_u = val, u
+    assert best_u is not None  # the loop above ran over 64 schedules
     u = best_u.copy()
     used = [np.unique(blk_dec[blk_phase == ph]) for ph in (0, 1)]
     for _ in range(int(sweeps)):

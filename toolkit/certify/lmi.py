@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from toolkit.certify.sdp import (
     box_vertices,
@@ -334,8 +335,8 @@ def largest_certified_box(
     if not (0.0 < ki_floor < 1.0):
         raise ToolkitInputError(f"ki_floor must lie in (0, 1), got {ki_floor}")
     floored, anchor = {}, {}
-    for ph, (lo, hi) in boxes.items():
-        lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    for ph, box in boxes.items():
+        lo, hi = np.array(box[0], dtype=float), np.array(box[1], dtype=float)
         lo[1] = max(lo[1], ki_floor * hi[1])
         if lo[1] <= 0.0:
             raise ToolkitInputError(f"{ph} box has upper Ki 0: no positive Ki floor exists")
@@ -369,11 +370,18 @@ def largest_certified_box(
 
 
 # ---------------------------------------------------------------------------- internals
-def _fmt(lo: Sequence[float], hi: Sequence[float]) -> str:
-    return "[" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(lo, hi, strict=True)) + "]"
+def _fmt(lo: ArrayLike, hi: ArrayLike) -> str:
+    pairs = zip(np.ravel(lo), np.ravel(hi), strict=True)
+    return "[" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in pairs) + "]"
 
 
-def _setup(family, boxes, cfg, phase_samples, plants) -> dict[str, Any]:
+def _setup(
+    family: PlantFamily,
+    boxes: Mapping[str, Any],
+    cfg: PIDConfig,
+    phase_samples: Mapping[str, int] | None,
+    plants: str,
+) -> dict[str, Any]:
     """Validated boxes, chosen plants, vertex loops and their common scaling."""
     if not boxes or set(boxes) - {"stance", "swing"}:
         raise ToolkitInputError(f"boxes must be keyed by 'stance'/'swing', got {list(boxes)}")
@@ -435,7 +443,14 @@ def _cover(problem: dict[str, Any], found: dict[str, np.ndarray]) -> dict[str, n
     return lyap
 
 
-def _certificate(problem, lyap, cfg, decision_samples, solver, start) -> SwitchingCertificate:
+def _certificate(
+    problem: dict[str, Any],
+    lyap: Any,
+    cfg: PIDConfig,
+    decision_samples: int,
+    solver: str,
+    start: float,
+) -> SwitchingCertificate:
     name = f"certificate of {problem['group']}"
     rho, norms, chol = p_norms(lyap, problem["mats"], name)
     # The stored factors are the measured ones, nudged up by far less than VERIFY_TOL so that

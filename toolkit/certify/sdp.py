@@ -22,6 +22,7 @@ from collections.abc import Mapping, Sequence
 
 import cvxpy as cp
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import eigh
 
 from toolkit.certify.switching import joint_closed_loops
@@ -41,7 +42,7 @@ __all__ = [
 _RHO_FRACTIONS = (0.5, 0.2, 0.8)
 
 
-def box_vertices(lower: Sequence[float], upper: Sequence[float]) -> np.ndarray:
+def box_vertices(lower: ArrayLike, upper: ArrayLike) -> np.ndarray:
     """The 8 corners ``(Kp, Ki, Kd)`` of a box, in lexicographic order.
 
     >>> box_vertices((1, 2, 3), (4, 5, 6))[[0, -1]].tolist()
@@ -53,8 +54,8 @@ def box_vertices(lower: Sequence[float], upper: Sequence[float]) -> np.ndarray:
 
 def vertex_closed_loops(
     plants: Sequence[tuple[str, float, float, float]],
-    lower: Sequence[float],
-    upper: Sequence[float],
+    lower: ArrayLike,
+    upper: ArrayLike,
     config: PIDConfig,
 ) -> np.ndarray:
     """Closed loops at every box vertex for every plant: ``(M, 8, n, n)``.

@@ -14,6 +14,7 @@ x_k`` while no torque saturates (the model has no saturation or anti-windup clam
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from toolkit.errors import ToolkitInputError
@@ -24,10 +25,10 @@ __all__ = ["common_norm", "dwell_certificate", "joint_closed_loops", "min_dwell_
 
 
 def joint_closed_loops(
-    inertia: np.ndarray,
-    damping: np.ndarray,
-    stiffness: np.ndarray,
-    gains: np.ndarray,
+    inertia: ArrayLike,
+    damping: ArrayLike,
+    stiffness: ArrayLike,
+    gains: ArrayLike,
     config: PIDConfig,
     *,
     integral: bool = True,
