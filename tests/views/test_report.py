@@ -3,26 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import base64
+import dataclasses
 import json
 import re
+import struct
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import matplotlib
 import numpy as np
 import pytest
+from matplotlib.contour import ContourSet
 from matplotlib.patches import Circle, Rectangle
 
+from toolkit.certify.gainset import GainSet
+from toolkit.certify.spec import MarginSpec
 from toolkit.commands.report import register
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
 from toolkit.plants import LinearizationConfig, linearize
 from toolkit.robots import load_robot
 from toolkit.views import plots
-from toolkit.views.report import SECTION_KINDS, write_report
+from toolkit.views.report import FIGURE_DPI, SECTION_KINDS, write_report
+from toolkit.views.verdict import certificate_section_html
 
 matplotlib.use("Agg")
 
 GAINS = np.array([3.0, 0.0, 0.3])
+SHIPPED = Path(__file__).resolve().parents[2] / "data" / "gainsets" / "solo12.json"
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +99,14 @@ def test_sensitivity_peak_matches_ms(kfe):
     s = plots.sensitivity_response(GAINS, kfe)
     m = plots.family_loop_margins(GAINS[None, :], kfe)[0]
     assert 10 ** (s.s_db.max() / 20) == pytest.approx(float(np.max(m.ms)), rel=0.02)
-    # S + T = 1
+    # S + T = 1: with S = 1/(1+L) and T = L/(1+L) from the same loop response, |T|/|S| = |L|
+    # and |S| = 1/|1 + L| (the complex identity, not only the triangle inequality)
+    n = plots.nyquist_response(GAINS, kfe)
     lin_s, lin_t = 10 ** (s.s_db / 20), 10 ** (s.t_db / 20)
-    assert np.all(lin_t <= lin_s + 1 + 1e-9)
+    sens = 1.0 / (1.0 + n.response)
+    assert np.allclose(lin_s, np.abs(sens), rtol=1e-9)
+    assert np.allclose(lin_t, np.abs(n.response * sens), rtol=1e-9)
+    assert np.allclose(sens + n.response * sens, 1.0, atol=1e-12)
 
 
 def test_step_response_settles_near_reference(kfe):
@@ -244,3 +258,211 @@ def test_pid_config_passthrough(kfe):
     a = plots.family_loop_margins(GAINS[None, :], kfe, cfg)
     b = plots.family_loop_margins(GAINS[None, :], kfe)
     assert float(a.phase_margin_deg.min()) < float(b.phase_margin_deg.min())
+
+
+# ----------------------------------------------------------------------------- spec and verdict
+
+
+def _shipped_gain_set() -> GainSet:
+    # The shipped file as data (spec, evidence, verdict), without re-verifying it against the
+    # reduced family of these tests (its hash is of the full family).
+    return GainSet.from_dict(json.loads(SHIPPED.read_text()), str(SHIPPED))
+
+
+def _section(text: str, start: str, end: str) -> str:
+    i = text.index(start)
+    return text[i : text.index(end, i)]
+
+
+def _png_size(uri: str) -> tuple[int, int]:
+    raw = base64.b64decode(uri.split(",", 1)[1])
+    assert raw[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", raw[16:24])
+
+
+def test_gain_margin_pair_matches_engine_on_its_nearest_side(kfe):
+    up, down = plots.gain_margin_pair(GAINS, kfe)
+    gm = np.asarray(plots.family_loop_margins(GAINS[None, :], kfe)[0].gain_margin_db)
+    assert np.all(up > 0) and np.all(down < 0)
+    nearest = np.where(np.abs(up) < np.abs(down), up, down)
+    finite = np.isfinite(gm)
+    assert finite.any()
+    np.testing.assert_allclose(nearest[finite], gm[finite], atol=1e-6)
+    # the stance plants are open-loop unstable: a finite gain-reduction margin
+    stance = [i for i, p in enumerate(kfe) if p.stiffness < 0]
+    assert stance and np.all(np.isfinite(down[stance]))
+
+
+def test_report_opens_with_spec_and_passing_verdict(tmp_path, robot, families):
+    gs = _shipped_gain_set()
+    out = tmp_path / "pass.html"
+    res = write_report(robot, families, gs, out, map_points=4)
+    text = out.read_text()
+    assert res.page_sections == ("provenance", "verdict")
+    # the verdict comes before the first group section
+    assert text.index('id="verdict"') < text.index('<section class="group"')
+    verdict = _section(text, '<section id="verdict"', "</section>")
+    assert "Verdict: PASS" in verdict and "Verdict: FAIL" not in verdict
+    for g in gs.groups:
+        row = _section(verdict, f'id="verdict-{g}"', "</tr>")
+        assert "<b>PASS</b>" in row and "<td>yes</td>" in row  # nominal gains in the box
+        ev = _section(verdict, f'id="evidence-{g}"', "</tr>")
+        e = gs.evidence[g]
+        assert f"{e['samples']} x {e['plants']}" in ev and "<b>PASS</b>" in ev
+        assert f"{e['worst']['gain_margin_db']['value']:.3f}" in ev
+        assert e["worst"]["gain_margin_db"]["plant"] in ev
+    # the spec as the file states it
+    spec = _section(text, 'id="spec-table"', "</table>")
+    assert "PM &ge; 45 deg" in spec and "Ms &le; 2" in spec and "6 dB on both sides" in spec
+    assert "Spec source: the gain-set file" in verdict
+    assert "certified: every point" in verdict
+
+
+def test_report_verdict_fails_for_hand_tuned_gains(tmp_path, robot, families):
+    out = tmp_path / "fail.html"
+    write_report(robot, families, {g: GAINS for g in families}, out, map_points=4)
+    verdict = _section(out.read_text(), '<section id="verdict"', "</section>")
+    assert "Verdict: FAIL" in verdict and "Verdict: PASS" not in verdict
+    kfe_row = _section(verdict, 'id="verdict-KFE"', "</tr>")
+    assert "<b>FAIL</b>" in kfe_row and "phase margin (" in kfe_row
+
+
+def test_report_states_an_uncertified_box_and_a_failed_file_verdict(tmp_path, robot, families):
+    gs = _shipped_gain_set()
+    bad_evidence = {g: {**gs.evidence[g], "passed": False} for g in gs.groups}
+    forged = dataclasses.replace(gs, certified=False, evidence=bad_evidence)
+    out = tmp_path / "forged.html"
+    write_report(robot, families, forged, out, groups=["KFE"], map_points=4)
+    verdict = _section(out.read_text(), '<section id="verdict"', "</section>")
+    assert "NOT CERTIFIED" in verdict
+    assert "<b>FAIL</b>" in _section(verdict, 'id="evidence-KFE"', "</tr>")
+
+
+def test_both_gain_margins_are_labelled_apart(tmp_path, robot, families, kfe):
+    out = tmp_path / "gm.html"
+    write_report(robot, families, {"KFE": GAINS}, out, groups=["KFE"], map_points=4)
+    text = out.read_text()
+    up, down = plots.gain_margin_pair(GAINS, kfe)
+    summary = _section(text, "<h2>Group KFE</h2>", "</p>")
+    assert f"GM up (gain increase) {up.min():.2f} dB" in summary
+    assert f"GM down (gain reduction) {down.max():.2f} dB" in summary
+    table = _section(text, 'id="KFE-margins-table"', "</table>")
+    assert "GM up, gain increase (dB)" in table and "GM down, gain reduction (dB)" in table
+    title = plots.bode_plot(plots.bode_response(GAINS, kfe)).axes[0].get_title()
+    assert f"GM up {up.min():.1f} dB" in title
+    assert f"GM down (gain reduction) {down.max():.1f} dB" in title
+
+
+def test_margin_map_has_a_zoomed_inset_with_spec_contours(kfe):
+    box = (np.array([2.5, 0.0, 0.25]), np.array([3.5, 0.0, 0.35]))
+    mm = plots.margin_map_response(
+        kfe,
+        0.0,
+        (0, 8),
+        (0, 0.8),
+        n=6,
+        box=box,
+        nominal=GAINS,
+        spec=MarginSpec(),
+        inset_points=8,
+    )
+    assert mm.inset is not None and mm.inset.kp.size == 8
+    # the inset grid spans the box (padded), far finer than the main grid there
+    assert mm.inset.kp[0] < box[0][0] < box[1][0] < mm.inset.kp[-1]
+    assert mm.inset.kd[0] < box[0][2] < box[1][2] < mm.inset.kd[-1]
+    fig = plots.margin_map_plot(mm)
+    main = [a for a in fig.axes if a.get_label() != "certified-box inset" and a.get_xlabel()]
+    assert len(main) == 2
+    for a in main:
+        insets = [c for c in a.child_axes if c.get_label() == "certified-box inset"]
+        assert len(insets) == 1
+        ins = insets[0]
+        assert ins.get_xlim() == pytest.approx(tuple(plots._edges(mm.inset.kp)[[0, -1]]))
+        rects = [p for p in ins.patches if isinstance(p, Rectangle) and not p.get_fill()]
+        assert rects and rects[0].get_xy() == pytest.approx((2.5, 0.25))
+        # spec contours in the legend of each panel
+        labels = [t.get_text() for t in a.get_legend().get_texts()]
+        assert "spec Ms = 2" in labels
+        assert any(t.startswith(("spec |GM| = 6 dB", "spec PM = 45 deg")) for t in labels)
+    assert [t.get_text() for t in main[0].get_legend().get_texts()].count("spec |GM| = 6 dB") == 1
+    assert "spec PM = 45 deg" in [t.get_text() for t in main[1].get_legend().get_texts()]
+    # without a box: no inset
+    plain = plots.margin_map_plot(plots.margin_map_response(kfe, 0.0, (0, 8), (0, 0.8), n=4))
+    assert all(not a.child_axes for a in plain.axes)
+
+
+def test_margin_map_contours_drawn_where_the_spec_limit_is_crossed(kfe):
+    mm = plots.margin_map_response(kfe, 0.0, (0, 8), (0, 0.8), n=10, spec=MarginSpec())
+    fig = plots.margin_map_plot(mm)
+    levels = sorted(
+        float(lv)
+        for a in fig.axes
+        for c in a.collections
+        if isinstance(c, ContourSet)
+        for lv in c.levels
+    )
+    assert 2.0 in levels and 45.0 in levels  # Ms and PM limits on this map
+
+
+def test_each_sensitivity_panel_has_its_own_limit_in_its_legend(kfe):
+    fig = plots.sensitivity_plot(plots.sensitivity_response(GAINS, kfe, ms_limit=2.0, mt_limit=3.0))
+    a_s, a_t = fig.axes[:2]
+    s_labels = [t.get_text() for t in a_s.get_legend().get_texts()]
+    t_labels = [t.get_text() for t in a_t.get_legend().get_texts()]
+    assert any(x.startswith("Ms limit 2") for x in s_labels)
+    assert not any(x.startswith("Mt") for x in s_labels)
+    assert any(x.startswith("Mt limit 3") for x in t_labels)
+    assert not any(x.startswith("Ms") for x in t_labels)
+    # the lines sit at the limits: 20 log10(2) on |S|, 20 log10(3) on |T|
+    for ax, lim in ((a_s, 2.0), (a_t, 3.0)):
+        dashed = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
+        assert len(dashed) == 1
+        assert dashed[0].get_ydata()[0] == pytest.approx(20 * np.log10(lim))
+
+
+def test_report_figures_are_150_dpi(tmp_path, robot, families):
+    out = tmp_path / "dpi.html"
+    write_report(robot, families, {"KFE": GAINS}, out, groups=["KFE"], map_points=4)
+    text = out.read_text()
+    uri = re.search(r'alt="KFE-bode" src="(data:image/png;base64,[^"]+)"', text).group(1)
+    assert FIGURE_DPI == 150
+    assert _png_size(uri) == (int(7.5 * 150), int(6.0 * 150))  # the Bode figure's size
+
+
+def test_certificate_hook_is_empty_without_a_switching_certificate(tmp_path, robot, families):
+    gs = _shipped_gain_set()
+    assert certificate_section_html(gs) == ""
+    assert certificate_section_html(None) == ""
+    out = tmp_path / "c.html"
+    res = write_report(robot, families, gs, out, groups=["KFE"], map_points=4)
+    assert "certificate" not in res.page_sections
+    assert 'id="certificate"' not in out.read_text()
+
+
+def test_command_spec_file_sets_the_verdict(tmp_path, capsys, monkeypatch, families):
+    monkeypatch.setattr("toolkit.plants.linearize", lambda robot: families)
+    spec = tmp_path / "strict.toml"
+    spec.write_text("[spec]\nmax_ms = 1.2\n")
+    out = tmp_path / "strict.html"
+    args = _parse(
+        ["report", "--group", "KFE", "--map-points", "2", "--spec", str(spec), "--out", str(out)]
+    )
+    assert args.handler(args) == 0
+    verdict = _section(out.read_text(), '<section id="verdict"', "</section>")
+    assert "Verdict: FAIL" in verdict and f"Spec source: {spec}" in verdict
+    assert "Ms &le; 1.2" in verdict
+    assert "sensitivity peak Ms (" in _section(verdict, 'id="verdict-KFE"', "</tr>")
+
+
+def test_command_rejects_a_bad_spec_file_before_any_work(tmp_path, monkeypatch):
+    def no_work(robot):
+        raise AssertionError("linearised before the spec was read")
+
+    monkeypatch.setattr("toolkit.plants.linearize", no_work)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[spec]\nmax_ms = 0.5\n")
+    out = tmp_path / "x.html"
+    args = _parse(["report", "--spec", str(bad), "--out", str(out)])
+    with pytest.raises(ToolkitInputError):
+        args.handler(args)
+    assert not out.exists()

@@ -1,8 +1,9 @@
 """``sacpid report``: one self-contained HTML report of PID gains over a robot's plant family.
 
-Gains come from ``--gainset FILE`` (its nominal gains, with its certified box drawn) or default
-to the hand-tuned Solo12 gains Kp 3, Ki 0, Kd 0.3; ``--kp/--ki/--kd`` override either, for
-every group.
+The report opens with the margin spec and a pass/fail verdict per group (with a gain set, the
+evidence of its file). Gains come from ``--gainset FILE`` (its nominal gains, with its
+certified box drawn) or default to the hand-tuned Solo12 gains Kp 3, Ki 0, Kd 0.3;
+``--kp/--ki/--kd`` override either, for every group.
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ def register(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "report",
         help="write a self-contained HTML report (Bode, Nyquist, |S|/|T|, steps, margin maps)",
-        description="Per joint group: Bode and Nyquist plots, sensitivity functions, step "
-        "responses, margin maps over Kp-Kd and a table of margins per operating point.",
+        description="The margin spec and a pass/fail verdict per group first (with a gain set, "
+        "the evidence of its file); then per joint group: Bode and Nyquist plots, sensitivity "
+        "functions, step responses, margin maps over Kp-Kd and a table of margins per "
+        "operating point.",
     )
     p.add_argument("--robot", default="solo12", help="robot name (default solo12)")
     p.add_argument("--gainset", help="gain-set JSON file: analyse its nominal gains, draw its box")
@@ -44,6 +47,10 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--ki", type=float, default=None, help="integral gain (override)")
     p.add_argument("--kd", type=float, default=None, help="derivative gain (override)")
     p.add_argument("--group", action="append", help="only this group (repeatable)")
+    p.add_argument(
+        "--spec",
+        help="margin spec TOML of the verdict (default: the gain set's spec, else the default)",
+    )
     p.add_argument("--map-points", type=int, default=40, help="margin-map grid per axis (40)")
     p.add_argument("--out", required=True, help="output HTML file, e.g. reports/solo12.html")
     p.add_argument("--json", action="store_true", help="print {out, sections} as JSON")
@@ -66,6 +73,11 @@ def cmd_report(args: argparse.Namespace) -> int:
             raise ToolkitInputError(f"--{name} must be >= 0, got {value:g}")
     if args.map_points < 2:
         raise ToolkitInputError(f"--map-points must be >= 2, got {args.map_points}")
+    spec = None
+    if args.spec:
+        from toolkit.certify.spec import load_margin_spec
+
+        spec = load_margin_spec(args.spec)
     robot = load_robot(args.robot)
     families = linearize(robot)
     gain_set: GainSet | _Overridden | None = None
@@ -94,6 +106,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         command=command,
         groups=groups,
         map_points=args.map_points,
+        spec=spec,
+        spec_source=args.spec,
     )
     if args.json:
         print(json.dumps({"out": str(result.path), "sections": list(result.sections)}, indent=2))

@@ -25,6 +25,7 @@ from toolkit.views.responses import (  # noqa: F401
     StepData,
     bode_response,
     family_loop_margins,
+    gain_margin_pair,
     margin_map_response,
     nyquist_response,
     representative_plants,
@@ -75,8 +76,9 @@ def bode_plot(data: BodeData, ax=None):
     ap.axhline(-180.0, color="k", lw=0.8, label="-180 deg")
     worst = data.margins.worst(axis=-1)
     am.set_title(
-        f"Loop L = C P, Kp {data.gains[0]:g} Ki {data.gains[1]:g} Kd {data.gains[2]:g}: "
-        f"worst GM {_num(worst.gain_margin_db, 'dB')}, PM {_num(worst.phase_margin_deg, 'deg')}",
+        f"Loop L = C P, Kp {data.gains[0]:.4g} Ki {data.gains[1]:.4g} Kd {data.gains[2]:.4g}\n"
+        f"worst {_gm_text(data.upper_gm_db, data.lower_gm_db, worst.gain_margin_db)}, "
+        f"PM {_num(worst.phase_margin_deg, 'deg')}",
         fontsize=9,
     )
     finite = data.magnitude_db[np.isfinite(data.magnitude_db)]
@@ -147,25 +149,38 @@ def nyquist_plot(data: NyquistData, ax=None, *, zoom: float = 3.0):
 
 
 def sensitivity_plot(data: SensitivityData, ax=None):
-    """``|S|`` and ``|T|`` over the family, with the Ms limit line."""
+    """``|S|`` with the Ms limit line and ``|T|`` with the Mt limit line, each with its legend."""
     fig, (a_s, a_t) = _axes(ax, 2, sharex=True, figsize=(7.5, 6.0))
-    for key, a, name in ((data.s_db, a_s, "|S|"), (data.t_db, a_t, "|T|")):
+    panels = (
+        (data.s_db, a_s, "|S|", "Ms", data.ms_limit),
+        (data.t_db, a_t, "|T|", "Mt", data.mt_limit),
+    )
+    for key, a, name, peak_name, limit in panels:
         for i in range(key.shape[0]):
             a.semilogx(data.omega, key[i], color=_GREY, lw=0.5, zorder=1)
         for c, i in zip(_COLOURS, data.highlight, strict=False):
             a.semilogx(data.omega, key[i], color=c, lw=1.6, label=data.labels[i], zorder=3)
         a.axhline(0.0, color="k", lw=0.6)
-        if data.ms_limit:
-            lim = 20 * math.log10(data.ms_limit)
-            a.axhline(lim, color="tab:red", ls="--", lw=1.0, label=f"Ms limit {data.ms_limit:g}")
+        if limit:
+            lim = 20 * math.log10(limit)
+            a.axhline(
+                lim,
+                color="tab:red",
+                ls="--",
+                lw=1.0,
+                label=f"{peak_name} limit {limit:g} ({lim:.1f} dB)",
+            )
         peak = np.nanmax(np.where(np.isfinite(key), key, np.nan))
         a.set_ylabel(f"{name} (dB)")
-        a.set_title(f"{name}: worst peak {peak:.1f} dB ({10 ** (peak / 20):.2f})", fontsize=9)
+        a.set_title(
+            f"{name}: worst peak {peak_name} {10 ** (peak / 20):.2f} ({peak:.1f} dB)", fontsize=9
+        )
         finite = key[np.isfinite(key)]
         if finite.size:
-            a.set_ylim(max(finite.min(), -60) - 3, min(finite.max(), 40) + 3)
+            top = max(min(finite.max(), 40), 20 * math.log10(limit) if limit else -np.inf)
+            a.set_ylim(max(finite.min(), -60) - 3, top + 3)
         a.grid(True, which="both", lw=0.3)
-    a_s.legend(fontsize=7, loc="lower right")
+        a.legend(fontsize=7, loc="lower right")
     a_t.set_xlabel("frequency (rad/s)")
     return fig
 
@@ -201,79 +216,197 @@ def margin_map_plot(data: MarginMapData, ax=None):
     """Heatmaps of worst-case gain margin (dB) and phase margin (deg) over Kp-Kd.
 
     Unstable cells are left blank over a hatched background; the certified box is drawn as a
-    rectangle, the nominal gains as a star and the hand-tuned gains as a cross.
+    rectangle, the nominal gains as a star and the hand-tuned gains as a cross. The spec's
+    limits (``data.spec``) are contours; ``data.inset`` (a finer map around the box) is drawn
+    as a zoomed inset axes labelled ``"certified-box inset"`` in each panel, its area marked
+    on the main map.
     """
-    from matplotlib.patches import Rectangle
-
-    fig, axes = _axes(ax, 2, figsize=(11.0, 4.6), ncols=2)
-    specs = (
-        (data.gain_margin_db, "worst gain margin (dB)", -20.0, 20.0, "RdBu"),
-        (data.phase_margin_deg, "worst phase margin (deg)", 0.0, 90.0, "magma"),
+    fig, axes = _axes(ax, 2, figsize=(11.0, 5.4), ncols=2)
+    spec = data.spec
+    panels = (
+        (
+            data.gain_margin_db,
+            "nearest gain margin (dB; < 0: gain reduction)",
+            -20.0,
+            20.0,
+            "RdBu",
+            "gm",
+        ),
+        (data.phase_margin_deg, "worst phase margin (deg)", 0.0, 90.0, "magma", "pm"),
     )
-    ext = _edges(data.kp), _edges(data.kd)
-    for a, (vals, title, vmin, vmax, cmap) in zip(axes, specs, strict=True):
-        a.add_patch(
-            Rectangle(
-                (ext[0][0], ext[1][0]),
-                ext[0][-1] - ext[0][0],
-                ext[1][-1] - ext[1][0],
-                facecolor="white",
-                edgecolor="0.5",
-                hatch="///",
-                lw=0,
-                zorder=0,
-                label="unstable",
-            )
-        )
-        shown = np.ma.masked_where(
-            ~data.stable | ~np.isfinite(np.nan_to_num(vals, posinf=vmax)), vals
-        )
-        mesh = a.pcolormesh(
-            ext[0], ext[1], np.ma.clip(shown, vmin, vmax), cmap=cmap, vmin=vmin, vmax=vmax, zorder=1
-        )
+    for a, (vals, title, vmin, vmax, cmap, kind) in zip(axes, panels, strict=True):
+        mesh = _draw_map(a, data, vals, vmin, vmax, cmap, kind, markers=True)
         fig.colorbar(mesh, ax=a, label=title)
-        if data.box is not None:
-            lo, hi = data.box
-            a.add_patch(
-                Rectangle(
-                    (lo[0], lo[2]),
-                    hi[0] - lo[0],
-                    hi[2] - lo[2],
-                    fill=False,
-                    edgecolor="cyan",
-                    lw=2.0,
-                    zorder=3,
-                    label=f"certified box (Ki {lo[1]:g}..{hi[1]:g})",
-                )
-            )
-        if data.nominal is not None:
-            a.plot(
-                data.nominal[0],
-                data.nominal[2],
-                "*",
-                color="white",
-                mec="k",
-                ms=14,
-                zorder=4,
-                label="nominal",
-            )
-        if data.hand_tuned is not None:
-            a.plot(
-                data.hand_tuned[0],
-                data.hand_tuned[2],
-                "X",
-                color="tab:red",
-                mec="k",
-                ms=10,
-                zorder=4,
-                label="hand-tuned",
-            )
         a.set_xlabel("Kp (N m/rad)")
         a.set_ylabel("Kd (N m s/rad)")
         a.set_title(f"{title} at Ki {data.ki:g}", fontsize=9)
-        a.legend(fontsize=7, loc="upper right", framealpha=0.85)
+        if data.inset is not None and data.box is not None:
+            ins = a.inset_axes(_inset_bounds(a, data), zorder=6)
+            ins.set_label("certified-box inset")
+            inset_vals = data.inset.gain_margin_db if kind == "gm" else data.inset.phase_margin_deg
+            _draw_map(ins, data.inset, inset_vals, vmin, vmax, cmap, kind, markers=False)
+            ins.set_xlim(_edges(data.inset.kp)[[0, -1]])
+            ins.set_ylim(_edges(data.inset.kd)[[0, -1]])
+            ins.tick_params(labelsize=6)
+            ins.set_title("zoom: certified box", fontsize=7, pad=2)
+            a.indicate_inset_zoom(ins, edgecolor="k", alpha=0.8)
+        handles, labels = a.get_legend_handles_labels()
+        handles += _contour_handles(spec, kind)
+        labels += [h.get_label() for h in _contour_handles(spec, kind)]
+        a.legend(
+            handles,
+            labels,
+            fontsize=7,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.13),
+            ncol=3,
+            framealpha=0.85,
+        )
     fig.tight_layout()
     return fig
+
+
+def _draw_map(a, data: MarginMapData, vals, vmin, vmax, cmap, kind: str, *, markers: bool):
+    """One heatmap with the hatched unstable background, the box, the markers and contours."""
+    from matplotlib.patches import Rectangle
+
+    ext = _edges(data.kp), _edges(data.kd)
+    a.add_patch(
+        Rectangle(
+            (ext[0][0], ext[1][0]),
+            ext[0][-1] - ext[0][0],
+            ext[1][-1] - ext[1][0],
+            facecolor="white",
+            edgecolor="0.5",
+            hatch="///",
+            lw=0,
+            zorder=0,
+            label="unstable" if markers else None,
+        )
+    )
+    shown = np.ma.masked_where(~data.stable | ~np.isfinite(np.nan_to_num(vals, posinf=vmax)), vals)
+    mesh = a.pcolormesh(
+        ext[0], ext[1], np.ma.clip(shown, vmin, vmax), cmap=cmap, vmin=vmin, vmax=vmax, zorder=1
+    )
+    if data.spec is not None:
+        # |GM|: the signed nearest margin jumps from +x to -y where the nearer side changes,
+        # which would draw spurious contours through +-limit.
+        field = np.abs(data.gain_margin_db) if kind == "gm" else data.phase_margin_deg
+        level = data.spec.min_gain_margin_db if kind == "gm" else data.spec.min_phase_margin_deg
+        _contour(a, data, field, level, "lime", "-")
+        _contour(a, data, data.ms, data.spec.max_ms, "k", ":")
+    if data.box is not None:
+        lo, hi = data.box
+        a.add_patch(
+            Rectangle(
+                (lo[0], lo[2]),
+                hi[0] - lo[0],
+                hi[2] - lo[2],
+                fill=False,
+                edgecolor="cyan",
+                lw=2.0,
+                zorder=3,
+                label=f"certified box (Ki {lo[1]:g}..{hi[1]:g})" if markers else None,
+            )
+        )
+    if data.nominal is not None:
+        a.plot(
+            data.nominal[0],
+            data.nominal[2],
+            "*",
+            color="white",
+            mec="k",
+            ms=14 if markers else 10,
+            zorder=4,
+            label="nominal" if markers else None,
+        )
+    if data.hand_tuned is not None and markers:
+        a.plot(
+            data.hand_tuned[0],
+            data.hand_tuned[2],
+            "X",
+            color="tab:red",
+            mec="k",
+            ms=10,
+            zorder=4,
+            label="hand-tuned",
+        )
+    return mesh
+
+
+def _contour(a, data: MarginMapData, field, level: float, colour: str, ls: str) -> None:
+    z = np.where(data.stable & np.isfinite(field), field, np.nan)
+    finite = z[np.isfinite(z)]
+    # only a level the field crosses (matplotlib warns on a contour it cannot draw)
+    if finite.size and finite.min() < level < finite.max() and min(z.shape) >= 2:
+        a.contour(
+            data.kp,
+            data.kd,
+            z,
+            levels=[level],
+            colors=colour,
+            linestyles=ls,
+            linewidths=1.3,
+            zorder=2,
+        )
+
+
+def _contour_handles(spec, kind: str) -> list:
+    from matplotlib.lines import Line2D
+
+    if spec is None:
+        return []
+    own = (
+        f"spec |GM| = {spec.min_gain_margin_db:g} dB"
+        if kind == "gm"
+        else f"spec PM = {spec.min_phase_margin_deg:g} deg"
+    )
+    return [
+        Line2D([], [], color="lime", ls="-", lw=1.3, label=own),
+        Line2D([], [], color="k", ls=":", lw=1.3, label=f"spec Ms = {spec.max_ms:g}"),
+    ]
+
+
+def _inset_bounds(a, data: MarginMapData) -> list[float]:
+    """The axes-fraction bounds of the inset: the corner that hides fewest marked points."""
+    kp_e, kd_e = _edges(data.kp), _edges(data.kd)
+    pts = []
+    if data.box is not None:
+        lo, hi = data.box
+        pts += [(lo[0], lo[2]), (hi[0], hi[2]), (lo[0], hi[2]), (hi[0], lo[2])]
+    for g in (data.nominal, data.hand_tuned):
+        if g is not None:
+            pts.append((g[0], g[2]))
+    frac = [
+        ((x - kp_e[0]) / (kp_e[-1] - kp_e[0]), (y - kd_e[0]) / (kd_e[-1] - kd_e[0])) for x, y in pts
+    ]
+    w, h = 0.42, 0.42
+    corners = [
+        (1 - w - 0.02, 0.02),
+        (1 - w - 0.02, 1 - h - 0.02),
+        (0.02, 1 - h - 0.02),
+        (0.02, 0.02),
+    ]
+
+    def hidden(c) -> int:
+        return sum(
+            c[0] - 0.05 <= x <= c[0] + w + 0.05 and c[1] - 0.05 <= y <= c[1] + h + 0.05
+            for x, y in frac
+        )
+
+    x0, y0 = min(corners, key=hidden)
+    return [x0, y0, w, h]
+
+
+def _gm_text(upper, lower, nearest) -> str:
+    """The family's worst gain margins, each side named: increase (> 0) and reduction (< 0)."""
+    if upper is None or lower is None:
+        return f"nearest GM {_num(nearest, 'dB')}"
+    up = np.asarray(upper, float)
+    lo = np.asarray(lower, float)
+    up_w = math.nan if np.isnan(up).all() else float(np.nanmin(up))
+    lo_w = math.nan if np.isnan(lo).all() else float(np.nanmax(lo))
+    return f"GM up {_num(up_w, 'dB')}, GM down (gain reduction) {_num(lo_w, 'dB')}"
 
 
 def _axes(ax, count: int, *, sharex: bool = False, figsize=(7, 5), ncols: int = 1):
@@ -299,4 +432,6 @@ def _num(x, unit: str) -> str:
     v = float(np.asarray(x))
     if math.isnan(v):
         return "-"
-    return "inf" if math.isinf(v) else f"{v:.1f} {unit}"
+    if math.isinf(v):
+        return "none" if v < 0 else "inf"
+    return f"{v:.1f} {unit}"

@@ -1,11 +1,15 @@
 """One self-contained HTML report of PID gains over a robot's plant families.
 
-:func:`write_report` renders, per joint group, the plots of :mod:`~toolkit.views.plots` (Bode,
-Nyquist,
-sensitivity, step responses, margin maps) as PNG images embedded as base64 data URIs, and a
-table of margins per operating point, worst first. The file has inline CSS and no external
-resource, so it opens in any browser offline. It is written atomically (temporary file in the
-same directory, then :func:`os.replace`).
+The report opens with its spec and verdict (:mod:`toolkit.views.verdict`): the margin spec,
+a pass/fail verdict per group for the analysed gains checked over every plant, and, for a
+gain set, the certification evidence its file holds. Then the "Certificate" section when the
+gain set carries a switched-system certificate
+(:func:`~toolkit.views.verdict.certificate_section_html`, empty today). Then, per joint group,
+:func:`write_report` renders the plots of :mod:`~toolkit.views.plots` (Bode, Nyquist,
+sensitivity, step responses, margin maps with a zoomed inset of the certified box) as 150 dpi
+PNG images embedded as base64 data URIs, and a table of margins per operating point, worst
+first. The file has inline CSS and no external resource, so it opens in any browser offline.
+It is written atomically (temporary file in the same directory, then :func:`os.replace`).
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,9 +33,15 @@ from toolkit.errors import ToolkitInputError
 from toolkit.margins import Margins
 from toolkit.pid import HAND_TUNED_GAINS, PIDConfig, validate_gains
 from toolkit.plants import PlantFamilies, PlantFamily
+from toolkit.views.verdict import certificate_section_html, group_verdict, verdict_html
+
+if TYPE_CHECKING:  # toolkit.certify loads CasADi with its package: imported when used
+    from toolkit.certify.spec import MarginSpec
 
 __all__ = [
+    "FIGURE_DPI",
     "HAND_TUNED_GAINS",
+    "PAGE_SECTIONS",
     "SECTION_KINDS",
     "ReportResult",
     "margin_table_html",
@@ -39,8 +49,11 @@ __all__ = [
     "write_report",
 ]
 
-#: Gains used on the real Solo12: Kp 3 N m/rad, Ki 0, Kd 0.3 N m s/rad.
-
+#: Resolution of every embedded figure.
+FIGURE_DPI = 150
+#: The page's sections before the groups, in order (``certificate`` only when the gain set
+#: carries a switched-system certificate).
+PAGE_SECTIONS = ("provenance", "verdict", "certificate")
 #: Sections of every group, in order; their HTML ids are ``f"{group}-{kind}"``.
 SECTION_KINDS = ("bode", "nyquist", "sensitivity", "step", "margin-map", "margins-table")
 
@@ -56,10 +69,12 @@ _TITLES = {
 
 @dataclass(frozen=True)
 class ReportResult:
-    """What :func:`write_report` wrote: the path and the section ids, in order."""
+    """What :func:`write_report` wrote: the path, the group section ids in order, and the
+    page's opening sections (:data:`PAGE_SECTIONS` that were written)."""
 
     path: Path
     sections: tuple[str, ...]
+    page_sections: tuple[str, ...] = ("provenance", "verdict")
 
 
 def write_report(
@@ -72,8 +87,10 @@ def write_report(
     command: str | None = None,
     groups: Sequence[str] | None = None,
     map_points: int = 40,
-    ms_limit: float | None = 2.0,
+    ms_limit: float | None = None,
     step_amplitude: float = 0.1,
+    spec: MarginSpec | None = None,
+    spec_source: str | None = None,
 ) -> ReportResult:
     """Write the HTML report of ``gains`` over ``families`` to ``out_path``.
 
@@ -97,11 +114,17 @@ def write_report(
     groups : sequence of str, optional
         Only these groups (default: every group of ``families``).
     map_points : int
-        Margin-map grid size per axis.
-    ms_limit : float or None
-        The Ms limit drawn on the Nyquist and sensitivity plots.
+        Margin-map grid size per axis (the zoomed inset of the certified box uses half).
+    ms_limit : float, optional
+        The Ms limit drawn on the Nyquist plot and the ``|S|`` panel (default: the spec's
+        ``max_ms``); the ``|T|`` panel draws the bound ``1 + Ms`` that it implies.
     step_amplitude : float
         Reference step size in rad.
+    spec : MarginSpec, optional
+        The spec of the verdict and of the map contours (default: the gain set's spec, else
+        the default :class:`~toolkit.certify.spec.MarginSpec`).
+    spec_source : str, optional
+        Where the spec came from, stated under it.
 
     Returns
     -------
@@ -115,9 +138,12 @@ def write_report(
     >>> import tempfile, pathlib
     >>> out = pathlib.Path(tempfile.mkdtemp()) / "r.html"
     >>> res = write_report("toy", {"KFE": fam}, {"KFE": (3.0, 0.0, 0.3)}, out, map_points=4)
-    >>> res.sections[:2], out.exists()
-    (('KFE-bode', 'KFE-nyquist'), True)
+    >>> res.page_sections, res.sections[:2], out.exists()
+    (('provenance', 'verdict'), ('KFE-bode', 'KFE-nyquist'), True)
+    >>> "Verdict: PASS" in out.read_text()
+    True
     """
+    from toolkit.certify.spec import MarginSpec
     from toolkit.views import plots
 
     robot_name = robot if isinstance(robot, str) else getattr(robot, "name", str(robot))
@@ -126,19 +152,39 @@ def write_report(
     if int(map_points) != map_points or map_points < 2:
         raise ToolkitInputError(f"map_points must be an integer >= 2, got {map_points}")
 
+    if spec is None:
+        spec_source = spec_source or ("the gain-set file" if gain_set is not None else "default")
+        spec = getattr(gain_set, "spec", None) or MarginSpec()
+    ms_line = spec.max_ms if ms_limit is None else ms_limit
     body: list[str] = []
     sections: list[str] = []
+    verdicts = []
     for group in selected:
         fam = families[group]
         g, box, hand = per_group[group]
         cfg = config or PIDConfig(dt=fam.dt)
         m = plots.family_loop_margins(g[None, :], fam, cfg)[0]
+        pair = plots.gain_margin_pair(g, fam, cfg) if cfg.discrete else None
+        evidence = getattr(gain_set, "evidence", {}).get(group) if gain_set is not None else None
+        verdicts.append(
+            group_verdict(
+                group,
+                g,
+                fam,
+                spec,
+                _torque_limit(robot, group),
+                cfg,
+                gm_pair=pair,
+                box=box,
+                evidence=evidence if isinstance(evidence, Mapping) else None,
+            )
+        )
         worst = m.worst(axis=-1)
         figs = {
             "bode": plots.bode_plot(plots.bode_response(g, fam, cfg)),
-            "nyquist": plots.nyquist_plot(plots.nyquist_response(g, fam, cfg, ms_limit=ms_limit)),
+            "nyquist": plots.nyquist_plot(plots.nyquist_response(g, fam, cfg, ms_limit=ms_line)),
             "sensitivity": plots.sensitivity_plot(
-                plots.sensitivity_response(g, fam, cfg, ms_limit=ms_limit)
+                plots.sensitivity_response(g, fam, cfg, ms_limit=ms_line, mt_limit=ms_line + 1)
             ),
             "step": plots.step_plot(plots.step_response(g, fam, cfg, amplitude=step_amplitude)),
         }
@@ -153,14 +199,19 @@ def write_report(
             box=box,
             nominal=g,
             hand_tuned=hand,
+            spec=spec,
+            inset_points=max(int(map_points) // 2, 2),
         )
         figs["margin-map"] = plots.margin_map_plot(mm)
+        v = verdicts[-1]
         parts = [
             f'<section class="group" id="{_e(group)}">',
             f"<h2>Group {_e(group)}</h2>",
             f"<p>{len(fam)} plants. Gains Kp {g[0]:g} N m/rad, Ki {g[1]:g} N m/(rad s), "
-            f"Kd {g[2]:g} N m s/rad. Worst over the family: GM "
-            f"{_cell(worst.gain_margin_db, 2)} dB, PM {_cell(worst.phase_margin_deg, 1)} deg, "
+            f"Kd {g[2]:g} N m s/rad: <b>{'PASS' if v.passed else 'FAIL'}</b> against the spec. "
+            f"Worst over the family: GM up (gain increase) {_cell(v.worst['gm_up_db'], 2)} dB, "
+            f"GM down (gain reduction) {_cell(v.worst['gm_down_db'], 2)} dB, "
+            f"PM {_cell(worst.phase_margin_deg, 1)} deg, "
             f"Ms {_cell(worst.ms, 2)}, closed loop "
             f"{'stable for every plant' if bool(worst.stable) else '<b>UNSTABLE</b> for some'}"
             f".</p>",
@@ -170,27 +221,41 @@ def write_report(
             sections.append(sid)
             parts.append(f'<div class="section" id="{_e(sid)}"><h3>{_TITLES[kind]}</h3>')
             if kind == "margins-table":
-                parts.append(margin_table_html(fam, m))
+                parts.append(margin_table_html(fam, m, pair))
             else:
                 parts.append(f'<img alt="{_e(sid)}" src="{_png_uri(figs[kind])}">')
                 if kind == "margin-map":
-                    parts.append(_map_caption(box))
+                    parts.append(_map_caption(box, spec))
+                elif kind == "sensitivity":
+                    parts.append(_SENSITIVITY_CAPTION)
             parts.append("</div>")
         parts.append("</section>")
         body.append("\n".join(parts))
 
+    opening = [verdict_html(verdicts, spec, spec_source or "given", gain_set)]
+    certificate = certificate_section_html(gain_set)
+    page = ("provenance", "verdict", "certificate") if certificate else ("provenance", "verdict")
+    if certificate:
+        opening.append(certificate)
     plant_hash = families.hash() if hasattr(families, "hash") else "-"
     header = _header(robot_name, command, plant_hash, gain_set, selected)
     doc = _PAGE.format(
-        title=_e(f"sac-pid report: {robot_name}"), header=header, body="\n".join(body)
+        title=_e(f"sac-pid report: {robot_name}"),
+        header=header,
+        body="\n".join(opening + body),
     )
     path = Path(out_path)
     atomic_write_text(path, doc)
-    return ReportResult(path, tuple(sections))
+    return ReportResult(path, tuple(sections), page)
 
 
-def margin_table_rows(family: PlantFamily, m: Margins) -> list[dict[str, Any]]:
+def margin_table_rows(
+    family: PlantFamily, m: Margins, gm_pair: tuple[np.ndarray, np.ndarray] | None = None
+) -> list[dict[str, Any]]:
     """One dict per plant (margins of shape (M,)), worst first: unstable, then largest Ms.
+
+    With ``gm_pair`` (:func:`~toolkit.views.responses.gain_margin_pair`) each row also has
+    ``gm_up_db`` (gain increase) and ``gm_down_db`` (gain reduction).
 
     Examples
     --------
@@ -214,24 +279,43 @@ def margin_table_rows(family: PlantFamily, m: Margins) -> list[dict[str, Any]]:
         }
         for p, r in zip(family, recs, strict=True)
     ]
+    if gm_pair is not None:
+        for row, up, down in zip(rows, *gm_pair, strict=True):
+            row["gm_up_db"], row["gm_down_db"] = float(up), float(down)
     rows.sort(key=lambda r: (r["stable"], -np.nan_to_num(r["ms"], nan=np.inf)))
     return rows
 
 
-def margin_table_html(family: PlantFamily, m: Margins) -> str:
-    """The margins of every plant of ``family`` as an HTML table, worst first."""
+def margin_table_html(
+    family: PlantFamily, m: Margins, gm_pair: tuple[np.ndarray, np.ndarray] | None = None
+) -> str:
+    """The margins of every plant of ``family`` as an HTML table, worst first.
+
+    With ``gm_pair`` the gain margins are two columns, increase and reduction; without it one
+    column, the engine's side nearest 0 dB.
+    """
+    gm_head = (
+        "<th>GM up, gain increase (dB)</th><th>GM down, gain reduction (dB)</th>"
+        if gm_pair is not None
+        else "<th>GM nearest (dB; &lt; 0: reduction)</th>"
+    )
     head = (
         "<tr><th>joint</th><th>operating point</th><th>J (kg m²)</th><th>k (N m/rad)</th>"
-        "<th>GM (dB)</th><th>PM (deg)</th><th>delay margin (ms)</th><th>Ms</th><th>Mt</th>"
+        f"{gm_head}<th>PM (deg)</th><th>delay margin (ms)</th><th>Ms</th><th>Mt</th>"
         "<th>ω<sub>c</sub> (rad/s)</th><th>stable</th></tr>"
     )
     lines = [f'<table class="margins"><thead>{head}</thead><tbody>']
-    for r in margin_table_rows(family, m):
+    for r in margin_table_rows(family, m, gm_pair):
         cls = ' class="bad"' if not r["stable"] else ""
+        gm = (
+            f"<td>{_cell(r['gm_up_db'], 2)}</td><td>{_cell(r['gm_down_db'], 2)}</td>"
+            if gm_pair is not None
+            else f"<td>{_cell(r['gain_margin_db'], 2)}</td>"
+        )
         lines.append(
             f"<tr{cls}><td>{_e(r['joint'])}</td><td>{_e(r['operating_point'])}</td>"
             f"<td>{r['inertia']:.3e}</td><td>{r['stiffness']:.3g}</td>"
-            f"<td>{_cell(r['gain_margin_db'], 2)}</td><td>{_cell(r['phase_margin_deg'], 1)}</td>"
+            f"{gm}<td>{_cell(r['phase_margin_deg'], 1)}</td>"
             f"<td>{_cell(r['delay_margin_s'] * 1e3, 2)}</td><td>{_cell(r['ms'], 2)}</td>"
             f"<td>{_cell(r['mt'], 2)}</td><td>{_cell(r['gain_crossover_rad_s'], 1)}</td>"
             f"<td>{'yes' if r['stable'] else 'NO'}</td></tr>"
@@ -291,20 +375,39 @@ def _map_extent(g, box, hand) -> tuple[float, float]:
     return (kp_hi if kp_hi > 0 else 10.0), (kd_hi if kd_hi > 0 else 1.0)
 
 
-def _map_caption(box) -> str:
+def _map_caption(box, spec) -> str:
     text = (
         "Worst case over every plant of the group. Hatched: closed loop unstable for at least "
-        "one plant. A negative gain margin (red) is a gain-reduction margin: with an "
-        "open-loop-unstable plant (negative stance stiffness) the loop tolerates only that "
-        "much less gain. Star: analysed (nominal) gains; cross: hand-tuned gains"
+        "one plant. The gain-margin map shows the side nearest 0 dB; a negative value (red) "
+        "is a gain-reduction margin: with an open-loop-unstable plant (negative stance "
+        "stiffness) the loop tolerates only that much less gain. Star: analysed (nominal) "
+        "gains; cross: hand-tuned gains. Contours: the spec's limits, "
+        f"|GM| = {spec.min_gain_margin_db:g} dB or PM = {spec.min_phase_margin_deg:g} deg "
+        f"(green) and Ms = {spec.max_ms:g} (dotted)"
     )
     if box is not None:
         lo, hi = box
         text += (
             f"; cyan rectangle: certified box Kp {lo[0]:g}..{hi[0]:g}, Ki {lo[1]:g}.."
-            f"{hi[1]:g}, Kd {lo[2]:g}..{hi[2]:g}"
+            f"{hi[1]:g}, Kd {lo[2]:g}..{hi[2]:g}, shown at the analysed Ki; the inset zooms "
+            "onto it (its area marked on the map)"
         )
     return f'<p class="caption">{text}.</p>'
+
+
+_SENSITIVITY_CAPTION = (
+    '<p class="caption">The |S| panel draws the spec\'s Ms limit. The spec sets no limit on '
+    "|T|: its panel draws the bound Mt &le; 1 + Ms that the Ms limit implies "
+    "(T = 1 - S).</p>"
+)
+
+
+def _torque_limit(robot: Any, group: str) -> float:
+    """The group's actuator torque limit, ``inf`` for a robot given by name only."""
+    actuators = getattr(robot, "actuators", None)
+    if isinstance(actuators, Mapping) and group in actuators:
+        return float(actuators[group].torque_limit)
+    return math.inf
 
 
 def _header(robot_name, command, plant_hash, gain_set, groups) -> str:
@@ -333,7 +436,7 @@ def _header(robot_name, command, plant_hash, gain_set, groups) -> str:
     )
 
 
-def _png_uri(fig, dpi: int = 90) -> str:
+def _png_uri(fig, dpi: int = FIGURE_DPI) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
@@ -362,7 +465,10 @@ table {{ border-collapse: collapse; font-size: 0.85em; }}
 th, td {{ border: 1px solid #ccc; padding: 2px 6px; text-align: right; }}
 table.prov th, table.prov td {{ text-align: left; }}
 table.margins {{ display: block; max-height: 420px; overflow-y: auto; }}
-tr.bad td {{ background: #fdd; }}
+tr.bad td {{ background: #fdd; }} tr.pass td {{ background: #efe; }}
+.verdict {{ font-size: 1.15em; padding: 0.4em 0.7em; border-radius: 4px; }}
+.verdict.pass {{ background: #dfd; }} .verdict.fail {{ background: #fcc; }}
+table.spec th, table.spec td {{ text-align: left; }}
 img {{ max-width: 100%; }} .caption {{ font-size: 0.85em; color: #555; }}
 </style></head>
 <body>

@@ -21,16 +21,21 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import control
 import numpy as np
 
+from toolkit._poly import polymul
 from toolkit.errors import ToolkitInputError
 from toolkit.loops import family_margins, pid_loops
-from toolkit.margins import Margins
-from toolkit.pid import PIDConfig, pid_transfer_function, validate_gains
+from toolkit.margins import Margins, is_stable
+from toolkit.pid import PIDConfig, pid_polynomials, pid_transfer_function, validate_gains
 from toolkit.pid_ss import reference_step
 from toolkit.plants import PlantFamily, joint_plant_arrays
+
+if TYPE_CHECKING:  # toolkit.certify is not imported at run time (its package loads CasADi)
+    from toolkit.certify.spec import MarginSpec
 
 __all__ = [
     "BodeData",
@@ -40,6 +45,7 @@ __all__ = [
     "StepData",
     "bode_response",
     "family_loop_margins",
+    "gain_margin_pair",
     "margin_map_response",
     "nyquist_response",
     "representative_plants",
@@ -62,6 +68,10 @@ class BodeData:
     highlight: tuple[int, ...]
     margins: Margins
     gains: np.ndarray
+    #: Per plant (M,): the gain-increase margin (dB, > 0) and the gain-reduction margin (dB,
+    #: < 0) of :func:`gain_margin_pair`; ``None`` for a continuous-time PID.
+    upper_gm_db: np.ndarray | None = None
+    lower_gm_db: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -93,6 +103,8 @@ class SensitivityData:
     highlight: tuple[int, ...]
     ms_limit: float | None
     gains: np.ndarray
+    #: The limit line of the ``|T|`` panel (its own legend entry); ``None``: no line.
+    mt_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -122,6 +134,10 @@ class MarginMapData:
     box: tuple[np.ndarray, np.ndarray] | None = None
     nominal: np.ndarray | None = None
     hand_tuned: np.ndarray | None = None
+    #: The spec whose limits are drawn as contours (``|GM|``, PM, Ms); ``None``: no contours.
+    spec: MarginSpec | None = None
+    #: The same map on a finer grid around ``box`` (drawn as a zoomed inset), or ``None``.
+    inset: MarginMapData | None = None
 
 
 # ----------------------------------------------------------------------------- compute
@@ -143,6 +159,72 @@ def family_loop_margins(
     (1, 1)
     """
     return family_margins(gains, family, config)
+
+
+def gain_margin_pair(
+    gains: np.ndarray,
+    family: PlantFamily,
+    config: PIDConfig | None = None,
+    *,
+    max_db: float = 60.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both gain margins of every loop: ``(upper_db, lower_db)``, each of shape (M,).
+
+    The engine reports one gain margin per loop, the crossing nearest 0 dB: for the
+    open-loop-unstable stance plants that is a gain-*reduction* margin (negative dB), so a
+    worst case of "-7 dB" reads like a failure when it says the loop tolerates 7 dB less gain.
+    Here both sides are found from the closed loop itself: the characteristic polynomial
+    ``D + k N`` is tested for stability on a 0.25 dB grid of the loop-gain factor ``k`` within
+    ``±max_db`` and each boundary is refined by bisection (to about 1e-9 dB). ``upper_db`` is the
+    gain increase that destabilises the loop (``+inf``: none within ``max_db``), ``lower_db``
+    the gain reduction (``-inf``: none, the loop stays stable down to ``k`` near 0); both are
+    ``nan`` for a loop unstable as it stands. Discrete PIDs only (``config.dt > 0``).
+
+    Examples
+    --------
+    >>> from toolkit.plants import JointPlant
+    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 1e-3, 3.6e-4, 1e-3),), 1e-3)
+    >>> up, lo = gain_margin_pair([3.0, 0.0, 0.3], fam)
+    >>> bool(up[0] > 0), float(lo[0])      # open-loop stable plant: no reduction margin
+    (True, -inf)
+    """
+    g, cfg, _ = _prepare(gains, family, config, None)
+    if not cfg.discrete:
+        raise ToolkitInputError("gain_margin_pair needs a discrete PID (dt > 0)")
+    if not (math.isfinite(max_db) and max_db > 0):
+        raise ToolkitInputError(f"max_db must be finite and > 0, got {max_db}")
+    cn, cd = pid_polynomials(g[None, :], cfg)
+    pn, pd = joint_plant_arrays(family)
+    num = polymul(cn[:, None, :], pn[None, :, :])[0]  # (M, n)
+    den = polymul(cd[:, None, :], pd[None, :, :])[0]
+    m, width = num.shape
+    step = 0.25
+    half = math.ceil(max_db / step)
+    dbs = np.arange(-half, half + 1) * step  # index `half` is k = 1
+
+    def stable(db: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        k = 10.0 ** (np.asarray(db, float) / 20.0)
+        poly = den[rows] + k[..., None] * num[rows]
+        return is_stable(poly.reshape(-1, width), cfg.dt).reshape(np.shape(k))
+
+    grid = stable(np.repeat(dbs[:, None], m, 1), np.broadcast_to(np.arange(m), (dbs.size, m)))
+    ok = grid[half]
+    upper = np.full(m, np.inf)
+    lower = np.full(m, -np.inf)
+    upper[~ok] = lower[~ok] = np.nan
+    for sign, out in ((1, upper), (-1, lower)):
+        side = grid[half:] if sign > 0 else grid[half::-1]
+        rows = np.flatnonzero(ok & ~side.all(axis=0))
+        if not rows.size:
+            continue
+        j = np.argmin(side[:, rows], axis=0)  # first unstable grid point going outward
+        a, b = sign * (j - 1) * step, sign * j * step  # stable at a, unstable at b
+        for _ in range(40):  # all boundaries at once
+            mid = 0.5 * (a + b)
+            st = stable(mid, rows)
+            a, b = np.where(st, mid, a), np.where(st, b, mid)
+        out[rows] = 0.5 * (a + b)
+    return upper, lower
 
 
 def representative_plants(
@@ -202,7 +284,8 @@ def bode_response(
         phase[i] -= 360.0 * np.floor(ref / 360.0 + 1.0)
     with np.errstate(divide="ignore"):
         mag = 20.0 * np.log10(np.abs(resp))
-    return BodeData(w, mag, phase, family.labels, representative_plants(family, m), m, g)
+    up, lo = gain_margin_pair(g, family, cfg) if cfg.discrete else (None, None)
+    return BodeData(w, mag, phase, family.labels, representative_plants(family, m), m, g, up, lo)
 
 
 def nyquist_response(
@@ -235,8 +318,12 @@ def sensitivity_response(
     config: PIDConfig | None = None,
     omega: np.ndarray | None = None,
     ms_limit: float | None = 2.0,
+    mt_limit: float | None = None,
 ) -> SensitivityData:
     """Sensitivity ``|S|`` and complementary sensitivity ``|T|`` (dB) over the family.
+
+    ``ms_limit`` is drawn on the ``|S|`` panel, ``mt_limit`` on the ``|T|`` panel, each with its
+    own legend entry.
 
     Examples
     --------
@@ -253,7 +340,7 @@ def sensitivity_response(
         s_db = -20.0 * np.log10(np.abs(1.0 + resp))
         t_db = 20.0 * np.log10(np.abs(resp)) + s_db
     return SensitivityData(
-        w, s_db, t_db, family.labels, representative_plants(family, m), ms_limit, g
+        w, s_db, t_db, family.labels, representative_plants(family, m), ms_limit, g, mt_limit
     )
 
 
@@ -316,12 +403,17 @@ def margin_map_response(
     box: tuple[np.ndarray, np.ndarray] | None = None,
     nominal: np.ndarray | None = None,
     hand_tuned: np.ndarray | None = None,
+    spec: MarginSpec | None = None,
+    inset_points: int | None = None,
 ) -> MarginMapData:
     """Worst-case gain and phase margins over the family on an ``n x n`` Kp-Kd grid.
 
     Grid points are cell centres of ``kp_range x kd_range``, so the zero gain is never
     evaluated. ``box`` is ``(lower (3,), upper (3,))`` for (kp, ki, kd), drawn by
-    :func:`margin_map_plot` with the ``nominal`` and ``hand_tuned`` gains.
+    :func:`margin_map_plot` with the ``nominal`` and ``hand_tuned`` gains. With a ``box`` and
+    ``inset_points``, ``inset`` holds the same map on an ``inset_points`` grid around the box
+    (the box padded by half its width on each side), which the plot draws as a zoomed inset;
+    ``spec``'s limits are drawn as contours.
 
     Examples
     --------
@@ -351,6 +443,25 @@ def margin_map_response(
     def arr(x):
         return None if x is None else np.asarray(x, float)
 
+    inset = None
+    if box is not None and inset_points is not None:
+        b_lo, b_hi = np.asarray(box[0], float), np.asarray(box[1], float)
+        ranges = []
+        for i in (0, 2):
+            # pad by half the width, at least 5% of the value (a box can be thin in Kd)
+            pad = max(0.5 * (b_hi[i] - b_lo[i]), 0.05 * max(abs(b_hi[i]), 1e-6))
+            ranges.append((max(b_lo[i] - pad, 0.0), b_hi[i] + pad))
+        inset = margin_map_response(
+            family,
+            ki,
+            ranges[0],
+            ranges[1],
+            config,
+            inset_points,
+            box=box,
+            nominal=nominal,
+            spec=spec,
+        )
     return MarginMapData(
         kp,
         kd,
@@ -362,6 +473,8 @@ def margin_map_response(
         None if box is None else (np.asarray(box[0], float), np.asarray(box[1], float)),
         arr(nominal),
         arr(hand_tuned),
+        spec,
+        inset,
     )
 
 
