@@ -28,6 +28,7 @@ HOOKS = ROOT / "docs" / "hooks"
 sys.path.insert(0, str(HOOKS))
 
 import docs_cli  # noqa: E402
+import docs_headline  # noqa: E402
 import docs_results  # noqa: E402
 import sacpid_docs  # noqa: E402
 from griffe_doctests import escape_index_chains, fence_doctests, sphinx_roles  # noqa: E402
@@ -425,3 +426,82 @@ def test_hooks_are_ruff_clean():
     for args in (["check", "docs/hooks"], ["format", "--check", "docs/hooks"]):
         proc = subprocess.run([str(ruff), *args], cwd=ROOT, capture_output=True, text=True)
         assert proc.returncode == 0, f"ruff {' '.join(args)}:\n{proc.stdout}{proc.stderr}"
+
+
+# ----------------------------------------------------------------------------- README results
+
+
+def test_readme_results_match_the_results_files():
+    """The README's results section is exactly what data/ generates: any number that
+    disagrees with its JSON fails (regenerate with docs/hooks/docs_headline.py --write)."""
+    readme = (ROOT / "README.md").read_text()
+    assert docs_headline.current_section(readme) == docs_headline.readme_section(ROOT)
+
+
+def test_readme_results_follow_a_changed_number(tmp_path: Path):
+    """The generator reads the numbers from the files: a changed hand power changes the row."""
+    for sub in ("results", "gainsets", "policies"):
+        dst = tmp_path / "data" / sub
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.symlink_to(ROOT / "data" / sub)
+    base = tmp_path / "data" / "results"
+    base.unlink()
+    base.mkdir()
+    for f in (ROOT / "data" / "results").glob("*.json"):
+        (base / f.name).write_text(f.read_text())
+    path = base / "rl_eval_paper_scheduled.json"
+    doc = json.loads(path.read_text())
+    doc["controllers"]["hand"]["avg_mech_power_w"]["mean"] = 5.0
+    path.write_text(json.dumps(doc))
+    text = docs_headline.readme_section(tmp_path)
+    row = next(line for line in text.splitlines() if "shipped `sac_paper`" in line)
+    sac = json.loads((ROOT / "data/results/rl_eval_paper_scheduled_delta20.json").read_text())
+    own = sac["per_seed"]["sac_delta20/seed1"]["avg_mech_power_w"]["mean"]
+    assert f"| {100 * (own - 5.0) / 5.0:+.1f}% |" in row
+    assert "hand 5.000 W" in text
+    with pytest.raises(ValueError, match="no generated results section"):
+        docs_headline.current_section("no markers here")
+
+
+def test_shipped_policies_are_labelled_apart_from_multi_seed_means():
+    """A shipped policy's own numbers are never presented as a multi-seed mean."""
+    rows = [line for line in docs_headline.readme_section(ROOT).splitlines() if "| " in line]
+    shipped = [r for r in rows if "shipped `" in r]
+    assert len(shipped) == 2
+    for r in shipped:
+        assert "one policy's own result" in r and "not a mean" in r and "mean of" not in r
+    means = [r for r in rows if "mean of 3 training seeds" in r]
+    assert len(means) == 3 and not any("shipped" in r for r in means)
+
+
+def test_a_shipped_zip_that_is_not_its_seed_is_refused(tmp_path: Path):
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "results").symlink_to(ROOT / "data" / "results")
+    (tmp_path / "data" / "gainsets").symlink_to(ROOT / "data" / "gainsets")
+    pol = tmp_path / "data" / "policies"
+    (pol / "seeds").mkdir(parents=True)
+    for f in (ROOT / "data" / "policies" / "seeds").glob("*.zip"):
+        (pol / "seeds" / f.name).symlink_to(f)
+    (pol / "sac_paper.zip").write_bytes(b"not the seed")
+    (pol / "sac_ff.zip").symlink_to(ROOT / "data" / "policies" / "sac_ff.zip")
+    with pytest.raises(ValueError, match=r"sac_paper\.zip is not"):
+        docs_headline.headline_rows(tmp_path)
+
+
+def test_reproduction_markdown_ranks_claims_per_setting_with_the_shipped_policy():
+    """The shipped sac_paper is on the page; each claim has a ranked column per setting."""
+    md = docs_results.reproduction_markdown(ROOT / "data" / "results", ROOT)
+    claims = md.split("## The claims beside our numbers")[1].split("## Measured results")[0]
+    power = next(line for line in claims.splitlines() if line.startswith("| Average power"))
+    cells = [c.strip() for c in power.strip("|").split("|")]
+    paper, ff = cells[2], cells[3]
+    assert "shipped `sac_paper` (one policy's own result, not a mean)" in paper
+    assert "shipped `sac_ff`" in ff and "shipped `sac_ff`" not in paper
+    for cell in (paper, ff):
+        entries = cell.split("<br>")
+        values = [float(re.search(r": ([+-]\d+\.\d) %", e).group(1)) for e in entries]
+        assert values == sorted(values)  # best (largest reduction) first
+        assert [e.split(".")[0] for e in entries] == [str(i) for i in range(1, len(entries) + 1)]
+    assert "## Latest round: multi-seed means and the shipped policies" in md
+    page_src = (ROOT / "docs" / "reproduction.md").read_text()
+    assert "shared/notes" not in page_src and "shared/notes" not in md

@@ -284,14 +284,34 @@ def _policy_names(rows: Mapping[str, Any]) -> list[str]:
     return sorted(names, key=lambda n: (not n.lower().startswith("sac"), n))
 
 
-def claims_markdown(files: list[ResultFile]) -> str:
-    """The paper's claims beside every measured policy-versus-``hand`` change."""
+#: The two settings of the protocol, in column order.
+SETTINGS = ("paper", "feedforward")
+
+
+def _setting(f: ResultFile) -> str:
+    """``"feedforward"`` when the file's setting has a feedforward, else ``"paper"``."""
+    setting = f.protocol.get("setting")
+    ff = setting.get("feedforward") if isinstance(setting, Mapping) else None
+    return "feedforward" if ff else "paper"
+
+
+def claims_markdown(
+    files: list[ResultFile], extra: list[tuple[str, str, float, str]] | None = None
+) -> str:
+    """The paper's claims beside every measured policy-versus-``hand`` change.
+
+    One column per setting (the paper's, without feedforward, and the feedforward one), each
+    ranked best (largest reduction) first. ``extra`` adds ``(setting, metric, change, text)``
+    entries that no controller table holds (a shipped policy's own result, a policy whose
+    ``hand`` baseline lives in another file of the same protocol).
+    """
     lines = [
-        "| claim (paper, vs fixed-gain PID) | paper | ours: policy vs `hand` (file, table) |",
-        "| --- | --- | --- |",
+        "| claim (paper, vs fixed-gain PID) | paper | ours, paper setting (no feedforward): "
+        "policy vs `hand`, best first | ours, feedforward setting: policy vs `hand`, best first |",
+        "| --- | --- | --- | --- |",
     ]
     for label, key, paper in CLAIMS:
-        found = []
+        found: dict[str, list[tuple[float, str]]] = {s: [] for s in SETTINGS}
         for f in files:
             main = [t for t in f.tables if t.where in MAIN_TABLES] or list(f.tables)
             for t in main:
@@ -302,22 +322,68 @@ def claims_markdown(files: list[ResultFile]) -> str:
                         _mean(t.rows[pol].get(key)), _mean(t.rows["hand"].get(key))
                     )
                     if not math.isnan(rel):
-                        found.append(f"{pol}: {_pct(rel)} (`{t.file}`, {t.where})")
-        ours = "<br>".join(found) if found else f"**{NOT_MEASURED}**"
-        lines.append(f"| {label} (`{key}`) | {paper} | {ours} |")
+                        where = "" if t.where == "controllers" else f", {t.where}"
+                        found[_setting(f)].append((rel, f"{pol}: {_pct(rel)} (`{t.file}`{where})"))
+        for setting, metric, rel, text in extra or ():
+            if metric == key and not math.isnan(rel):
+                found[setting].append((rel, text))
+        cells = []
+        for s in SETTINGS:
+            ranked = sorted(found[s], key=lambda item: item[0])
+            cells.append(
+                "<br>".join(f"{i}. {text}" for i, (_, text) in enumerate(ranked, 1))
+                or f"**{NOT_MEASURED}**"
+            )
+        lines.append(f"| {label} (`{key}`) | {paper} | {cells[0]} | {cells[1]} |")
     curves = [
         f.path for f in files if any(k in f.keys for k in ("learning_curves", "sample_efficiency"))
     ]
     ours = ", ".join(f"`{c}`" for c in curves) if curves else f"**{NOT_MEASURED}**"
-    lines.append(f"| Sample efficiency | {SAMPLE_EFFICIENCY} | {ours} |")
+    lines.append(f"| Sample efficiency | {SAMPLE_EFFICIENCY} | {ours} | |")
     return "\n".join(lines)
+
+
+def _headline(root: Path) -> tuple[list[str], list[tuple[str, str, float, str]]]:
+    """The latest round's table and the claim entries of :mod:`docs_headline` (none when its
+    files are absent, as in a results folder of a test)."""
+    try:
+        import docs_headline
+
+        rows = docs_headline.headline_rows(root)
+    except (OSError, KeyError, ImportError):
+        return [], []
+    extra = []
+    for r in rows:
+        h = r["headline"]
+        if h.kind == "multi-seed mean" and h.file == h.baselines:
+            continue  # its file has `hand`: already in the controller tables
+        if h.kind == "shipped policy":
+            name = f"shipped `{h.shipped.rsplit('/', 1)[-1].removesuffix('.zip')}`"
+            tag = "one policy's own result, not a mean"
+        else:
+            name, tag = h.key, f"3-seed mean; `hand` of `data/results/{h.baselines}`"
+        for m, (change, _) in r["relative"]["hand"].items():
+            text = f"{name} ({tag}): {change:+.1f} % (`data/results/{h.file}`)"
+            extra.append((h.setting, m, change / 100, text))
+    table = [
+        "## Latest round: multi-seed means and the shipped policies",
+        "",
+        "A multi-seed row is the mean over the training seeds (each policy evaluated on the same "
+        "held-out episodes); a shipped-policy row is that one policy's own result, the file in "
+        "`data/policies/` (tied to its seed by the zip's SHA-256).",
+        "",
+        *docs_headline.headline_table(rows),
+        "",
+    ]
+    return table, extra
 
 
 def reproduction_markdown(results_dir: Path, root: Path) -> str:
     """The generated part of the reproduction page."""
     files = load_results(results_dir, root)
     rel_dir = results_dir.relative_to(root) if results_dir.is_relative_to(root) else results_dir
-    out = ["## The claims beside our numbers", "", claims_markdown(files), ""]
+    headline, extra = _headline(root) if files else ([], [])
+    out = [*headline, "## The claims beside our numbers", "", claims_markdown(files, extra), ""]
     if not files:
         out += [
             '!!! warning "Nothing measured yet"',
