@@ -125,3 +125,28 @@ def test_notebook_runs(path: Path, kernel_spec_manager, tmp_path, monkeypatch):
         html = report.read_text()
         for group in ("HAA", "HFE", "KFE"):
             assert f'id="{group}-bode"' in html and f'id="{group}-margins-table"' in html
+
+
+def test_energy_results_notebook_shows_the_latest_results(kernel_spec_manager):
+    """Notebook 04 prints the latest round's numbers, the ones the README is generated from."""
+    sys.path.insert(0, str(ROOT / "docs" / "hooks"))
+    import docs_headline
+
+    path = ROOT / "notebooks" / "04_energy_results.ipynb"
+    nb, _ = execute(path, kernel_spec_manager)
+    text = "\n".join(
+        o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
+    )
+    assert "rl_eval_ff_tunedinit_48k_confirm.json" in text  # every round listed, the last too
+    rows = docs_headline.headline_rows(ROOT)
+    lines = [line for line in text.splitlines() if line.startswith(("paper ", "feedforward "))]
+    assert len(lines) == len(rows)
+    for line, r in zip(lines, rows, strict=True):
+        h = r["headline"]
+        assert ("one policy" in line) == (h.kind == "shipped policy")
+        assert f"{r['values']['avg_mech_power_w']['mean']:10.3f}" in line
+        for m in ("avg_mech_power_w", "tracking_rmse_rad", "cot"):
+            assert f"{r['relative']['hand'][m][0]:+7.1f}%" in line
+    # the figures drew (two bar-chart cells and the gain schedules), no error output
+    images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+    assert len(images) == 3
