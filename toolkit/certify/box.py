@@ -54,6 +54,7 @@ def certify_gain_box(
 
     Examples
     --------
+    >>> from toolkit.certify.design import design_fixed_gains
     >>> from toolkit.plants import JointPlant
     >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 2e-3, 0.0, 1e-3),), 1e-3)
     >>> g0 = design_fixed_gains(fam, MarginSpec(), starts=2)

@@ -94,8 +94,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     controllers += [load_policy(spec, feedforward=feedforward) for spec in args.policy]
     if not controllers:
         raise ToolkitInputError("nothing to evaluate: give --policy and/or --baselines")
-    if args.workers < 1:
-        raise ToolkitInputError(f"--workers must be >= 1, got {args.workers}")
     levels = parse_terrains(args.terrain)
     t0 = time.perf_counter()
     summary, results = evaluate(

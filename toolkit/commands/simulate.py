@@ -351,8 +351,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from toolkit.robots import load_robot
     from toolkit.sim import parse_terrain, simulate
 
-    if not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise ToolkitInputError(f"--seconds must be finite and > 0, got {args.seconds}")
     terrain = parse_terrain(args.terrain)
     robot = load_robot(args.robot)
     if args.baseline:
