@@ -5,6 +5,7 @@ differences (reward weights, delta bound, grouping) are allowed, since ablations
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -65,11 +66,14 @@ def test_another_gait_is_refused_naming_the_fields():
 
 def test_evaluate_refuses_policies_from_two_gaits(tmp_path: Path):
     # Two policy sidecars of different gaits: the second differs from the first (the base),
-    # so evaluation stops before running any episode. The zips need only exist to be loaded.
+    # so evaluation stops before running any episode. The zips need only look like SB3 zips
+    # (their members are not read before the check).
     specs = []
     for name, speed in (("a", 0.25), ("b", 0.35)):
         zip_path = tmp_path / f"{name}.zip"
-        zip_path.write_bytes(b"not read before the check")
+        with zipfile.ZipFile(zip_path, "w") as zf:
+            zf.writestr("data", "{}")
+            zf.writestr("policy.pth", b"not read before the check")
         meta = {
             "algo": "sac",
             "seed": 0,

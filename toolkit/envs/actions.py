@@ -328,8 +328,23 @@ class GainActionMap:
         """``(requested, applied)`` gains for ``action`` from the ``current`` gains.
 
         The action is clipped to ``[-1, 1]`` (non-finite entries count as 0).
+
+        Raises
+        ------
+        ToolkitInputError
+            When the action does not hold one value per gain of the map (its shape named).
         """
-        a = np.asarray(action, dtype=float).reshape(self.shape)
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        n = self.action_size
+        if a is None or a.size != n:
+            got = "a ragged or non-numeric action" if a is None else f"shape {a.shape}"
+            raise ToolkitInputError(
+                f"action must have {n} values (shape ({n},) or {self.shape}), got {got}"
+            )
+        a = a.reshape(self.shape)
         # minimum/maximum: np.clip's result here (no NaN left, nonzero bounds), less overhead.
         a = np.minimum(np.maximum(np.where(np.isfinite(a), a, 0.0), -1.0), 1.0)
         if self.mode == "delta":

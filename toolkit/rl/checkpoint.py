@@ -38,7 +38,7 @@ import os
 import shutil
 import tempfile
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,13 +48,22 @@ from toolkit.errors import ToolkitInputError
 __all__ = [
     "Checkpoint",
     "CheckpointError",
+    "clean_temp_files",
     "list_checkpoints",
     "load_latest",
+    "set_aside_refused",
     "verify_checkpoint",
     "write_checkpoint",
+    "write_policy_pair",
 ]
 
 _PREFIX = "step_"
+#: Prefix of a checkpoint that was refused on resume and set aside (kept for inspection, never
+#: counted by pruning).
+REFUSED = "refused-"
+#: Temp files of a run folder: this module's (``.tmp-*``) and those of older versions, which
+#: wrote model and replay-buffer temps as ``tmp*.zip`` / ``tmp*.pkl``.
+_TEMP_PATTERNS = (".tmp-*", "tmp*.zip", "tmp*.pkl")
 MANIFEST = "manifest.json"
 STATE = "state.json"
 
@@ -255,3 +264,102 @@ def load_latest(
             warnings.warn(f"refused {exc}; falling back to the previous checkpoint", stacklevel=2)
     detail = "; ".join(reasons) if reasons else "none written yet"
     raise CheckpointError(f"no usable checkpoint in {checkpoints_dir(run_dir)}: {detail}")
+
+
+def write_policy_pair(
+    zip_path: str | os.PathLike[str], save_zip: Callable[[Path], None], metadata: str
+) -> Path:
+    """Write a policy zip and its ``.json`` sidecar so that no reader sees a mismatched pair.
+
+    Both are written to temp names in the same folder and fsynced; the old sidecar is removed,
+    the zip renamed into place, and the sidecar renamed last. A kill at any moment leaves the
+    old pair, or a zip without a sidecar (which :func:`toolkit.rl.controllers.load_policy`
+    refuses), or the new pair: never a partial zip, never a zip beside another zip's metadata.
+
+    Parameters
+    ----------
+    zip_path : path-like
+        ``policy.zip``; the sidecar is ``policy.json``.
+    save_zip : callable
+        ``save_zip(path)`` writes the zip to ``path`` (e.g. SB3's ``model.save``).
+    metadata : str
+        The sidecar's text.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = write_policy_pair(d / "policy.zip", lambda p: p.write_bytes(b"zip"), "{}")
+    >>> sorted(p.name for p in d.iterdir())
+    ['policy.json', 'policy.zip']
+    """
+    final = Path(zip_path)
+    sidecar = final.with_suffix(".json")
+    folder = final.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp_zip = _temp_path(folder, final.stem, ".zip")
+    tmp_json = _temp_path(folder, final.stem, ".json")
+    try:
+        save_zip(tmp_zip)
+        with open(tmp_zip, "rb+") as fh:
+            os.fsync(fh.fileno())
+        _fsync_write(tmp_json, metadata.encode())
+        sidecar.unlink(missing_ok=True)  # the old metadata must not describe the new zip
+        _fsync_dir(folder)
+        os.replace(tmp_zip, final)
+        _fsync_dir(folder)
+        os.replace(tmp_json, sidecar)
+        _fsync_dir(folder)
+    finally:
+        tmp_zip.unlink(missing_ok=True)
+        tmp_json.unlink(missing_ok=True)
+    return final
+
+
+def clean_temp_files(run_dir: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temp files a killed run left (model and replay-buffer temps, half-written
+    policy pairs, half-built checkpoints); returns what was removed.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (d / "tmpab12.pkl").write_bytes(b"buffer")
+    >>> [p.name for p in clean_temp_files(d)]
+    ['tmpab12.pkl']
+    """
+    run = Path(run_dir)
+    found = [p for pat in _TEMP_PATTERNS for p in run.glob(pat)]
+    root = checkpoints_dir(run)
+    if root.is_dir():
+        found += list(root.glob(".tmp-*"))
+    for p in found:
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+    return sorted(found)
+
+
+def set_aside_refused(run_dir: str | os.PathLike[str], resumed: Checkpoint) -> list[Path]:
+    """Rename the checkpoints newer than the one resumed (refused by :func:`load_latest`) to
+    ``refused-step_*``, so that pruning keeps the valid ones and the refused ones are neither
+    counted nor resumed again; returns their new paths.
+    """
+    out = []
+    for c in list_checkpoints(run_dir):
+        if c.step > resumed.step:
+            dest = c.path.with_name(REFUSED + c.path.name)
+            n = 1
+            while dest.exists():  # refused twice at the same step
+                dest = c.path.with_name(f"{REFUSED}{n}-{c.path.name}")
+                n += 1
+            os.replace(c.path, dest)
+            out.append(dest)
+    return out
+
+
+def _temp_path(folder: Path, stem: str, suffix: str) -> Path:
+    fd, name = tempfile.mkstemp(prefix=f".tmp-{stem}-", suffix=suffix, dir=folder)
+    os.close(fd)
+    return Path(name)

@@ -45,6 +45,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -101,29 +102,34 @@ class LearningConfig:
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("learning_rate", "tau", "gamma", "action_noise_sigma"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ToolkitInputError(f"learning.{name} must be a finite number >= 0, got {v!r}")
+        for name in ("learning_rate", "tau", "gamma"):
+            _number(f"learning.{name}", getattr(self, name), low=0.0, high=1.0, open_low=True)
+        _number("learning.action_noise_sigma", self.action_noise_sigma, low=0.0)
         for name in ("buffer_size", "batch_size", "train_freq", "gradient_steps", "torch_threads"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ToolkitInputError(f"learning.{name} must be an integer >= 1, got {v!r}")
-        if not (isinstance(self.learning_starts, int) and self.learning_starts >= 0):
-            raise ToolkitInputError(
-                f"learning.learning_starts must be an integer >= 0, got {self.learning_starts!r}"
-            )
+            _integer(f"learning.{name}", getattr(self, name), low=1)
+        _integer("learning.learning_starts", self.learning_starts, low=0)
         for name in ("ent_coef", "target_entropy"):
             v = getattr(self, name)
             ok = (isinstance(v, str) and (v == "auto" or v.startswith("auto_"))) or (
-                isinstance(v, int | float) and math.isfinite(v)
+                _is_number(v) and math.isfinite(v)
             )
             if not ok:
                 raise ToolkitInputError(f"learning.{name} must be 'auto' or a number, got {v!r}")
-        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
-        if not self.net_arch or min(self.net_arch) < 1:
+        arch = self.net_arch
+        if (
+            isinstance(arch, str | bytes)
+            or not isinstance(arch, tuple | list)
+            or not arch
+            or not all(_is_int(n) and n >= 1 for n in arch)
+        ):
             raise ToolkitInputError(
-                f"learning.net_arch must be positive sizes, got {self.net_arch}"
+                f"learning.net_arch must be a non-empty list of layer sizes (integers >= 1), "
+                f"got {arch!r}"
+            )
+        object.__setattr__(self, "net_arch", tuple(int(n) for n in arch))
+        if not (isinstance(self.device, str) and _DEVICE.fullmatch(self.device)):
+            raise ToolkitInputError(
+                f"learning.device must be cpu, cuda, cuda:N or auto, got {self.device!r}"
             )
 
 
@@ -136,9 +142,7 @@ class CheckpointConfig:
 
     def __post_init__(self) -> None:
         for name in ("interval", "keep_last"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ToolkitInputError(f"checkpoint.{name} must be an integer >= 1, got {v!r}")
+            _integer(f"checkpoint.{name}", getattr(self, name), low=1)
 
 
 @dataclass(frozen=True)
@@ -155,16 +159,18 @@ class CurriculumConfig:
     min_length_fraction: float = 0.8
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.window, int) and self.window >= 1):
-            raise ToolkitInputError(f"curriculum.window must be an integer >= 1, got {self.window}")
+        if not isinstance(self.enabled, bool):
+            raise ToolkitInputError(
+                f"curriculum.enabled must be true or false, got {self.enabled!r}"
+            )
+        _integer("curriculum.window", self.window, low=1)
         for name in ("max_fall_rate", "min_length_fraction"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and 0 <= v <= 1):
+            if not (_is_number(v) and 0 <= v <= 1):
                 raise ToolkitInputError(f"curriculum.{name} must lie in [0, 1], got {v!r}")
-        if not (isinstance(self.start_level, int) and self.start_level >= 0):
-            raise ToolkitInputError(f"curriculum.start_level must be >= 0, got {self.start_level}")
+        _integer("curriculum.start_level", self.start_level, low=0)
         if self.max_level is not None and not (
-            isinstance(self.max_level, int) and self.max_level >= self.start_level
+            _is_int(self.max_level) and self.max_level >= self.start_level
         ):
             raise ToolkitInputError(
                 f"curriculum.max_level must be an integer >= start_level, got {self.max_level!r}"
@@ -185,10 +191,13 @@ class EnvSection:
     overrides: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 1):
-            raise ToolkitInputError(
-                f"env.max_episode_steps must be an integer >= 1, got {self.max_episode_steps!r}"
-            )
+        if not (isinstance(self.id, str) and self.id):
+            raise ToolkitInputError(f"env.id must be a Gymnasium env id, got {self.id!r}")
+        if self.config is not None and not (isinstance(self.config, str) and self.config):
+            raise ToolkitInputError(f"env.config must be a file path, got {self.config!r}")
+        _integer("env.max_episode_steps", self.max_episode_steps, low=1)
+        if not isinstance(self.overrides, dict):
+            raise ToolkitInputError(f"env.overrides must be a table, got {self.overrides!r}")
         object.__setattr__(self, "overrides", dict(self.overrides))
 
 
@@ -223,9 +232,35 @@ class AgentConfig:
         if self.algo not in ALGOS:
             raise ToolkitInputError(f"unknown algo {self.algo!r}; known: {', '.join(ALGOS)}")
         for name, low in (("steps", 1), ("seed", 0), ("workers", 1)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
-                raise ToolkitInputError(f"{name} must be an integer >= {low}, got {v!r}")
+            _integer(name, getattr(self, name), low=low)
+
+
+#: Torch devices a config may name (``cuda:N`` picks one GPU).
+_DEVICE = re.compile(r"cpu|cuda|cuda:\d+|auto")
+
+
+def _is_int(v: Any) -> bool:
+    """An integer that is not a bool (TOML ``true`` is no batch size)."""
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    """A real number that is not a bool."""
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _integer(name: str, v: Any, *, low: int) -> None:
+    if not (_is_int(v) and v >= low):
+        raise ToolkitInputError(f"{name} must be an integer >= {low}, got {v!r}")
+
+
+def _number(
+    name: str, v: Any, *, low: float, high: float = math.inf, open_low: bool = False
+) -> None:
+    ok = _is_number(v) and math.isfinite(v) and (v > low if open_low else v >= low) and v <= high
+    if not ok:
+        span = f"({low:g}, {high:g}]" if open_low else f"[{low:g}, {high:g}]"
+        raise ToolkitInputError(f"{name} must be a finite number in {span}, got {v!r}")
 
 
 #: The former name of :class:`AgentConfig` (it also configures DDPG and TD3), kept for one

@@ -168,8 +168,9 @@ def load_policy(spec: str, *, feedforward: str | None) -> Controller:
     Raises
     ------
     ToolkitInputError
-        When the zip or its metadata is missing, or the policy was trained in another setting
-        (feedforward) than the one asked.
+        When the zip or its metadata is missing or malformed (not a zip, truncated, no SB3
+        model inside, metadata not JSON, an unknown algo), or the policy was trained in another
+        setting (feedforward) than the one asked.
     """
     name, _, path = spec.rpartition("=")
     p = Path(path)
@@ -178,12 +179,59 @@ def load_policy(spec: str, *, feedforward: str | None) -> Controller:
     meta_path = p.with_suffix(".json")
     if not meta_path.is_file():
         raise ToolkitInputError(f"policy {p} has no metadata file {meta_path}")
-    meta = json.loads(meta_path.read_text())
+    _check_policy_zip(p)
+    meta = _read_policy_metadata(p, meta_path)
     trained_ff = (meta.get("setting") or {}).get("feedforward", "missing")
     _check_feedforward(f"policy {p} was trained", "it", trained_ff, feedforward)
     name = name or meta.get("algo", p.stem)
     label = f"{name}/seed{meta.get('seed', '?')}"
     return Controller(name, label, "nominal", p, meta)
+
+
+#: Members every stable-baselines3 model zip holds (``data``: the pickled constructor
+#: arguments SB3 reads first; ``policy.pth``: the network weights).
+_SB3_MEMBERS = ("data", "policy.pth")
+
+
+def _check_policy_zip(p: Path) -> None:
+    """Refuse a file SB3 cannot load (not a zip, truncated, a member corrupt, not a model)
+    now, in one line, rather than in a traceback after the baselines ran."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(p) as zf:
+            names = set(zf.namelist())
+            missing = [m for m in _SB3_MEMBERS if m not in names]
+            if missing:
+                raise ToolkitInputError(
+                    f"policy {p} is not a stable-baselines3 model (no {', '.join(missing)} in "
+                    "the zip)"
+                )
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        raise ToolkitInputError(f"policy {p} is not a readable zip file ({exc})") from None
+    if bad is not None:
+        raise ToolkitInputError(f"policy {p} is corrupt: member {bad} fails its CRC check")
+
+
+def _read_policy_metadata(p: Path, meta_path: Path) -> dict[str, Any]:
+    """The ``.json`` sidecar of a policy, its shape and algorithm checked."""
+    from toolkit.rl.config import ALGOS
+
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ToolkitInputError(f"policy metadata {meta_path} is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ToolkitInputError(f"policy metadata {meta_path} must be a JSON object")
+    if meta.get("algo") not in ALGOS:
+        raise ToolkitInputError(
+            f"policy metadata {meta_path}: unknown algo {meta.get('algo')!r}; "
+            f"known: {', '.join(ALGOS)}"
+        )
+    if not isinstance(meta.get("env_config"), dict):
+        raise ToolkitInputError(f"policy metadata {meta_path} has no 'env_config' table")
+    return meta
 
 
 def _check_feedforward(what: str, pronoun: str, have: Any, want: str | None) -> None:

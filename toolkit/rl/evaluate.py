@@ -98,25 +98,23 @@ PAPER_CLAIMS = {
 def parse_terrains(text: str) -> list[int]:
     """``"flat,rough:1,rough:2"`` -> terrain levels ``[0, 1, 2]``.
 
+    Each item is read by :func:`toolkit.sim.terrain.parse_terrain`, the rule ``simulate``
+    uses (``rough:0`` is flat).
+
     Examples
     --------
     >>> parse_terrains("flat,rough:1,rough:3")
     [0, 1, 3]
-    >>> parse_terrains("bumpy")
+    >>> parse_terrains("rough:0")
+    [0]
+    >>> parse_terrains("bumpy")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    toolkit.errors.ToolkitInputError: bad terrain 'bumpy': use flat or rough:LEVEL
+    toolkit.errors.ToolkitInputError: unknown terrain 'bumpy'; use 'flat' or 'rough:LEVEL' ...
     """
-    levels = []
-    for item in (t.strip() for t in text.split(",")):
-        if item == "flat":
-            levels.append(0)
-            continue
-        kind, _, lvl = item.partition(":")
-        if kind != "rough" or not lvl.isdigit() or int(lvl) < 1:
-            raise ToolkitInputError(f"bad terrain {item!r}: use flat or rough:LEVEL")
-        levels.append(int(lvl))
-    return levels
+    from toolkit.sim.terrain import parse_terrain
+
+    return [parse_terrain(item).level for item in text.split(",")]
 
 
 @dataclass

@@ -58,7 +58,15 @@ from toolkit.rl.callbacks import (
     GainGuardCallback,
     TrainingLogCallback,
 )
-from toolkit.rl.checkpoint import Checkpoint, CheckpointError, load_latest, write_checkpoint
+from toolkit.rl.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    clean_temp_files,
+    load_latest,
+    set_aside_refused,
+    write_checkpoint,
+    write_policy_pair,
+)
 from toolkit.rl.config import SACConfig, config_from_dict, config_hash, config_to_dict
 from toolkit.rl.env_factory import env_config, env_setting, make_env
 from toolkit.rl.training_setup import GainSetRecord, TrainingSetup, gain_set_checker
@@ -102,7 +110,11 @@ def load_run_config(run_dir: str | os.PathLike[str]) -> SACConfig:
     p = Path(run_dir) / "config.json"
     if not p.is_file():
         raise ToolkitInputError(f"not a training run (no config.json): {run_dir}")
-    return config_from_dict(json.loads(p.read_text()))
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ToolkitInputError(f"run config {p} is not valid JSON ({exc})") from None
+    return config_from_dict(data)
 
 
 def make_vec_env(config: SACConfig, start_level: int):
@@ -156,8 +168,10 @@ def build_model(config: SACConfig, vec_env):
     return cls("MlpPolicy", vec_env, **kwargs)
 
 
-def _logger(run_dir: Path):
-    from stable_baselines3.common.logger import configure
+def _logger(run_dir: Path, *, append: bool = False):
+    """SB3's logger on ``<run>/logs``; a resumed run appends to ``progress.csv`` (SB3's own CSV
+    writer truncates it, losing the rows before the kill)."""
+    from stable_baselines3.common.logger import Logger, configure
 
     formats = ["csv"]
     try:
@@ -166,7 +180,11 @@ def _logger(run_dir: Path):
         formats.append("tensorboard")
     except ImportError:  # pragma: no cover - tensorboard is a dependency
         pass
-    return configure(str(run_dir / "logs"), formats)
+    progress = run_dir / "logs" / "progress.csv"
+    if not (append and progress.is_file() and progress.stat().st_size > 0):
+        return configure(str(run_dir / "logs"), formats)
+    logger = configure(str(run_dir / "logs"), [f for f in formats if f != "csv"])
+    return Logger(logger.dir, [*logger.output_formats, _appending_csv(progress)])
 
 
 def _expectations(config: SACConfig, vec_env) -> dict[str, Any]:
@@ -213,6 +231,7 @@ def train(
     t0 = time.perf_counter()
     run = Path(run_dir)
     run.mkdir(parents=True, exist_ok=True)
+    clean_temp_files(run)
     setup = TrainingSetup.build(config)
     curriculum = _curriculum(setup)
     guard = setup.gain_guard()
@@ -222,7 +241,7 @@ def train(
     model = _model(config, vec_env, ckpt)
     start = int(model.num_timesteps)
     atomic_write_text(run / "config.json", json.dumps(config_to_dict(config), indent=2))
-    model.set_logger(_logger(run))
+    model.set_logger(_logger(run, append=ckpt is not None))
     save = _checkpoint_writer(setup, run, model, expect, curriculum, guard)
     callbacks = [
         GainGuardCallback(guard, verbose),
@@ -246,9 +265,8 @@ def train(
     finally:
         vec_env.close()
     policy = run / "policy.zip"
-    model.save(policy)
     meta = _policy_metadata(setup, done, guard, curriculum, expect, t0, ckpt, start)
-    atomic_write_text(policy_metadata_path(policy), json.dumps(meta, indent=2))
+    write_policy_pair(policy, lambda p: model.save(p), json.dumps(meta, indent=2))
     return TrainResult(
         run,
         done,
@@ -284,6 +302,7 @@ def _resume_checkpoint(
     probe.close()
     ckpt = load_latest(run, expect)
     _check_gain_set_unchanged(ckpt, setup)
+    set_aside_refused(run, ckpt)
     curriculum.load_state(ckpt.state["curriculum"])
     guard.load_state(ckpt.state.get("guard", {}))
     return ckpt
@@ -312,25 +331,49 @@ def _checkpoint_writer(
     """``save(step)``: an atomic checkpoint of the model, its replay buffer and the run state."""
 
     def save(step: int) -> None:
-        fd, tmp_zip = tempfile.mkstemp(suffix=".zip", dir=run)
-        os.close(fd)
-        model.save(tmp_zip)
-        files: dict[str, Path] = {"model.zip": Path(tmp_zip)}
-        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
-            fd, tmp_rb = tempfile.mkstemp(suffix=".pkl", dir=run)
-            os.close(fd)
-            model.save_replay_buffer(tmp_rb)
-            files["replay_buffer.pkl"] = Path(tmp_rb)
-        state = {
-            **expect,
-            "curriculum": curriculum.state(),
-            "guard": guard.state(),
-            "gain_set_sha256": setup.gain_set_sha256,
-            "version": __version__,
-        }
-        write_checkpoint(run, step, files, state, keep_last=setup.config.checkpoint.keep_last)
+        files: dict[str, Path] = {"model.zip": _temp(run, ".zip")}
+        try:
+            model.save(files["model.zip"])
+            if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+                files["replay_buffer.pkl"] = _temp(run, ".pkl")
+                model.save_replay_buffer(files["replay_buffer.pkl"])
+            state = {
+                **expect,
+                "curriculum": curriculum.state(),
+                "guard": guard.state(),
+                "gain_set_sha256": setup.gain_set_sha256,
+                "version": __version__,
+            }
+            keep = setup.config.checkpoint.keep_last
+            write_checkpoint(run, step, files, state, keep_last=keep)
+        finally:  # moved into the checkpoint on success; removed on any failure
+            for tmp in files.values():
+                tmp.unlink(missing_ok=True)
 
     return save
+
+
+def _temp(run: Path, suffix: str) -> Path:
+    """A temp file in the run folder (same file system: moved, not copied, into a checkpoint);
+    named ``.tmp-*`` so that :func:`clean_temp_files` finds what a kill left."""
+    fd, name = tempfile.mkstemp(prefix=".tmp-ckpt-", suffix=suffix, dir=run)
+    os.close(fd)
+    return Path(name)
+
+
+def _appending_csv(path: Path) -> Any:
+    """SB3's CSV writer continuing an existing ``progress.csv`` (its header read back)."""
+    from stable_baselines3.common.logger import CSVOutputFormat
+
+    fmt = CSVOutputFormat.__new__(CSVOutputFormat)  # its __init__ opens with "w+"
+    # "r+": SB3 rewrites the file from the start when new keys appear, which needs a
+    # readable, seekable file that is not truncated on open. The logger closes it.
+    fmt.file = open(path, "r+")
+    header = fmt.file.readline().rstrip("\n")
+    fmt.keys = header.split(",") if header else []
+    fmt.separator, fmt.quotechar = ",", '"'
+    fmt.file.seek(0, os.SEEK_END)
+    return fmt
 
 
 def _policy_metadata(
