@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -58,37 +57,60 @@ def test_save_load_round_trip_same_deterministic_actions(trained_run, tmp_path):
     assert np.ptp(a1) > 0  # not a constant policy
 
 
+#: Run in a subprocess: train, and SIGKILL the process itself inside the checkpoint at
+#: ``sys.argv[3]`` steps, after the model and replay-buffer temps are written and before they
+#: are moved into the checkpoint (a kill at the worst moment, at a known step: no timing).
+_KILLED_TRAINING = """
+import os, signal, sys
+import toolkit.rl.train as t
+from toolkit.rl.config import load_config
+
+real, kill_at = t.write_checkpoint, int(sys.argv[3])
+
+def write_or_die(run, step, files, state, **kw):
+    if step >= kill_at:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return real(run, step, files, state, **kw)
+
+t.write_checkpoint = write_or_die
+t.train(load_config(sys.argv[1]), sys.argv[2])
+"""
+
+
 def test_resume_after_kill_continues_step_count(tmp_path, tiny_config):
     run = tmp_path / "run"
-    cfg = tiny_config(steps=100_000)  # the subprocess would run for long: it gets killed
+    cfg = tiny_config(steps=400)
     cfg_path = tmp_path / "cfg.toml"
     cfg_path.write_text(_toml(config_to_dict(cfg)))
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "toolkit", "train", "--config", str(cfg_path), "--out", str(run),
-         "--no-progress"],
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILLED_TRAINING, str(cfg_path), str(run), "300"],
         cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        timeout=1800,  # a safety cap only: the process kills itself at step 300
     )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and proc.poll() is None:
-            if any(c.step >= 200 for c in list_checkpoints(run)):
-                break
-            time.sleep(0.2)
-        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-    last = max(c.step for c in list_checkpoints(run))
-    assert last >= 200
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
+    assert [c.step for c in list_checkpoints(run)] == [100, 200]
+    left = sorted(p.suffix for p in run.iterdir() if p.name.startswith(".tmp-"))
+    assert left == [".pkl", ".zip"], left  # the model and buffer temps the kill left
+    (run / "tmpold.zip").write_bytes(b"a temp of an older version")
+    progress_rows = (run / "logs" / "progress.csv").read_text().splitlines()
+    assert len(progress_rows) > 1
     resumed = load_run_config(run)
-    res = train(resumed.__class__(**{**resumed.__dict__, "steps": last + 100}), run, resume=True)
-    assert res.start_step == last
-    assert res.steps == last + 100
+    res = train(resumed.__class__(**{**resumed.__dict__, "steps": 300}), run, resume=True)
+    assert res.start_step == 200 and res.steps == 300
+    assert not [p.name for p in run.iterdir() if p.name.startswith((".tmp-", "tmp"))]
+    # progress.csv continues: the rows logged before the kill are still there, in front.
+    after = (run / "logs" / "progress.csv").read_text().splitlines()
+    assert after[1 : len(progress_rows)] == progress_rows[1:]
+    assert len(after) > len(progress_rows)
     with open(run / "episodes.csv", newline="") as fh:
         steps = [int(r["step"]) for r in csv.DictReader(fh)]
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # no duplicate episodes
-    assert steps[-1] > last
+    assert steps[-1] > 200
+    # The final pair: the zip loads and its sidecar describes it.
+    meta = json.loads((run / "policy.json").read_text())
+    assert meta["steps"] == 300 and meta["resumed_from_step"] == 200
+    assert SAC.load(run / "policy.zip", device="cpu").num_timesteps == 300
 
 
 def test_resume_falls_back_over_a_corrupt_checkpoint(trained_run, tmp_path):
@@ -103,6 +125,66 @@ def test_resume_falls_back_over_a_corrupt_checkpoint(trained_run, tmp_path):
     with pytest.warns(UserWarning, match="corrupt"):
         out = train(cfg.__class__(**{**cfg.__dict__, "steps": 250}), run, resume=True)
     assert out.start_step == 200  # the previous checkpoint
+    # Pruning (keep_last 2) keeps the valid checkpoints; the refused one is set aside, not
+    # counted, and not resumed again.
+    assert [c.step for c in list_checkpoints(run)] == [200, 250]
+    assert (run / "checkpoints" / f"refused-{newest.path.name}").is_dir()
+    assert load_latest(run).step == 250
+
+
+def test_resume_restores_replay_buffer_curriculum_and_guard(trained_run):
+    """What a checkpoint holds comes back: the buffer's transitions, the terrain level and the
+    guard's counts (not only the step count)."""
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    from toolkit.rl.train import (
+        TrainingSetup,
+        _curriculum,
+        _model,
+        _resume_checkpoint,
+        make_vec_env,
+    )
+
+    cfg, res = trained_run
+    setup = TrainingSetup.build(cfg)
+    curriculum, guard = _curriculum(setup), setup.gain_guard()
+    assert curriculum.level == 0 and guard.checked == 0  # fresh
+    ckpt = _resume_checkpoint(setup, res.run_dir, curriculum, guard)
+    assert ckpt.step == 300
+    assert ckpt.state["curriculum"]["level"] == 1  # the smoke run climbed to level 1
+    assert curriculum.state() == ckpt.state["curriculum"]
+    assert guard.state() == ckpt.state["guard"] and guard.checked >= 300
+    vec = make_vec_env(cfg, curriculum.level)
+    try:
+        model = _model(cfg, vec, ckpt)
+    finally:
+        vec.close()
+    saved = load_from_pkl(ckpt.replay_buffer_path)
+    assert model.replay_buffer.size() == saved.size() == 300  # buffer 2000 > 300 steps
+    np.testing.assert_array_equal(model.replay_buffer.observations, saved.observations)
+    np.testing.assert_array_equal(model.replay_buffer.actions, saved.actions)
+    assert model.num_timesteps == 300
+
+
+def test_resume_refuses_a_changed_config(trained_run, tmp_path):
+    """A checkpoint of another configuration (its hash) is refused, never resumed silently."""
+    import dataclasses
+    import shutil
+
+    from toolkit.rl.checkpoint import CheckpointError
+
+    cfg, res = trained_run
+    run = tmp_path / "copy"
+    shutil.copytree(res.run_dir, run)
+    other = dataclasses.replace(
+        cfg, learning=dataclasses.replace(cfg.learning, learning_rate=1e-3), steps=400
+    )
+    with (
+        pytest.warns(UserWarning, match="mismatched config_hash"),
+        pytest.raises(CheckpointError, match=r"no usable checkpoint.*mismatched config_hash"),
+    ):
+        train(other, run, resume=True)
+    assert [c.step for c in list_checkpoints(run)] == [200, 300]  # nothing set aside or lost
 
 
 def _toml(d: dict, prefix: str = "") -> str:
