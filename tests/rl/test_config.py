@@ -65,6 +65,67 @@ def test_bad_values_refused(data):
         config_from_dict(data)
 
 
+_BAD_FIELDS = [
+    ({"learning": {"net_arch": ["a", "b"]}}, "learning.net_arch"),
+    ({"learning": {"net_arch": []}}, "learning.net_arch"),
+    ({"learning": {"net_arch": "64"}}, "learning.net_arch"),
+    ({"learning": {"net_arch": [64, True]}}, "learning.net_arch"),
+    ({"learning": {"net_arch": [64.5]}}, "learning.net_arch"),
+    ({"learning": {"device": "banana"}}, "learning.device"),
+    ({"learning": {"device": "cuda:x"}}, "learning.device"),
+    ({"learning": {"device": 0}}, "learning.device"),
+    ({"learning": {"ent_coef": True}}, "learning.ent_coef"),
+    ({"learning": {"target_entropy": float("inf")}}, "learning.target_entropy"),
+    ({"learning": {"learning_rate": 0}}, "learning.learning_rate"),
+    ({"learning": {"learning_rate": -1e-3}}, "learning.learning_rate"),
+    ({"learning": {"learning_rate": True}}, "learning.learning_rate"),
+    ({"learning": {"tau": 0}}, "learning.tau"),
+    ({"learning": {"tau": 1.5}}, "learning.tau"),
+    ({"learning": {"gamma": 1.01}}, "learning.gamma"),
+    ({"learning": {"gamma": "0.9"}}, "learning.gamma"),
+    ({"learning": {"action_noise_sigma": -0.1}}, "learning.action_noise_sigma"),
+    ({"learning": {"action_noise_sigma": False}}, "learning.action_noise_sigma"),
+    ({"learning": {"learning_starts": -1}}, "learning.learning_starts"),
+    ({"learning": {"learning_starts": False}}, "learning.learning_starts"),
+    ({"checkpoint": {"interval": True}}, "checkpoint.interval"),
+    ({"checkpoint": {"keep_last": 0}}, "checkpoint.keep_last"),
+    ({"checkpoint": {"interval": 10.0}}, "checkpoint.interval"),
+    ({"curriculum": {"enabled": "yes"}}, "curriculum.enabled"),
+    ({"curriculum": {"enabled": 1}}, "curriculum.enabled"),
+    ({"curriculum": {"window": True}}, "curriculum.window"),
+    ({"curriculum": {"start_level": -1}}, "curriculum.start_level"),
+    ({"curriculum": {"start_level": True}}, "curriculum.start_level"),
+    ({"curriculum": {"max_level": True}}, "curriculum.max_level"),
+    ({"curriculum": {"max_fall_rate": True}}, "curriculum.max_fall_rate"),
+    ({"curriculum": {"min_length_fraction": -0.1}}, "curriculum.min_length_fraction"),
+    ({"env": {"max_episode_steps": True}}, "env.max_episode_steps"),
+    ({"env": {"id": ""}}, "env.id"),
+    ({"env": {"id": 3}}, "env.id"),
+    ({"env": {"config": 3}}, "env.config"),
+    ({"env": {"overrides": [1]}}, "env.overrides"),
+    ({"steps": True}, "steps"),
+    ({"seed": False}, "seed"),
+    ({"workers": 1.0}, "workers"),
+] + [
+    ({"learning": {name: value}}, f"learning.{name}")
+    for name in ("buffer_size", "batch_size", "train_freq", "gradient_steps", "torch_threads")
+    for value in (True, 0, 2.0, "8")
+]
+
+
+@pytest.mark.parametrize(("data", "name"), _BAD_FIELDS)
+def test_every_field_checked_bools_are_not_numbers(data, name):
+    """``batch_size = true`` is no batch of 1, ``device = "banana"`` no torch error later:
+    every numeric and enum field is refused in one line naming it."""
+    with pytest.raises(ToolkitInputError, match=rf"^{name.replace('.', '[.]')} must"):
+        config_from_dict(data)
+
+
+@pytest.mark.parametrize("device", ["cpu", "cuda", "cuda:0", "cuda:12", "auto"])
+def test_known_devices_accepted(device):
+    assert config_from_dict({"learning": {"device": device}}).learning.device == device
+
+
 def test_frozen_and_hash_ignores_budget():
     cfg = AgentConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
