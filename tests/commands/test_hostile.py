@@ -134,7 +134,7 @@ NAME_CASES = [
 ] + [
     pytest.param(["evaluate", "--baselines", "hand", "--terrain", t], "terrain",
                  id=f"evaluate-terrain={t}")
-    for t in ("bumpy", "rough:x", "flat,,bumpy")
+    for t in ("bumpy", "rough:x", "flat,,bumpy", "rough:9", "rough:-1")
 ] + [
     pytest.param(["simulate", "--gains", g], "--gains", id=f"simulate-gains={g}")
     for g in ("3,0", "a,b,c", "3,0,-1", "banana")
@@ -167,11 +167,52 @@ def _malformed_files(tmp: Path) -> dict[str, Path]:
         "config_unknown_key": ("cfg2.toml", 'algo = "sac"\nsteps = 100\nbogus = 1\n'),
         "config_bad_algo": ("cfg3.toml", 'algo = "ppo"\nsteps = 100\n'),
         "tuned_not_json": ("tuned.json", "{"),
+        "config_net_arch": ("cfg4.toml", '[learning]\nnet_arch = ["a", "b"]\n'),
+        "config_device": ("cfg5.toml", '[learning]\ndevice = "banana"\n'),
+        "config_bool_batch": ("cfg6.toml", "[learning]\nbatch_size = true\n"),
+        "config_bool_interval": ("cfg7.toml", "[checkpoint]\ninterval = false\n"),
+        "config_gamma": ("cfg8.toml", "[learning]\ngamma = 1.5\n"),
     }
     out = {}
     for key, (name, text) in files.items():
         out[key] = tmp / name
         out[key].write_text(text)
+    out.update(_broken_policies(tmp))
+    # A run whose config.json was torn by a kill (train --resume reads it).
+    (tmp / "torn_run").mkdir()
+    (tmp / "torn_run" / "config.json").write_text('{"algo": "sac", "steps": ')
+    out["torn_run"] = tmp / "torn_run"
+    return out
+
+
+def _broken_policies(tmp: Path) -> dict[str, Path]:
+    """Policy zips with ``.json`` sidecars, each broken in one way."""
+    import json
+    import zipfile
+
+    def sb3_zip(path: Path) -> None:
+        with zipfile.ZipFile(path, "w") as zf:
+            zf.writestr("data", "{}")
+            zf.writestr("policy.pth", b"weights")
+
+    meta = json.dumps({"algo": "sac", "seed": 0, "setting": {"feedforward": None},
+                       "env_config": {}})  # fmt: skip
+    out = {}
+    for key, zip_bytes, sidecar in (
+        ("policy_garbage", b"garbage, not a zip", meta),
+        ("policy_truncated", None, meta),
+        ("policy_torn_json", b"", '{"algo": '),
+        ("policy_unknown_algo", b"", meta.replace('"sac"', '"ppo"')),
+    ):
+        p = tmp / f"{key}.zip"
+        if zip_bytes:
+            p.write_bytes(zip_bytes)
+        else:
+            sb3_zip(p)
+            if zip_bytes is None:  # SB3's "No data found": the zip cut short
+                p.write_bytes(p.read_bytes()[:60])
+        p.with_suffix(".json").write_text(sidecar)
+        out[key] = p
     return out
 
 
@@ -213,6 +254,28 @@ FILE_CASES = [
                  id="evaluate-policy-missing"),
     pytest.param(["curves", "--policy", "a={tmp}/missing.csv"], "missing.csv",
                  id="curves-curve-missing"),
+    pytest.param(["evaluate", "--policy", "{policy_garbage}"], "not a readable zip",
+                 id="evaluate-policy-garbage"),
+    pytest.param(["evaluate", "--policy", "{policy_truncated}"], "not a readable zip",
+                 id="evaluate-policy-truncated"),
+    pytest.param(["evaluate", "--policy", "{policy_torn_json}"], "not valid JSON",
+                 id="evaluate-policy-torn-json"),
+    pytest.param(["evaluate", "--policy", "{policy_unknown_algo}"], "unknown algo 'ppo'",
+                 id="evaluate-policy-unknown-algo"),
+    pytest.param(["evaluate", "--policy", "sac={policy_garbage}", "--baselines", "hand"],
+                 "policy_garbage.zip", id="evaluate-named-policy-garbage"),
+    pytest.param(["train", "--resume", "{torn_run}"], "config.json is not valid JSON",
+                 id="train-resume-torn-config"),
+    pytest.param(["train", "--config", "{config_net_arch}", "--out", "{tmp}/run"],
+                 "learning.net_arch", id="train-config-net-arch-strings"),
+    pytest.param(["train", "--config", "{config_device}", "--out", "{tmp}/run"],
+                 "learning.device", id="train-config-device-banana"),
+    pytest.param(["train", "--config", "{config_bool_batch}", "--out", "{tmp}/run"],
+                 "learning.batch_size", id="train-config-batch-size-true"),
+    pytest.param(["train", "--config", "{config_bool_interval}", "--out", "{tmp}/run"],
+                 "checkpoint.interval", id="train-config-interval-false"),
+    pytest.param(["train", "--config", "{config_gamma}", "--out", "{tmp}/run"],
+                 "learning.gamma", id="train-config-gamma"),
 ]  # fmt: skip
 
 

@@ -5,6 +5,7 @@ differences (reward weights, delta bound, grouping) are allowed, since ablations
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from pathlib import Path
 
@@ -86,3 +87,80 @@ def test_evaluate_refuses_policies_from_two_gaits(tmp_path: Path):
         ToolkitInputError, match=r"policy b/seed0 .* trot_speed=0.35 \(evaluation: 0.25\)"
     ):
         evaluate(specs, episodes=1, seed=10_000, levels=[0], feedforward=None, seconds=0.1)
+
+
+def _sb3_like_zip(path: Path) -> Path:
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("data", "{}")
+        zf.writestr("policy.pth", b"weights" * 100)
+    return path
+
+
+def _meta(**changes) -> str:
+    meta = {"algo": "sac", "seed": 0, "setting": {"feedforward": None},
+            "env_config": EnvConfig().to_dict()}  # fmt: skip
+    return json.dumps({**meta, **changes})
+
+
+def _truncated(path: Path) -> None:
+    _sb3_like_zip(path)
+    path.write_bytes(path.read_bytes()[:40])
+
+
+def _crc_broken(path: Path) -> None:
+    _sb3_like_zip(path)
+    raw = bytearray(path.read_bytes())
+    at = raw.index(b"weights")  # stored uncompressed: flip a byte of the member's data
+    raw[at] ^= 0xFF
+    path.write_bytes(bytes(raw))
+
+
+def _not_sb3(path: Path) -> None:
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("readme.txt", "a zip, but no model")
+
+
+@pytest.mark.parametrize(
+    ("make_zip", "fragment"),
+    [
+        (lambda p: p.write_bytes(b"garbage, not a zip"), "not a readable zip"),
+        (lambda p: p.write_bytes(b""), "not a readable zip"),
+        (_truncated, "not a readable zip"),
+        (_crc_broken, "fails its CRC check"),
+        (_not_sb3, "not a stable-baselines3 model (no data, policy.pth"),
+    ],
+    ids=["garbage", "empty", "truncated", "crc", "not-sb3"],
+)
+def test_corrupt_policy_zip_refused_at_load(tmp_path: Path, make_zip, fragment):
+    p = tmp_path / "pol.zip"
+    make_zip(p)
+    p.with_suffix(".json").write_text(_meta())
+    with pytest.raises(ToolkitInputError, match=re.escape(fragment)):
+        load_policy(str(p), feedforward=None)
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ('{"algo": ', "is not valid JSON"),
+        ("", "is not valid JSON"),
+        ("[1, 2]", "must be a JSON object"),
+        (_meta(algo="ppo"), "unknown algo 'ppo'"),
+        (_meta(algo=None), "unknown algo None"),
+        (_meta(env_config=None), "has no 'env_config' table"),
+    ],
+    ids=["truncated-json", "empty", "list", "unknown-algo", "no-algo", "no-env-config"],
+)
+def test_malformed_policy_metadata_refused_at_load(tmp_path: Path, text, fragment):
+    p = _sb3_like_zip(tmp_path / "pol.zip")
+    p.with_suffix(".json").write_text(text)
+    with pytest.raises(ToolkitInputError, match=re.escape(fragment)):
+        load_policy(str(p), feedforward=None)
+
+
+def test_shipped_policies_pass_the_checks():
+    repo = Path(__file__).resolve().parents[2]
+    for p in sorted((repo / "data" / "policies").rglob("*.zip")):
+        meta = json.loads(p.with_suffix(".json").read_text())
+        c = load_policy(str(p), feedforward=meta["setting"]["feedforward"])
+        assert c.is_policy and c.meta["algo"] == meta["algo"]
