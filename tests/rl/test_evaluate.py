@@ -160,3 +160,106 @@ def test_relative_change_over_seeds_on_a_committed_evaluation():
             [summarize(per_seed)["ci_low"], summarize(per_seed)["ci_high"]],
         )
         assert got["ci_low"] < min(per_seed) and max(per_seed) < got["ci_high"]
+
+
+#: Student-t quantiles t(0.975, dof) for the known-value tables below.
+_T1, _T3 = 12.706204736174694, 3.182446305284263
+
+
+def _episode(label: str, level: int, seed: int, power: float, falls: int = 0):
+    from toolkit.rl.evaluate import EpisodeResult
+
+    return EpisodeResult(label, level, seed, {"avg_mech_power_w": power, "falls": falls})
+
+
+def test_aggregate_over_seeds_and_terrains_known_values():
+    """Two training seeds of one name are aggregated over the seeds' means; ``per_terrain``
+    pools the episodes of every seed at each level: checked against hand-worked values."""
+    from pathlib import Path
+
+    from toolkit.rl.controllers import Controller
+    from toolkit.rl.evaluate import relative_change_over_seeds
+
+    hand = fixed_controller("hand")
+    s0 = Controller("sac", "sac/seed0", policy_path=Path("s0.zip"))
+    s1 = Controller("sac", "sac/seed1", policy_path=Path("s1.zip"))
+    # (label, level, power) of each episode: two seeds per level.
+    table = [
+        ("hand", 0, 2.0), ("hand", 0, 4.0), ("hand", 1, 6.0), ("hand", 1, 8.0),
+        ("sac/seed0", 0, 1.0), ("sac/seed0", 0, 1.0), ("sac/seed0", 1, 1.0), ("sac/seed0", 1, 1.0),
+        ("sac/seed1", 0, 2.0), ("sac/seed1", 0, 2.0), ("sac/seed1", 1, 3.0), ("sac/seed1", 1, 3.0),
+    ]  # fmt: skip
+    eps = [
+        _episode(lb, lv, 10_000 + i % 2, p, falls=int(lb == "hand" and p == 8.0))
+        for i, (lb, lv, p) in enumerate(table)
+    ]
+    out = aggregate([hand, s0, s1], eps)
+
+    def row(d):
+        return [d["mean"], d["ci_low"], d["ci_high"], d["n"]]
+
+    p = "avg_mech_power_w"
+    # hand: 4 episodes, mean 5, sample sd sqrt(20/3).
+    h = _T3 * math.sqrt(20 / 3) / 2
+    np.testing.assert_allclose(row(out["controllers"]["hand"][p]), [5, 5 - h, 5 + h, 4])
+    # sac: over the seed means 1 and 2.5 (n = 2 seeds, not 8 episodes), sd 1.5/sqrt(2).
+    h = _T1 * (1.5 / math.sqrt(2)) / math.sqrt(2)
+    np.testing.assert_allclose(row(out["controllers"]["sac"][p]), [1.75, 1.75 - h, 1.75 + h, 2])
+    assert out["controllers"]["sac"][p]["over"] == "seeds"
+    np.testing.assert_allclose(row(out["per_seed"]["sac/seed0"][p]), [1, 1, 1, 4])
+    h = _T3 * math.sqrt(1 / 3) / 2
+    np.testing.assert_allclose(row(out["per_seed"]["sac/seed1"][p]), [2.5, 2.5 - h, 2.5 + h, 4])
+    # per terrain: hand [2, 4] and [6, 8]; sac pooled [1, 1, 2, 2] and [1, 1, 3, 3].
+    np.testing.assert_allclose(row(out["per_terrain"]["hand"]["0"][p]), [3, 3 - _T1, 3 + _T1, 2])
+    np.testing.assert_allclose(row(out["per_terrain"]["hand"]["1"][p]), [7, 7 - _T1, 7 + _T1, 2])
+    h0, h1 = _T3 * math.sqrt(1 / 3) / 2, _T3 * math.sqrt(4 / 3) / 2
+    np.testing.assert_allclose(row(out["per_terrain"]["sac"]["0"][p]), [1.5, 1.5 - h0, 1.5 + h0, 4])
+    np.testing.assert_allclose(row(out["per_terrain"]["sac"]["1"][p]), [2, 2 - h1, 2 + h1, 4])
+    assert out["totals"]["hand"] == {"episodes": 4, "seeds": 1, "falls": 1, "fallbacks": 0,
+                                     "gain_violations": 0}  # fmt: skip
+    assert out["totals"]["sac"]["episodes"] == 8 and out["totals"]["sac"]["seeds"] == 2
+    # Changes against hand: of the mean (-65%), and over the seeds (-80% and -50%).
+    assert relative_change(out, ["hand"])["sac"]["vs_hand"][p] == pytest.approx(-65.0)
+    over = relative_change_over_seeds(out, ["hand"])["sac"]["vs_hand"][p]
+    h = _T1 * (30 / math.sqrt(2)) / math.sqrt(2)
+    np.testing.assert_allclose(row(over), [-65, -65 - h, -65 + h, 2])
+
+
+def test_two_workers_give_the_numbers_of_one(trained_run):
+    """``--workers 2`` runs the same episodes in other processes: every number is the same."""
+    from toolkit.rl.evaluate import evaluate
+
+    _, train_res = trained_run
+    ctrls = [fixed_controller("hand"), load_policy(str(train_res.policy_path), feedforward=None)]
+    kw = dict(episodes=2, seed=10_000, levels=[0, 1], feedforward=None, seconds=0.3)
+    one, eps1 = evaluate(ctrls, workers=1, **kw)
+    two, eps2 = evaluate(ctrls, workers=2, **kw)
+    assert [(e.label, e.terrain_level, e.seed) for e in eps1] == [
+        (e.label, e.terrain_level, e.seed) for e in eps2
+    ]
+    for a, b in zip(eps1, eps2, strict=True):
+        assert a.metrics == b.metrics
+    assert json.dumps(one, sort_keys=True) == json.dumps(two, sort_keys=True)
+    assert one["totals"]["sac"]["episodes"] == 4
+
+
+def test_parse_terrains_follows_simulate():
+    """One rule for both commands: ``rough:0`` is flat, levels beyond the maximum refused."""
+    from toolkit.rl.evaluate import parse_terrains
+
+    assert parse_terrains("flat,rough:0,rough:2") == [0, 0, 2]
+    for bad in ("rough:9", "rough:-1", "bumpy", ""):
+        with pytest.raises(ToolkitInputError, match="terrain"):
+            parse_terrains(bad)
+
+
+@pytest.mark.parametrize("shape", [(2,), (9, 2), (4, 3), (0,)])
+def test_wrong_shape_action_names_the_expected_shape(shape):
+    env = gym.make("toolkit/Solo12GainTuning-v0", config=EnvConfig(grouping="joint_type"))
+    try:
+        env.reset(seed=10_000)
+        with pytest.raises(ToolkitInputError, match=r"action must have 9 values .*\(3, 3\)"):
+            env.step(np.zeros(shape, np.float32))
+        env.step(np.zeros((3, 3), np.float32))  # the gain layout itself is accepted
+    finally:
+        env.close()
