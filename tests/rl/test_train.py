@@ -223,3 +223,18 @@ def test_checkpoints_record_the_gain_set_and_resume_refuses_another(trained_run)
     old.pop("gain_set_sha256")
     with pytest.warns(UserWarning, match="predates gain-set hashing"):
         _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), setup)
+
+
+def test_export_policy_writes_the_pair_and_the_curve(trained_run, tmp_path):
+    from toolkit.rl.train import export_policy
+
+    _, res = trained_run
+    written = export_policy(res.run_dir, tmp_path / "ship" / "sac_x")
+    assert [p.name for p in written] == ["sac_x.zip", "sac_x.json", "sac_x.csv"]
+    assert written[0].read_bytes() == res.policy_path.read_bytes()
+    meta = json.loads(written[1].read_text())
+    assert meta["exported_from"] == str(res.run_dir) and meta["steps"] == 300
+    assert written[2].read_bytes() == (res.run_dir / "episodes.csv").read_bytes()
+    assert sorted(p.name for p in written[0].parent.iterdir()) == [
+        "sac_x.csv", "sac_x.json", "sac_x.zip",
+    ]  # fmt: skip

@@ -14,7 +14,10 @@ checkpoint or none. Only the newest ``keep_last`` are kept.
 
 :func:`load_latest` verifies the newest checkpoint against its manifest and against the
 run's expectations (algo, env id, config hash, spaces); a corrupt or mismatched one is refused
-with a message naming the reason, and it falls back to the previous one.
+with a message naming the reason, and it falls back to the previous one;
+:func:`set_aside_refused` then renames the refused ones so that pruning never counts them.
+:func:`write_policy_pair` writes a policy zip and its ``.json`` sidecar so that no reader
+sees a mismatched pair, and :func:`clean_temp_files` removes what a killed run left.
 
 Examples
 --------

@@ -15,6 +15,13 @@ entropy tuning, or ``DDPG`` / ``TD3`` with Gaussian action noise,
     policy.json      its metadata: algo, training setting (feedforward), env config, budget,
                      seed, gain-set guard count, curriculum history, version, date
 
+``policy.zip`` and ``policy.json`` are written as a pair
+(:func:`~toolkit.rl.checkpoint.write_policy_pair`: temp names, fsync, the sidecar renamed
+last), so a reader never sees a zip beside another zip's metadata. Temp files a killed run
+left are removed on start and resume; checkpoints refused on resume are set aside
+(``refused-step_*``) so that pruning keeps the valid ones; ``logs/progress.csv`` is appended
+to on resume.
+
 With ``resume=True`` the newest checkpoint that verifies is loaded (model, replay buffer,
 curriculum, guard counts, step count) and training continues to ``config.steps``; killing the
 process loses at most one checkpoint interval.
@@ -365,6 +372,9 @@ def _appending_csv(path: Path) -> Any:
     """SB3's CSV writer continuing an existing ``progress.csv`` (its header read back)."""
     from stable_baselines3.common.logger import CSVOutputFormat
 
+    text = path.read_text()
+    if not text.endswith("\n"):  # a row torn by the kill: drop it, keep the whole ones
+        path.write_text(text[: text.rfind("\n") + 1])
     fmt = CSVOutputFormat.__new__(CSVOutputFormat)  # its __init__ opens with "w+"
     # "r+": SB3 rewrites the file from the start when new keys appear, which needs a
     # readable, seekable file that is not truncated on open. The logger closes it.
@@ -448,10 +458,18 @@ def export_policy(run_dir: str | os.PathLike[str], dest: str | os.PathLike[str])
     src = run / "policy.zip"
     if not src.is_file():
         raise ToolkitInputError(f"no trained policy in {run} (policy.zip missing)")
-    meta = json.loads(policy_metadata_path(src).read_text())
+    try:
+        meta = json.loads(policy_metadata_path(src).read_text())
+    except (OSError, ValueError) as exc:
+        raise ToolkitInputError(f"policy metadata of {src} is unreadable ({exc})") from None
     meta["exported_from"] = str(run)
+    data = src.read_bytes()
+    # The zip and its sidecar as a pair (never a new zip beside the old metadata).
+    pair = write_policy_pair(
+        stem.with_suffix(".zip"), lambda p: p.write_bytes(data), json.dumps(meta, indent=2) + "\n"
+    )
     return [
-        atomic_write_bytes(stem.with_suffix(".zip"), src.read_bytes()),
-        atomic_write_text(stem.with_suffix(".json"), json.dumps(meta, indent=2) + "\n"),
+        pair,
+        stem.with_suffix(".json"),
         atomic_write_bytes(stem.with_suffix(".csv"), (run / "episodes.csv").read_bytes()),
     ]
