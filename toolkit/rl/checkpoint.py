@@ -270,7 +270,7 @@ def load_latest(
 
 
 def write_policy_pair(
-    zip_path: str | os.PathLike[str], save_zip: Callable[[Path], None], metadata: str
+    zip_path: str | os.PathLike[str], save_zip: Callable[[Path], object], metadata: str
 ) -> Path:
     """Write a policy zip and its ``.json`` sidecar so that no reader sees a mismatched pair.
 
