@@ -160,7 +160,7 @@ def test_cli_tune_and_evaluate(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert len(doc["gains"]) == 3 and load_tuned_gains(out).labels == ("HAA", "HFE", "KFE")
     assert main(["tune", "--config", args[2], "--seeds", "0", "--out", str(out)]) == 2
-    assert "--seeds must be an integer >= 1" in capsys.readouterr().err
+    assert "--seeds must be an integer in 1..10000, got 0" in capsys.readouterr().err
     res = tmp_path / "ev.json"
     ev = ["evaluate", "--baselines", f"hand,best={out}", "--episodes", "1", "--seconds", "0.2"]
     assert main([*ev, "--terrain", "flat", "--json", str(res), "--quiet"]) == 0
