@@ -105,5 +105,6 @@ nav:
   - Notebooks: notebooks/index.md
   - Reference:
       - CLI: reference/cli.md
+      - What each command refuses: reference/refusals.md
       - API: reference/api/index.md
   - Reproduction: reproduction.md

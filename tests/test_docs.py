@@ -29,6 +29,7 @@ sys.path.insert(0, str(HOOKS))
 
 import docs_cli  # noqa: E402
 import docs_headline  # noqa: E402
+import docs_refusals  # noqa: E402
 import docs_results  # noqa: E402
 import sacpid_docs  # noqa: E402
 from griffe_doctests import escape_index_chains, fence_doctests, sphinx_roles  # noqa: E402
@@ -206,6 +207,44 @@ def test_cli_reference_matches_parser(site: Path):
                 assert opt in html, f"sacpid {name} {opt} missing from the CLI reference"
 
 
+def test_refusals_page_runs_the_cli(site: Path):
+    """The refusals page lists every subcommand, and each message it shows is the line the CLI
+    prints for that input now (each row is run again, in-process, and must exit 2)."""
+    import html as html_lib
+
+    text = page(site, "reference/refusals")
+    rows = re.findall(
+        r"<tr>\s*<td><code>(sacpid [^<]*)</code></td>\s*<td><code>([^<]*)</code>", text
+    )
+    rows = [(html_lib.unescape(a), html_lib.unescape(m)) for a, m in rows]
+    listed = {shlex.split(a)[1] for a, _ in rows}
+    missing = [c for c in EXPECTED["commands"] if c not in listed]
+    assert not missing, f"commands without refusals on the page: {missing}"
+    assert len(rows) >= 2 * len(EXPECTED["commands"])
+    for shown, message in rows:
+        ran = docs_refusals.run_refusal(shlex.split(shown)[1:])
+        assert ran.status == 2, shown
+        assert ran.message == message, f"{shown}: page says {message!r}, CLI says {ran.message!r}"
+        assert message.startswith(("sacpid: error:", "sacpid ")), message
+
+
+def test_refusal_cases_cover_the_shared_rules_and_outputs():
+    """Each shared numeric rule of a subcommand and each output it declares has a case."""
+    from toolkit.cli import build_parser
+    from toolkit.commands._common import OPTION_RULES
+
+    cases = docs_refusals.refusal_cases()
+    for name, sub in docs_cli.subcommands(build_parser()):
+        argvs = [argv for cmd, argv in cases if cmd == name]
+        assert argvs, name
+        for action in sub._actions:
+            if action.dest in OPTION_RULES:
+                flag = action.option_strings[0]
+                assert sum(flag in argv for argv in argvs) >= 2, (name, flag)
+        for dest in sub.get_default("outputs") or {}:
+            assert any(any(a.startswith("/proc/") for a in argv) for argv in argvs), (name, dest)
+
+
 def test_notebook_pages(site: Path):
     """Every notebook of notebooks/ is a page (mkdocs-jupyter) and is in the list."""
     listing = page(site, "notebooks")
@@ -303,7 +342,26 @@ def test_cli_markdown_from_a_parser():
     p.add_argument("--mode", choices=("a", "b"), default="a", help="the mode (%(default)s)")
     p.add_argument("--out", required=True, help="where")
     p.add_argument("--json", action="store_true", help="as JSON")
+    p.add_argument("--kp", type=float, help="proportional gain (default 3)")
+    p.add_argument("--dt", type=float, help="sample time (default: the plant's)")
+    p.add_argument("--gap", type=float, help="a gap in s (0: none)")
+    for i in range(12):  # a usage line far wider than a code block
+        p.add_argument(f"--option-number-{i}", metavar=f"VALUE_{i}", help="filler")
     md = docs_cli.cli_markdown(parser)
+    # The default the help states, when argparse's is None; "(0: none)" is no default.
+    assert "| `--kp` `KP` | `3` | proportional gain (default 3) |" in md
+    assert "| `--dt` `DT` | the plant's | sample time (default: the plant's) |" in md
+    assert "| `--gap` `GAP` | - | a gap in s (0: none) |" in md
+    # The usage is wrapped, never clipped: every option is there, no line is wider than the
+    # block, and no bracketed group is broken across lines.
+    usage = md.split("## `tool run`")[1].split("```text\n")[1].split("\n```")[0]
+    assert usage.startswith("usage: tool run [-h]")
+    assert len(usage.splitlines()) > 2
+    for line in usage.splitlines():
+        assert len(line) <= docs_cli.USAGE_WIDTH, line
+        assert line.count("[") == line.count("]"), line
+    for i in range(12):
+        assert f"[--option-number-{i} VALUE_{i}]" in usage
     assert "## `tool run` {#tool-run}" in md
     assert "| `--mode` `{a,b}` | `a` | the mode (a) (one of: a, b) |" in md
     assert "| `--out` `OUT` | required | where |" in md

@@ -7,10 +7,17 @@ the argparse parser that ``sacpid`` itself uses, so the page cannot drift from t
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Iterator
 
-#: Width of the generated usage blocks (independent of the terminal that runs the build).
+__all__ = ["cli_markdown", "help_default", "subcommands"]
+
+#: Width of the generated help text (independent of the terminal that runs the build).
 WIDTH = 96
+#: Width of the usage blocks: what a code block of the theme shows without a scroll bar.
+USAGE_WIDTH = 76
+#: A default stated in an option's help: ``(default 3)``, ``(default: the plant's)``, ``(3)``.
+HELP_DEFAULT = re.compile(r"\(default:?\s+([^()]*?)\)|\((-?[\d.]+(?:e-?\d+)?)\)")
 
 
 def subcommands(parser: argparse.ArgumentParser) -> Iterator[tuple[str, argparse.ArgumentParser]]:
@@ -34,9 +41,63 @@ def _formatter(parser: argparse.ArgumentParser) -> argparse.HelpFormatter:
 
 
 def _usage(parser: argparse.ArgumentParser) -> str:
-    fmt = _formatter(parser)
+    """The full usage, wrapped between its option groups at :data:`USAGE_WIDTH` (never clipped).
+
+    argparse is asked for one unbroken line, which is then split at the spaces outside brackets,
+    so a group such as ``[--baseline-seeds B [B ...]]`` stays whole; continuation lines align
+    under the first option, or are indented by four when a group would not fit there.
+    """
+    fmt = parser.formatter_class(prog=parser.prog, width=10**6)
     fmt.add_usage(parser.usage, parser._actions, parser._mutually_exclusive_groups)
-    return fmt.format_help().strip()
+    line = " ".join(fmt.format_help().split())
+    head = f"usage: {parser.prog}"
+    groups = _split_groups(line[len(head) :].strip())
+    indent = " " * (len(head) + 1)
+    if any(len(indent) + len(g) > USAGE_WIDTH for g in groups):
+        indent = " " * 4
+    lines, current = [], head
+    for group in groups:
+        if len(current) + 1 + len(group) > USAGE_WIDTH and current.strip() != head:
+            lines.append(current)
+            current = indent + group
+        else:
+            current += " " + group
+    return "\n".join([*lines, current])
+
+
+def _split_groups(text: str) -> list[str]:
+    """Split a usage line at the spaces outside ``[]``, ``()`` and ``{}``."""
+    groups, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "[({"
+        depth -= ch in "])}"
+        if ch == " " and depth == 0:
+            if text[start:i]:
+                groups.append(text[start:i])
+            start = i + 1
+    if text[start:]:
+        groups.append(text[start:])
+    return groups
+
+
+def help_default(help_text: str) -> str | None:
+    """The default an option's help states, when argparse's own default is ``None``.
+
+    Examples
+    --------
+    >>> help_default("proportional gain (default 3)")
+    '3'
+    >>> help_default("sample time of the PID (default: the plant's)")
+    "the plant's"
+    >>> help_default("the step (0.5)")
+    '0.5'
+    >>> help_default("sample time in s (0: continuous)") is None
+    True
+    """
+    m = HELP_DEFAULT.search(help_text or "")
+    if not m:
+        return None
+    return (m.group(1) if m.group(1) is not None else m.group(2)).strip() or None
 
 
 def _cell(text: str) -> str:
@@ -63,7 +124,11 @@ def _option_rows(parser: argparse.ArgumentParser) -> list[str]:
         elif action.nargs == 0:
             default = "off" if action.default in (False, None) else f"`{action.default}`"
         elif action.default is None:
-            default = "-"
+            stated = help_default(fmt._expand_help(action) if action.help else "")
+            if stated is None:
+                default = "-"
+            else:  # one word is a value (code); a phrase is prose
+                default = f"`{stated}`" if " " not in stated else stated
         else:
             default = f"`{action.default}`"
         help_text = fmt._expand_help(action) if action.help else ""

@@ -11,7 +11,8 @@ At build time this hook
   page by the image and its provenance caption;
 * replaces ``<!-- sacpid:cli-reference -->`` by the reference generated from
   :func:`toolkit.cli.build_parser`, ``<!-- sacpid:reproduction -->`` by the tables read from
-  ``data/results/`` and ``<!-- sacpid:api-index -->`` by the module list;
+  ``data/results/``, ``<!-- sacpid:refusals -->`` by the bad inputs each command refuses (run
+  through the real CLI, ``docs_refusals``) and ``<!-- sacpid:api-index -->`` by the module list;
 * copies ``data/results/**/*.png`` into the site under ``results/`` for the reproduction page;
 * renders every formula to MathML (``docs_math``), so pages need no MathJax, font or CDN.
 
@@ -220,6 +221,10 @@ def on_page_markdown(markdown: str, page, config, files, **kwargs) -> str:
             from docs_cli import cli_markdown
 
             return cli_markdown()
+        if kind == "refusals":
+            from docs_refusals import refusals_markdown
+
+            return refusals_markdown()
         if kind == "reproduction":
             from docs_results import reproduction_markdown
 
