@@ -18,7 +18,6 @@ import re
 import shlex
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -33,9 +32,6 @@ import docs_refusals  # noqa: E402
 import docs_results  # noqa: E402
 import sacpid_docs  # noqa: E402
 from griffe_doctests import escape_index_chains, fence_doctests, sphinx_roles  # noqa: E402
-
-#: Budget for the strict build in the test (the target is under 90 s on an idle machine).
-BUILD_TIMEOUT_S = 600
 
 CONCEPTS = (
     "joint-models",
@@ -67,29 +63,11 @@ EXPECTED: dict[str, list[str]] = {}
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory) -> Path:
-    """The site built strictly into a temporary directory."""
-    from toolkit.cli import build_parser
-
-    EXPECTED["modules"] = sacpid_docs.public_modules()
-    EXPECTED["commands"] = [n for n, _ in docs_cli.subcommands(build_parser())]
-    out = tmp_path_factory.mktemp("site")
-    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "OMP_NUM_THREADS": "1"}
-    env["OPENBLAS_NUM_THREADS"] = "1"
-    start = time.monotonic()
-    proc = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=BUILD_TIMEOUT_S,
-    )
-    seconds = time.monotonic() - start
-    tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-30:])
-    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{tail}"
-    print(f"docs built in {seconds:.1f} s")
-    return out
+def site(docs_site) -> Path:
+    """The site built strictly into a temporary directory (once per session, tests/conftest.py)."""
+    EXPECTED["modules"] = docs_site.modules
+    EXPECTED["commands"] = docs_site.commands
+    return docs_site.path
 
 
 # ----------------------------------------------------------------------------- the build

@@ -1,0 +1,62 @@
+"""Fixtures shared by test modules: the docs site, built once per test session.
+
+``tests/test_docs.py`` checks the site and ``tests/test_browser.py`` opens it in Chromium; both
+use this one strict build (3-10 minutes on the loaded 2-core machine), never two.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HOOKS = ROOT / "docs" / "hooks"
+
+#: Budget for the strict build in the test (the target is under 90 s on an idle machine).
+BUILD_TIMEOUT_S = 600
+
+
+class DocsSite(NamedTuple):
+    """The built site and what the code held when its build started."""
+
+    path: Path
+    modules: list[str]
+    commands: list[str]
+
+
+@pytest.fixture(scope="session")
+def docs_site(tmp_path_factory) -> DocsSite:
+    """The site built with ``mkdocs build --strict`` into a temporary directory."""
+    if str(HOOKS) not in sys.path:
+        sys.path.insert(0, str(HOOKS))
+    import docs_cli
+    import sacpid_docs
+
+    from toolkit.cli import build_parser
+
+    # Colleagues may add modules or commands while the build runs: record them first.
+    modules = sacpid_docs.public_modules()
+    commands = [n for n, _ in docs_cli.subcommands(build_parser())]
+    out = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "OMP_NUM_THREADS": "1"}
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    start = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=BUILD_TIMEOUT_S,
+    )
+    seconds = time.monotonic() - start
+    tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-30:])
+    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{tail}"
+    print(f"docs built in {seconds:.1f} s")
+    return DocsSite(out, modules, commands)
