@@ -91,7 +91,7 @@ def check_output_path(path: str | os.PathLike[str], what: str, *, directory: boo
     >>> check_output_path("/proc/sacpid-out.json", "--out")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    toolkit.errors.ToolkitInputError: --out /proc/sacpid-out.json: cannot write in /proc: ...
+    toolkit.errors.ToolkitInputError: --out /proc/sacpid-out.json: cannot create a file in ...
     """
     from toolkit.errors import ToolkitInputError
 
@@ -113,7 +113,9 @@ def check_output_path(path: str | os.PathLike[str], what: str, *, directory: boo
         os.unlink(probe)
     except OSError as exc:
         why = exc.strerror or exc
-        raise ToolkitInputError(f"{what} {path}: cannot write in {ancestor}: {why}") from exc
+        raise ToolkitInputError(
+            f"{what} {path}: cannot create a file in {ancestor} ({why})"
+        ) from exc
     return target
 
 

@@ -40,8 +40,8 @@ def _bad_paths(kind: str) -> list[tuple[str, str]]:
     """
     name = "x.gif" if kind == "gif" else "x.json"
     cases = [
-        (f"/proc/{name}", "cannot write in /proc"),
-        (f"/proc/sub/deeper/{name}", "cannot write in /proc"),
+        (f"/proc/{name}", "cannot create a file in /proc"),
+        (f"/proc/sub/deeper/{name}", "cannot create a file in /proc"),
         ("{tmp}/afile/" + name, "is not a folder"),
         ("{tmp}/afile/a/b/" + name, "is not a folder"),
     ]
