@@ -6,7 +6,10 @@ constraint of stage 5: the env projects every gain a policy proposes into it
 JSON by :func:`save_gain_set` (atomically) and read back by :func:`load_gain_set`, which
 rejects a wrong schema, bounds that no longer contain the nominal gains, a box that does not
 verify against the spec (``verify=True``), and a plant-family hash that does not match the
-robot's linearisation (``check_plants=True``).
+robot's linearisation (``check_plants=True``). A file with ``"certified": false`` loads only
+with ``uncertified=True``. Schema 2 (:data:`SCHEMA_VERSION`) adds a switched-system certificate
+per group (``switching_certificate``), which the loader re-verifies itself
+(:mod:`toolkit.certify.proof`); schema-1 files are margin-certified sets without one.
 
 A *scheduled* gain set also holds one box per gait phase and group (``schedule``): the stance
 box is certified against the stance plants of its group and the swing box against the swing
@@ -27,7 +30,6 @@ True
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -37,11 +39,12 @@ from typing import Any
 import numpy as np
 
 from toolkit._io import atomic_write_text, plain_json
-from toolkit.certify.checker import FamilyChecker, box_points
+from toolkit.certify.proof import families_of as _families
+from toolkit.certify.proof import verify_boxes as _verify_boxes
 from toolkit.certify.spec import MarginSpec
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import HAND_TUNED_GAINS
-from toolkit.plants import PHASES, PlantFamilies
+from toolkit.plants import PHASES
 
 __all__ = [
     "BOUND_TOL",
@@ -52,7 +55,9 @@ __all__ = [
     "save_gain_set",
 ]
 
-SCHEMA_VERSION = 1
+#: Schema of a file with a switching certificate; a set without one is written as schema 1,
+#: the form every earlier file has (margin-certified boxes only).
+SCHEMA_VERSION = 2
 #: The hand-tuned gains (:data:`toolkit.pid.HAND_TUNED_GAINS`) under this module's old name.
 HAND_TUNED = HAND_TUNED_GAINS
 #: Bounds are compared with this slack, so that a value printed to JSON and read back stays in.
@@ -101,6 +106,11 @@ class GainSet:
         ``phase -> group -> (lower, upper)`` for the phases ``"stance"`` and ``"swing"``: boxes
         certified against that phase's plants only, each containing the nominal gains.
         ``None`` (default): one box per group for every phase.
+    switching : mapping, optional
+        ``group -> `` the JSON form of its
+        :class:`~toolkit.certify.lmi.SwitchingCertificate`
+        (:func:`toolkit.certify.proof.certificate_to_dict`), with the falsifier's record;
+        :func:`load_gain_set` re-verifies it. ``None`` (default): margin-certified only.
     """
 
     robot: str
@@ -114,6 +124,7 @@ class GainSet:
     provenance: Mapping[str, Any] = field(default_factory=dict)
     certified: bool = True
     schedule: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]] | None = None
+    switching: Mapping[str, Mapping[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         groups = tuple(str(g) for g in self.groups)
@@ -177,6 +188,12 @@ class GainSet:
     def upper(self) -> np.ndarray:
         """Upper bounds, ``(len(groups), 3)``."""
         return np.array([self.bounds[g][1] for g in self.groups])
+
+    @property
+    def switching_certified(self) -> bool:
+        """Whether the set carries a switched-system certificate per group (schema 2); else
+        its boxes are margin-certified for fixed gains and plants only."""
+        return self.switching is not None
 
     @property
     def scheduled(self) -> bool:
@@ -319,9 +336,9 @@ class GainSet:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form (schema :data:`SCHEMA_VERSION`)."""
+        """The JSON form: schema :data:`SCHEMA_VERSION` with a switching certificate, else 1."""
         out = {
-            "schema_version": SCHEMA_VERSION,
+            "schema_version": SCHEMA_VERSION if self.switching is not None else 1,
             "robot": self.robot,
             "certified": self.certified,
             "groups": list(self.groups),
@@ -344,6 +361,8 @@ class GainSet:
                 }
                 for phase in PHASES
             }
+        if self.switching is not None:
+            out["switching_certificate"] = plain_json(dict(self.switching))
         return out
 
     @classmethod
@@ -352,9 +371,21 @@ class GainSet:
         if not isinstance(data, Mapping):
             raise ToolkitInputError(f"{source}: expected a JSON object")
         version = data.get("schema_version")
-        if version != SCHEMA_VERSION:
+        if version not in (1, SCHEMA_VERSION) or isinstance(version, bool):
             raise ToolkitInputError(
-                f"{source}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})"
+                f"{source}: schema_version {version!r} is not supported (expected 1 or "
+                f"{SCHEMA_VERSION})"
+            )
+        # Schema 2 is the claim of a proof: the certificate must be there (and schema 1 has none).
+        proofs = data.get("switching_certificate")
+        if (version == SCHEMA_VERSION) != isinstance(proofs, Mapping):
+            raise ToolkitInputError(
+                f"{source}: schema_version {version} "
+                + (
+                    "claims a switching certificate, but the file has none"
+                    if version == SCHEMA_VERSION
+                    else "has no switching certificate section (found one)"
+                )
             )
         required = ("robot", "groups", "spec", "plant_hash", "bounds", "nominal")
         missing = [k for k in required if k not in data]
@@ -380,6 +411,7 @@ class GainSet:
                 provenance=dict(data.get("provenance", {})),
                 certified=bool(data.get("certified", True)),
                 schedule=schedule,
+                switching=dict(proofs) if proofs is not None else None,
             )
         except ToolkitInputError as exc:
             msg = str(exc)
@@ -395,7 +427,12 @@ def save_gain_set(gain_set: GainSet, path: str | Path) -> Path:
 
 
 def load_gain_set(
-    path: str | Path, *, check_plants: bool = True, verify: bool = True, samples: int = 200
+    path: str | Path,
+    *,
+    check_plants: bool = True,
+    verify: bool = True,
+    samples: int = 200,
+    uncertified: bool = False,
 ) -> GainSet:
     """Read and validate a gain-set file.
 
@@ -406,20 +443,31 @@ def load_gain_set(
     ----------
     path : path-like
     check_plants : bool
-        Re-linearise the robot and require the stored plant-family hash to match.
+        Re-linearise the robot and require the stored plant-family hash to match (and a
+        switching certificate's plants to be the robot's).
     verify : bool
         Re-check the spec on the box corners, edge and face centres and ``samples`` random
         points of every group over the whole plant family (catches hand-edited bounds);
-        about 2 s for Solo12. Only for certified sets: a provisional set
+        about 2 s for Solo12. Only for certified sets: an uncertified set
         (``certified: false``) has no certificate to re-check (nor a hash, unless stored).
+        A switching certificate (schema 2) is re-verified whatever ``verify`` says (ms).
     samples : int
         Random points per group when ``verify``.
+    uncertified : bool
+        Accept a ``certified: false`` file (its boxes are then not checked at all). Without
+        it such a file is refused: the flag must not turn an edited box into a usable set.
 
     Raises
     ------
     ToolkitInputError
-        Unreadable or malformed file, wrong schema, unknown robot, hash mismatch, or a box
-        that fails the spec.
+        Unreadable or malformed file, wrong schema, unknown robot, hash mismatch, a box that
+        fails the spec, a switching certificate that fails, is missing where schema 2 claims
+        one, or covers other boxes, or an uncertified file without ``uncertified=True``.
+
+    Examples
+    --------
+    >>> load_gain_set("data/gainsets/solo12.json", verify=False).switching_certified
+    False
     """
     p = Path(path)
     try:
@@ -427,10 +475,11 @@ def load_gain_set(
     except OSError:
         st = None
     if st is not None:
-        key = (str(p.resolve()), st.st_size, st.st_mtime_ns, check_plants, verify, samples)
+        key = (str(p.resolve()), st.st_size, st.st_mtime_ns, check_plants, verify, samples,
+               uncertified)  # fmt: skip
         if key in _LOADED:
             return _LOADED[key]
-    gs = _load_gain_set(p, check_plants, verify, samples)
+    gs = _load_gain_set(p, check_plants, verify, samples, uncertified)
     if st is not None:
         _LOADED[key] = gs
     return gs
@@ -440,7 +489,9 @@ def load_gain_set(
 _LOADED: dict[tuple, GainSet] = {}
 
 
-def _load_gain_set(p: Path, check_plants: bool, verify: bool, samples: int) -> GainSet:
+def _load_gain_set(
+    p: Path, check_plants: bool, verify: bool, samples: int, uncertified: bool
+) -> GainSet:
     try:
         data = json.loads(p.read_text())
     except FileNotFoundError:
@@ -448,11 +499,19 @@ def _load_gain_set(p: Path, check_plants: bool, verify: bool, samples: int) -> G
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ToolkitInputError(f"cannot read gain-set file {p}: {exc}") from None
     gs = GainSet.from_dict(data, source=str(p))
+    if not gs.certified:
+        if not uncertified:
+            raise ToolkitInputError(
+                f'{p} is marked "certified": false (its boxes are not checked); pass '
+                "--uncertified (uncertified=True) to use it anyway"
+            )
+        if gs.switching_certified:
+            raise ToolkitInputError(f"{p}: an uncertified set cannot carry a switching proof")
     # An uncertified (provisional) set has no certificate to re-check, and may carry no hash.
     check_plants = check_plants and (gs.certified or bool(gs.plant_hash))
     verify = verify and gs.certified
-    if check_plants or verify:
-        families = _families(gs.robot)
+    families = _families(gs.robot) if check_plants or verify else None
+    if families is not None:
         if check_plants and families.hash() != gs.plant_hash:
             raise ToolkitInputError(
                 f"{p}: plant-family hash {gs.plant_hash[:12]}... does not match robot "
@@ -460,42 +519,8 @@ def _load_gain_set(p: Path, check_plants: bool, verify: bool, samples: int) -> G
             )
         if verify:
             _verify_boxes(gs, families, samples, str(p))
+    if gs.switching_certified:
+        from toolkit.certify.proof import check_switching
+
+        check_switching(gs, str(p), families if check_plants else None)
     return gs
-
-
-# ---------------------------------------------------------------------- helpers
-
-
-@functools.lru_cache(maxsize=4)
-def _families(robot_name: str) -> PlantFamilies:
-    from toolkit.plants import linearize
-    from toolkit.robots import load_robot
-
-    return linearize(load_robot(robot_name))
-
-
-def _verify_boxes(gs: GainSet, families: PlantFamilies, samples: int, source: str) -> None:
-    from toolkit.robots import load_robot
-
-    robot = load_robot(gs.robot)
-    rng = np.random.default_rng(0)
-    for g in gs.groups:
-        if g not in families:
-            raise ToolkitInputError(f"{source}: group {g!r} is not a joint group of {gs.robot}")
-        limit = gs.spec.limit_for(float(robot.actuators[g].torque_limit))
-        # The common box against every plant; a schedule's boxes against their phase's plants.
-        boxes = [("box", gs.bounds[g], families[g])]
-        if gs.schedule is not None:
-            boxes += [(f"{p} box", gs.schedule[p][g], families[g].phase(p)) for p in PHASES]
-        for what, (lo, hi), family in boxes:
-            checker = FamilyChecker(family, gs.spec, limit)
-            pts = np.vstack([box_points(lo, hi, samples, rng), gs.nominal[g][None]])
-            chk, _, _ = checker.check(pts)
-            bad = ~chk.passed.all(axis=-1)
-            if bad.any():
-                i = int(np.argmax(bad))
-                failing = chk.failing((i, int(np.argmin(chk.passed[i]))))
-                raise ToolkitInputError(
-                    f"{source}: the {what} of group {g} does not verify: gains "
-                    f"{np.round(pts[i], 6).tolist()} fail {', '.join(failing)}"
-                )

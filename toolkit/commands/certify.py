@@ -5,6 +5,10 @@ writes the gain-set JSON atomically; with ``--json`` the summary is also printed
 infeasible spec exits with status 2, naming the group and the best Ms, and writes nothing.
 ``--scheduled`` adds one certified box per gait phase (stance, swing) and group, with a
 dwell-time certificate for switching between them (:mod:`toolkit.certify.schedule`).
+``--switching`` then shrinks every box to where the switched-system certificate holds (gains
+anywhere in the box at every sample, the gait's stance/swing switching, the listed plants;
+:mod:`toolkit.certify.lmi`), embeds the certificate and the falsifier's worst growth (schema
+2, :mod:`toolkit.certify.proof`) and prints it.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from typing import Any
 
 from toolkit.commands._common import outputs
 
-__all__ = ["cmd_certify", "register", "schedule_rows", "summary_rows"]
+__all__ = ["cmd_certify", "register", "schedule_rows", "summary_rows", "switching_rows"]
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -56,6 +60,20 @@ def register(subparsers) -> argparse.ArgumentParser:
         default=50.0,
         help="agent decision rate the schedule's dwell is compared with (50)",
     )
+    p.add_argument(
+        "--switching",
+        action="store_true",
+        help="then shrink each box to where a switched-system certificate holds (gains "
+        "changing arbitrarily in the box at every sample, stance/swing switching at the "
+        "trot's phase durations, a Ki floor) and embed the certificate (schema 2)",
+    )
+    p.add_argument(
+        "--ki-floor",
+        type=float,
+        default=0.2,
+        help="Ki floor of the switching certificate, fraction of each box's upper Ki, "
+        "lowered to the nominal Ki where that is smaller (0.2)",
+    )
     outputs(p, out="file")
     p.set_defaults(handler=cmd_certify)
     return p
@@ -73,6 +91,8 @@ def cmd_certify(args: argparse.Namespace) -> int:
         raise ToolkitInputError(
             f"--samples must be >= 130 (125 grid points + random), got {args.samples}"
         )
+    if not 0.0 < args.ki_floor < 1.0:
+        raise ToolkitInputError(f"--ki-floor must lie in (0, 1), got {args.ki_floor}")
     if args.adversarial_starts < 1:
         raise ToolkitInputError(f"--adversarial-starts must be >= 1, got {args.adversarial_starts}")
     spec = load_margin_spec(args.spec) if args.spec else MarginSpec()
@@ -92,23 +112,123 @@ def cmd_certify(args: argparse.Namespace) -> int:
             adversarial_starts=args.adversarial_starts, decision_hz=args.decision_hz,
             progress=None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)),
         )  # fmt: skip
+    if args.switching:
+        gain_set = _switching(gain_set, args, quiet)
     if args.spec:
         gain_set = _with_spec_path(gain_set, args.spec)
     path = save_gain_set(gain_set, args.out)
     rows = summary_rows(gain_set)
     schedule = schedule_rows(gain_set)
+    switching = switching_rows(gain_set)
     if args.json:
-        doc = {"out": str(path), "groups": rows}
+        doc: dict[str, Any] = {"out": str(path), "groups": rows}
         if schedule:
             doc["schedule"] = schedule
+        if switching:
+            doc["switching"] = switching
         print(json.dumps(doc, indent=2, allow_nan=False))
     else:
         print(_table(rows))
         if schedule:
             print()
             print(_schedule_table(schedule))
+        if switching:
+            print()
+            print(switching_table(switching))
         print(f"wrote {path}")
     return 0
+
+
+def _switching(gain_set, args: argparse.Namespace, quiet: bool):
+    """The ``--switching`` step: certified boxes, the proof embedded, provenance recorded."""
+    import dataclasses
+    import time
+
+    from toolkit._provenance import __version__, code_commit
+    from toolkit.certify.proof import families_of, switching_gain_set
+
+    start = time.perf_counter()
+    out = switching_gain_set(
+        gain_set, families_of(gain_set.robot), ki_floor=args.ki_floor, seed=args.seed,
+        progress=None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)),
+    )  # fmt: skip
+    prov = dict(out.provenance)
+    prov["switching"] = {
+        "ki_floor_fraction": args.ki_floor,
+        "seed": args.seed,
+        "toolkit_version": __version__,
+        "commit": code_commit(),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    return dataclasses.replace(out, provenance=prov)
+
+
+def switching_rows(gain_set) -> list[dict[str, Any]]:
+    """One row per group and phase of a set's switching certificate (empty without one).
+
+    Keys: group, phase, lower, upper, volume fraction of the margin box, scale, decay rate
+    per sample, gait-cycle factor, falsified worst growth, vertex LMIs, plants, solver,
+    solve seconds, switching model.
+    """
+    rows = []
+    for g in gain_set.groups if gain_set.switching_certified else ():
+        cert = gain_set.switching[g]
+        search, model = cert.get("search", {}), cert["switching"]
+        for ph in cert["phases"]:
+            rows.append(
+                {
+                    "group": g,
+                    "phase": ph,
+                    "lower": cert["boxes"][ph]["lower"],
+                    "upper": cert["boxes"][ph]["upper"],
+                    "volume_fraction": search.get("volume_fraction", {}).get(ph),
+                    "scale": search.get("scale", {}).get(ph),
+                    "ki_floor": model["ki_floor"][ph],
+                    "decay_rate_per_sample": cert["decay_rate_per_sample"],
+                    "phase_rho_max": max(cert["phase_rho"][ph]),
+                    "cycle_factor": cert["cycle_factor"],
+                    "falsified_worst_growth": cert["falsification"]["worst_growth_per_sample"],
+                    "vertex_lmis": 8 * len(cert["plants"][ph]),
+                    "plants": [p["label"] for p in cert["plants"][ph]],
+                    "solver": cert["solver"],
+                    "solve_seconds": cert["solve_seconds"],
+                    "gains": model["gains"],
+                    "phase_samples": model["phase_samples"][ph],
+                    "decision_samples": model["decision_samples"],
+                }
+            )
+    return rows
+
+
+def switching_table(rows: list[dict[str, Any]]) -> str:
+    """The certificate as text: per group and phase the box, its volume fraction of the
+    margin box, the proven decay per sample, the falsified worst growth, LMIs and plants.
+
+    >>> print(switching_table([]).splitlines()[0][:30])
+    group phase  Kp box          K
+    """
+    head = (
+        f"{'group':<5} {'phase':<6} {'Kp box':<15} {'Ki box':<15} {'Kd box':<15} "
+        f"{'volume':>7} {'decay/sample':>12} {'worst found':>11} {'LMIs':>4} {'solve s':>7}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        box = [f"{lo:.4g}-{hi:.4g}" for lo, hi in zip(r["lower"], r["upper"], strict=True)]
+        vol = "-" if r["volume_fraction"] is None else f"{100 * r['volume_fraction']:.2g}%"
+        lines.append(
+            f"{r['group']:<5} {r['phase']:<6} {box[0]:<15} {box[1]:<15} {box[2]:<15} "
+            f"{vol:>7} {r['decay_rate_per_sample']:>12.8f} {r['falsified_worst_growth']:>11.8f} "
+            f"{r['vertex_lmis']:>4} {r['solve_seconds']:>7.1f}"
+        )
+    if rows:
+        r = rows[0]
+        lines.append(
+            f"switching model: gains {r['gains']}; stance/swing phases of at least "
+            f"{rows[0]['phase_samples']} samples (the trot's), decisions every "
+            f"{r['decision_samples']} samples (covered: any period); plants per phase: "
+            + "; ".join(f"{x['group']} {x['phase']} {', '.join(x['plants'])}" for x in rows)
+        )
+    return "\n".join(lines)
 
 
 def schedule_rows(gain_set) -> list[dict[str, Any]]:
