@@ -101,8 +101,15 @@ def test_nominal_gains_from_a_gain_set_file(tmp_path, capsys) -> None:
         plant_hash=linearize(robot).hash(), certified=False,
     )  # fmt: skip
     path = save_gain_set(gs, tmp_path / "solo12.json")
-    d = _run_json(capsys, "--gains", "nominal", "--gainset", str(path), "--seconds", "0.3")
+    # An uncertified file needs --uncertified (issue 14), and the run says so on stderr.
+    assert main(["simulate", "--gains", "nominal", "--gainset", str(path), "--seconds", "0.3"]) == 2
+    assert "--uncertified" in capsys.readouterr().err
+    args = ["simulate", "--gains", "nominal", "--gainset", str(path), "--uncertified"]
+    assert main([*args, "--seconds", "0.3", "--json"]) == 0
+    out, err = capsys.readouterr()
+    d = json.loads(out)
     assert d["fell"] is False and tuple(d) == JSON_KEYS
+    assert "UNCERTIFIED" in err
 
 
 def test_gif_is_written(tmp_path, capsys) -> None:

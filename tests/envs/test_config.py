@@ -195,8 +195,12 @@ def test_gain_set_file_is_used_and_checked(tmp_path: Path, robot) -> None:
     groups = robot.group_names
     gs = GainSet.provisional("solo12", groups, lower=(1.0, 0.0, 0.1), upper=(5.0, 0.5, 0.5))
     path = save_gain_set(gs, tmp_path / "gs.json")
-    loaded = resolve_gain_set(str(path), robot)
-    np.testing.assert_array_equal(loaded.upper, gs.upper)
+    # A file marked "certified": false is refused by the env (issue 14: the flag alone must
+    # not make an unchecked box usable); the in-memory provisional set stays the fallback.
+    with pytest.raises(ToolkitInputError, match="--uncertified"):
+        resolve_gain_set(str(path), robot)
+    loaded = resolve_gain_set("data/gainsets/solo12.json", robot)
+    assert loaded.certified and loaded.robot == "solo12"
     other = GainSet.provisional("go1", groups)
     with pytest.raises(ToolkitInputError, match="go1"):
         resolve_gain_set(str(save_gain_set(other, tmp_path / "go1.json")), robot)

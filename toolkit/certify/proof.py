@@ -42,7 +42,7 @@ from toolkit._io import plain_json
 from toolkit.certify.checker import FamilyChecker, box_points
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
-from toolkit.plants import PHASES, PlantFamilies
+from toolkit.plants import PHASES, PlantFamilies, PlantFamily
 
 if TYPE_CHECKING:  # lmi imports cvxpy: loaded only when a file carries a proof
     from toolkit.certify.gainset import GainSet
@@ -206,7 +206,10 @@ def check_switching(gs: GainSet, source: str, families: PlantFamilies | None = N
             raise ToolkitInputError(f"{where}: law {cert.config} is not the toolkit's PID")
         if families is not None:
             _check_plants(cert, families, where)
-        verify_certificate(cert)  # one-line error naming the inequality that fails
+        try:
+            verify_certificate(cert)  # one-line error naming the inequality that fails
+        except ToolkitInputError as exc:
+            raise ToolkitInputError(f"{source}: {exc}") from None
         worst = dict(proofs[g].get("falsification", {})).get("worst_growth_per_sample")
         if worst is None or not float(worst) <= cert.rho * (1 + 1e-9):
             raise ToolkitInputError(
@@ -217,12 +220,13 @@ def check_switching(gs: GainSet, source: str, families: PlantFamilies | None = N
 
 def switching_gain_set(
     gs: GainSet,
-    families: PlantFamilies,
+    families: PlantFamilies | Mapping[str, PlantFamily],
     *,
     ki_floor: float = 0.2,
     steps: int = 5,
     bisection_steps: int = 4,
     seed: int = 0,
+    sweeps: int = 1,
     progress: Callable[[str], None] | None = None,
 ) -> GainSet:
     """Shrink every group's boxes of a margin-certified set to where the switching
@@ -245,7 +249,7 @@ def switching_gain_set(
         falsified growth above the proven rate.
     """
     from toolkit.certify.falsify import falsify_boxes
-    from toolkit.certify.lmi import certify_switching, largest_certified_box
+    from toolkit.certify.lmi import NoCertificateError, certify_switching, largest_certified_box
 
     say = progress or (lambda msg: None)
     schedule = {ph: dict(gs.schedule[ph]) for ph in PHASES} if gs.schedule is not None else None
@@ -259,7 +263,9 @@ def switching_gain_set(
                 f"{g}: nominal Ki is 0, so no Ki floor keeps the nominal gains in the box "
                 "(Ki = 0 is an eigenvalue 1: no decay to prove)"
             )
-        floored, floors, notes = {}, {}, []
+        floored: dict[str, Any] = {}
+        floors: dict[str, float] = {}
+        notes: list[str] = []
         for ph, (lo, hi) in margin.items():
             lo = np.array(lo, dtype=float)
             floors[ph] = min(ki_floor * float(hi[1]), float(nom[1]))
@@ -270,10 +276,9 @@ def switching_gain_set(
             floored[ph] = (lo, np.array(hi, dtype=float))
         for note in notes:
             say(f"switching {g}: {note}")
-        anchor = {ph: nom for ph in floored}
-        opts = {"bisection_steps": bisection_steps}
+        anchor: dict[str, Any] = {ph: nom for ph in floored}
         scale, cert = largest_certified_box(fam, floored, anchor, ki_floor=1e-12, steps=steps,
-                                            **opts)  # fmt: skip
+                                            bisection_steps=bisection_steps)  # fmt: skip
         if cert is None:
             raise ToolkitInputError(
                 f"no switching certificate for {g} even at its nominal gains "
@@ -286,15 +291,16 @@ def switching_gain_set(
                 mid = 0.5 * (lo_s + hi_s)
                 try:
                     cert_mid = certify_switching(
-                        fam, _scaled(floored, nom, {"stance": mid, "swing": scale}), **opts
-                    )
-                except ToolkitInputError:
+                        fam, _scaled(floored, nom, {"stance": mid, "swing": scale}),
+                        bisection_steps=bisection_steps,
+                    )  # fmt: skip
+                except NoCertificateError:
                     hi_s = mid
                     continue
                 lo_s, cert, scales["stance"] = mid, cert_mid, mid
         say(f"switching {g}: certified at scales {scales}, decay {cert.rho:.9f}/sample; "
             "falsifying")  # fmt: skip
-        worst = falsify_boxes(fam, cert.boxes, cert.config, seed=seed)
+        worst = falsify_boxes(fam, cert.boxes, cert.config, seed=seed, sweeps=sweeps)
         top = max(w.growth for w in worst.values())
         if not top <= cert.rho * (1 + 1e-9):
             raise ToolkitInputError(
@@ -307,6 +313,7 @@ def switching_gain_set(
                          for k, w in worst.items()},
             "seed": seed,
             "max_delta": 0.2,
+            "sweeps": sweeps,
         }  # fmt: skip
         proofs[g] = certificate_to_dict(cert, record)
         proofs[g]["search"] = {
@@ -322,12 +329,12 @@ def switching_gain_set(
         }  # fmt: skip
         if schedule is not None:
             for ph in PHASES:
-                schedule[ph][g] = tuple(np.array(b) for b in cert.boxes[ph])
+                schedule[ph][g] = (np.array(cert.boxes[ph][0]), np.array(cert.boxes[ph][1]))
             lo = np.max([bounds[g][0], *(np.array(cert.boxes[ph][0]) for ph in PHASES)], axis=0)
             hi = np.min([bounds[g][1], *(np.array(cert.boxes[ph][1]) for ph in PHASES)], axis=0)
             bounds[g] = (lo, hi)
         else:
-            bounds[g] = tuple(np.array(b) for b in cert.boxes["stance"])
+            bounds[g] = (np.array(cert.boxes["stance"][0]), np.array(cert.boxes["stance"][1]))
     return dataclasses.replace(gs, bounds=bounds, schedule=schedule, switching=proofs)
 
 
@@ -396,7 +403,7 @@ def _scaled(
     floored: Mapping[str, tuple[np.ndarray, np.ndarray]],
     anchor: np.ndarray,
     scales: Mapping[str, float],
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+) -> dict[str, Any]:
     """Each phase's box scaled about ``anchor`` by its scale (as ``largest_certified_box``)."""
     return {
         ph: (anchor + scales[ph] * (lo - anchor), anchor + scales[ph] * (hi - anchor))

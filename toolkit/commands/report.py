@@ -40,6 +40,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--robot", default="solo12", help="robot name (default solo12)")
     p.add_argument("--gainset", help="gain-set JSON file: analyse its nominal gains, draw its box")
+    p.add_argument("--uncertified", action="store_true",
+                   help="accept a gain-set file marked \"certified\": false (a notice on "
+                   "stderr; the command line in the report's provenance records it)")  # fmt: skip
     p.add_argument("--kp", type=float, default=None, help="proportional gain (override)")
     p.add_argument("--ki", type=float, default=None, help="integral gain (override)")
     p.add_argument("--kd", type=float, default=None, help="derivative gain (override)")
@@ -72,7 +75,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.gainset:
         from toolkit.certify.gainset import load_gain_set
 
-        gain_set = load_gain_set(args.gainset)
+        gain_set = load_gain_set(args.gainset, uncertified=args.uncertified)
+        if not gain_set.certified:
+            print(f"sacpid report: notice: {args.gainset} is an UNCERTIFIED gain set "
+                  "(--uncertified)", file=sys.stderr)  # fmt: skip
     groups = args.group or list(families)
     if any(v is not None for v in overrides.values()):
         gains = {}

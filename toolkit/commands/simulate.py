@@ -88,6 +88,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--gains", default="hand", help="hand | nominal | KP,KI,KD (default hand)")
     p.add_argument("--gainset", help="gain-set file for --gains nominal "
                    "(default data/gainsets/ROBOT.json)")  # fmt: skip
+    p.add_argument("--uncertified", action="store_true",
+                   help="accept a gain-set file marked \"certified\": false (a notice on "
+                   "stderr; recorded in --baseline provenance)")  # fmt: skip
     p.add_argument("--terrain", default="flat", help="flat | rough:LEVEL (default flat)")
     p.add_argument("--seconds", type=float, default=10.0, help="measured time, s (default 10)")
     p.add_argument("--seed", type=int, default=0, help="terrain seed (default 0)")
@@ -183,7 +186,12 @@ def _resolve_gains(args: argparse.Namespace, robot):
             )
         from toolkit.certify.gainset import load_gain_set
 
-        gain_set = load_gain_set(path)
+        uncertified = bool(getattr(args, "uncertified", False))
+        gain_set = load_gain_set(path, uncertified=uncertified)
+        args.used_uncertified = not gain_set.certified  # the baseline's provenance says so
+        if not gain_set.certified:
+            print(f"sacpid simulate: notice: {path} is an UNCERTIFIED gain set (--uncertified)",
+                  file=sys.stderr)  # fmt: skip
         if gain_set.robot != robot.name:
             raise ToolkitInputError(f"{path} is for robot {gain_set.robot!r}, not {robot.name!r}")
         nominal = {g: np.asarray(gain_set.nominal[g], dtype=float) for g in gain_set.groups}
@@ -324,6 +332,7 @@ def _cmd_baseline(args: argparse.Namespace, robot) -> int:
             "terrains": list(BASELINE_TERRAINS),
             "gains_per_joint": {k: v.as_array().tolist() for k, v in gains.items()},
             "nominal": note,
+            **({"uncertified": True} if getattr(args, "used_uncertified", False) else {}),
             "toolkit_version": __version__,
             "date": started.isoformat(timespec="seconds"),
         },
