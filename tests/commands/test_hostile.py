@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 from pathlib import Path
 
@@ -144,6 +145,8 @@ NAME_CASES = [
     pytest.param(["evaluate", "--baselines", "hand", "--seed", "5"], "10000", id="evaluate-train-seed"),  # noqa: E501
     pytest.param(["simulate", "--gif", "{tmp}/x.png"], ".gif", id="simulate-gif-suffix"),
     pytest.param(["certify", "--samples", "10", "--out", "{tmp}/g.json"], "--samples", id="certify-samples"),  # noqa: E501
+    pytest.param(["certify", "--switching", "--ki-floor", "0", "--out", "{tmp}/g.json"], "--ki-floor", id="certify-ki-floor-0"),  # noqa: E501
+    pytest.param(["certify", "--switching", "--ki-floor", "1.5", "--out", "{tmp}/g.json"], "--ki-floor", id="certify-ki-floor-big"),  # noqa: E501
     pytest.param(["margins", "--num", "1"], "--den", id="margins-num-without-den"),
     pytest.param(["margins", "--num", "1", "2", "3", "--den", "1", "1"], "improper", id="margins-improper"),  # noqa: E501
     pytest.param(["margins", "--num", "1", "--den", "0", "0"], "--den", id="margins-zero-den"),
@@ -153,6 +156,12 @@ NAME_CASES = [
     pytest.param(["margins", "--bogus-flag"], "unrecognized", id="unknown-flag"),
     pytest.param(["train"], "--config", id="train-no-config"),
 ]  # fmt: skip
+
+
+def _shipped_set(**changes: object) -> str:
+    """``data/gainsets/solo12.json`` with top-level keys changed."""
+    doc = json.loads((ROOT / "data/gainsets/solo12.json").read_text())
+    return json.dumps({**doc, **changes})
 
 
 def _malformed_files(tmp: Path) -> dict[str, Path]:
@@ -167,6 +176,9 @@ def _malformed_files(tmp: Path) -> dict[str, Path]:
         "config_unknown_key": ("cfg2.toml", 'algo = "sac"\nsteps = 100\nbogus = 1\n'),
         "config_bad_algo": ("cfg3.toml", 'algo = "ppo"\nsteps = 100\n'),
         "tuned_not_json": ("tuned.json", "{"),
+        # Issue 14: a certified set with its flag flipped, and a schema-2 claim without proof.
+        "gainset_flipped": ("flipped.json", _shipped_set(certified=False)),
+        "gainset_no_proof": ("noproof.json", _shipped_set(schema_version=2)),
     }
     out = {}
     for key, (name, text) in files.items():
@@ -194,6 +206,16 @@ FILE_CASES = [
                  id="simulate-gainset-not-json"),
     pytest.param(["simulate", "--gains", "nominal", "--gainset", "{gainset_list}"], "gs1.json",
                  id="simulate-gainset-list"),
+    pytest.param(["report", "--gainset", "{gainset_flipped}", "--out", "{tmp}/r.html"],
+                 "--uncertified", id="report-gainset-certified-false"),
+    pytest.param(["simulate", "--gains", "nominal", "--gainset", "{gainset_flipped}"],
+                 "--uncertified", id="simulate-gainset-certified-false"),
+    pytest.param(["simulate", "--baseline", "{tmp}/b.json", "--gainset", "{gainset_flipped}"],
+                 "--uncertified", id="simulate-baseline-gainset-certified-false"),
+    pytest.param(["report", "--gainset", "{gainset_no_proof}", "--out", "{tmp}/r.html"],
+                 "claims a switching certificate", id="report-gainset-schema2-no-proof"),
+    pytest.param(["simulate", "--gains", "nominal", "--gainset", "{gainset_no_proof}"],
+                 "claims a switching certificate", id="simulate-gainset-schema2-no-proof"),
     pytest.param(["train", "--config", "{config_not_toml}", "--out", "{tmp}/run"], "cfg.toml",
                  id="train-config-not-toml"),
     pytest.param(["train", "--config", "{config_unknown_key}", "--out", "{tmp}/run"], "bogus",
