@@ -224,6 +224,10 @@ def on_page_markdown(markdown: str, page, config, files, **kwargs) -> str:
             from docs_results import reproduction_markdown
 
             return reproduction_markdown(RESULTS, REPO) + _results_plots(src)
+        if kind == "switching-table":  # issue 14: the certificate's numbers, from the file
+            from toolkit.commands.certify import switching_markdown
+
+            return switching_markdown(REPO / "data" / "gainsets" / str(arg))
         if kind == "api-index":
             return _api_index(src)
         if kind == "notebook-list":

@@ -21,7 +21,15 @@ from typing import Any
 
 from toolkit.commands._common import outputs
 
-__all__ = ["cmd_certify", "register", "schedule_rows", "summary_rows", "switching_rows"]
+__all__ = [
+    "cmd_certify",
+    "register",
+    "schedule_rows",
+    "summary_rows",
+    "switching_markdown",
+    "switching_rows",
+    "switching_table",
+]
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -95,6 +103,10 @@ def cmd_certify(args: argparse.Namespace) -> int:
         raise ToolkitInputError(f"--ki-floor must lie in (0, 1), got {args.ki_floor}")
     if args.adversarial_starts < 1:
         raise ToolkitInputError(f"--adversarial-starts must be >= 1, got {args.adversarial_starts}")
+    if args.switching:  # the commit of the code that runs, read now (the run takes minutes)
+        from toolkit._provenance import code_commit
+
+        args.commit = code_commit()
     spec = load_margin_spec(args.spec) if args.spec else MarginSpec()
     robot = load_robot(args.robot)
     command = "sacpid " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "sacpid certify"
@@ -144,7 +156,7 @@ def _switching(gain_set, args: argparse.Namespace, quiet: bool):
     import dataclasses
     import time
 
-    from toolkit._provenance import __version__, code_commit
+    from toolkit._provenance import __version__
     from toolkit.certify.proof import families_of, switching_gain_set
 
     start = time.perf_counter()
@@ -157,7 +169,7 @@ def _switching(gain_set, args: argparse.Namespace, quiet: bool):
         "ki_floor_fraction": args.ki_floor,
         "seed": args.seed,
         "toolkit_version": __version__,
-        "commit": code_commit(),
+        "commit": getattr(args, "commit", None),
         "seconds": round(time.perf_counter() - start, 1),
     }
     return dataclasses.replace(out, provenance=prov)
@@ -194,6 +206,7 @@ def switching_rows(gain_set) -> list[dict[str, Any]]:
                     "solve_seconds": cert["solve_seconds"],
                     "gains": model["gains"],
                     "phase_samples": model["phase_samples"][ph],
+                    "cycle_samples": sum(int(n) for n in model["phase_samples"].values()),
                     "decision_samples": model["decision_samples"],
                 }
             )
@@ -217,7 +230,7 @@ def switching_table(rows: list[dict[str, Any]]) -> str:
         vol = "-" if r["volume_fraction"] is None else f"{100 * r['volume_fraction']:.2g}%"
         lines.append(
             f"{r['group']:<5} {r['phase']:<6} {box[0]:<15} {box[1]:<15} {box[2]:<15} "
-            f"{vol:>7} {r['decay_rate_per_sample']:>12.8f} {r['falsified_worst_growth']:>11.8f} "
+            f"{vol:>7} {r['decay_rate_per_sample']:>12.9f} {r['falsified_worst_growth']:>11.9f} "
             f"{r['vertex_lmis']:>4} {r['solve_seconds']:>7.1f}"
         )
     if rows:
@@ -229,6 +242,54 @@ def switching_table(rows: list[dict[str, Any]]) -> str:
             + "; ".join(f"{x['group']} {x['phase']} {', '.join(x['plants'])}" for x in rows)
         )
     return "\n".join(lines)
+
+
+def switching_markdown(path) -> str:
+    """The trade-off table of a switching-certified gain-set file, as Markdown (for the docs).
+
+    The file is loaded through :func:`~toolkit.certify.gainset.load_gain_set`, so only a
+    proof that re-verifies is shown; every number is read from the file. A missing file or
+    one without a certificate gives a one-line note instead.
+
+    >>> switching_markdown("no/such.json").startswith("*No switching-certified")
+    True
+    """
+    from pathlib import Path
+
+    from toolkit.certify.gainset import load_gain_set
+
+    p = Path(path)
+    if not p.is_file():
+        return f"*No switching-certified gain set at `{p.name}` yet.*\n"
+    gs = load_gain_set(p, verify=False)
+    rows = switching_rows(gs)
+    if not rows:
+        return f"*`{p.name}` carries no switching certificate.*\n"
+    lines = [
+        "| group | phase | Kp | Ki | Kd | volume of the margin box | proven decay per sample "
+        "| per gait cycle | worst growth found | vertex LMIs |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        box = [f"{lo:.4g}-{hi:.4g}" for lo, hi in zip(r["lower"], r["upper"], strict=True)]
+        cycle = r["decay_rate_per_sample"] ** r["cycle_samples"]
+        vol = "-" if r["volume_fraction"] is None else f"{100 * r['volume_fraction']:.3g} %"
+        lines.append(
+            f"| {r['group']} | {r['phase']} | {box[0]} | {box[1]} | {box[2]} | {vol} "
+            f"| {r['decay_rate_per_sample']:.9f} | {cycle:.4f} "
+            f"| {r['falsified_worst_growth']:.9f} | {r['vertex_lmis']} |"
+        )
+    prov = gs.provenance
+    lines += [
+        "",
+        f"Read from `data/gainsets/{p.name}` (re-verified on load), written by "
+        f"`{prov.get('command', '-')}` (seed {prov.get('seed', '-')}, sac-pid-toolkit "
+        f"{prov.get('toolkit_version', '-')}, commit "
+        f"`{prov.get('switching', {}).get('commit') or '-'}`). Volume: of the phase's "
+        "margin-certified box (Ki from 0); per gait cycle: the decay rate to the power of "
+        "one stance plus one swing phase.",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def schedule_rows(gain_set) -> list[dict[str, Any]]:
