@@ -249,3 +249,16 @@ def test_the_shipped_switching_set_re_verifies_and_excludes_the_issue_sequences(
         assert cert["decay_rate_per_sample"] < 1
         for ph in ("stance", "swing"):
             assert gs.contains(gs.nominal_array, ph)
+
+
+def test_the_docs_table_reads_its_numbers_from_the_file(shipped):
+    from toolkit.commands.certify import switching_markdown, switching_rows
+
+    text = switching_markdown(SHIPPED)
+    rows = switching_rows(shipped)
+    assert len(rows) == 6 and text.count("\n| ") == 1 + 6  # the header's rule, then 6 rows
+    for r in rows:
+        assert f"| {r['group']} | {r['phase']} |" in text
+        assert f"{r['decay_rate_per_sample']:.9f}" in text
+        assert f"{r['falsified_worst_growth']:.9f}" in text
+    assert shipped.provenance["command"] in text
