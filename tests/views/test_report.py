@@ -466,3 +466,24 @@ def test_command_rejects_a_bad_spec_file_before_any_work(tmp_path, monkeypatch):
     with pytest.raises(ToolkitInputError):
         args.handler(args)
     assert not out.exists()
+
+
+def test_certificate_section_shows_the_switching_certificate(tmp_path, robot, families):
+    """A switching-certified set (the shipped schema-2 file, re-verified on load) gets a
+    Certificate section with each group's proven decay rate and the falsifier's worst growth."""
+    from toolkit.certify.gainset import load_gain_set
+
+    path = SHIPPED.parent / "solo12_scheduled_switching.json"
+    gs = load_gain_set(path)
+    assert gs.switching_certified
+    html = certificate_section_html(gs)
+    assert html.startswith('<section id="certificate"><h2>Certificate</h2>')
+    for group, cert in gs.switching.items():
+        assert f"<td>{group}</td>" in html
+        assert f"{cert['decay_rate_per_sample']:.9f}" in html
+        assert f"{cert['falsification']['worst_growth_per_sample']:.9f}" in html
+        assert cert["decay_rate_per_sample"] < 1.0
+    out = tmp_path / "c.html"
+    res = write_report(robot, families, gs, out, groups=["KFE"], map_points=4)
+    assert "certificate" in res.page_sections
+    assert 'id="certificate"' in out.read_text()

@@ -4,7 +4,7 @@ The report opens with its spec and verdict (:mod:`toolkit.views.verdict`): the m
 a pass/fail verdict per group for the analysed gains checked over every plant, and, for a
 gain set, the certification evidence its file holds. Then the "Certificate" section when the
 gain set carries a switched-system certificate
-(:func:`~toolkit.views.verdict.certificate_section_html`, empty today). Then, per joint group,
+(:func:`~toolkit.views.verdict.certificate_section_html`). Then, per joint group,
 :func:`write_report` renders the plots of :mod:`~toolkit.views.plots` (Bode, Nyquist,
 sensitivity, step responses, margin maps with a zoomed inset of the certified box) as 150 dpi
 PNG images embedded as base64 data URIs, and a table of margins per operating point, worst

@@ -267,24 +267,52 @@ def verdict_html(
 def certificate_section_html(gain_set: Any | None) -> str:
     """The "Certificate" section of a gain set's switched-system certificate, or ``""``.
 
-    The hook of issue 14's certificate (decay rate, per-decision bound, worst switching
-    sequence): a gain set that carries one (a non-empty ``certificate`` mapping attribute)
-    gets a section listing what the file holds; every other gain set, and every report made
-    without one, gets nothing. No gain set carries a certificate today.
+    A switching-certified set (schema 2, :attr:`~toolkit.certify.gainset.GainSet.switching`,
+    re-verified when the file was loaded) gets one row per group: the boxes it covers, the
+    proven decay rate per sample and the cycle factor, the switching model, the plants, the
+    solver and its time, and the worst growth the adversarial search found beside the proof.
+    Every other set, and a report made without one, gets nothing.
 
     >>> certificate_section_html(None)
     ''
     """
-    cert = getattr(gain_set, "certificate", None) if gain_set is not None else None
-    if not isinstance(cert, Mapping) or not cert:
+    proofs = getattr(gain_set, "switching", None) if gain_set is not None else None
+    if not isinstance(proofs, Mapping) or not proofs:
         return ""
-    rows = "".join(
-        f"<tr><th>{_e(k)}</th><td><code>{_e(_plain(v))}</code></td></tr>" for k, v in cert.items()
+    rows = []
+    for group, cert in proofs.items():
+        model = cert.get("switching", {})
+        boxes = "; ".join(
+            f"{ph}: "
+            + ", ".join(
+                f"{name} {lo:.4g}..{hi:.4g}"
+                for name, lo, hi in zip(("Kp", "Ki", "Kd"), b["lower"], b["upper"], strict=True)
+            )
+            for ph, b in cert.get("boxes", {}).items()
+        )
+        plants = ", ".join(f"{ph} {len(v)}" for ph, v in cert.get("plants", {}).items())
+        worst = cert.get("falsification", {}).get("worst_growth_per_sample")
+        rows.append(
+            f"<tr><td>{_e(group)}</td><td>{_e(boxes)}</td>"
+            f"<td>{cert['decay_rate_per_sample']:.9f}</td><td>{cert['cycle_factor']:.4f}</td>"
+            f"<td>{_e(model.get('gains', ''))}; phases of at least "
+            f"{_e(_plain(model.get('phase_samples', '')))} samples</td>"
+            f"<td>{_e(plants)} (listed in the file)</td>"
+            f"<td>{_e(cert.get('solver', ''))}, {cert.get('solve_seconds', math.nan):.1f} s</td>"
+            f"<td>{'-' if worst is None else f'{worst:.9f}'}</td></tr>"
+        )
+    head = (
+        "<tr><th>group</th><th>boxes covered</th><th>decay per sample</th><th>cycle factor</th>"
+        "<th>switching model</th><th>plants</th><th>solver</th><th>worst growth found</th></tr>"
     )
     return (
         '<section id="certificate"><h2>Certificate</h2>'
-        "<p>The switched-system certificate recorded in the gain-set file.</p>"
-        f'<table class="prov">{rows}</table></section>'
+        "<p>The switched-system certificate recorded in the gain-set file and re-checked when "
+        "it was loaded (numpy eigenvalues, no solver): every trajectory of the PID loops decays "
+        "at least at the rate shown while the gains move anywhere in the boxes, for the listed "
+        "plants, phases at least as long as stated, and no torque saturation. The worst growth "
+        "is the adversarial switching search's, beside the proof.</p>"
+        f'<table class="prov">{head}{"".join(rows)}</table></section>'
     )
 
 
