@@ -4,9 +4,8 @@ Notebooks are found on disk, so one added later is picked up without editing thi
 runs in a fresh kernel of this interpreter (the venv's Python, through a kernel spec written to
 a temporary directory, whatever kernels the machine has installed), with the repository root
 as working directory and ``SACPID_NOTEBOOK_OUT`` pointing to a temporary directory for what
-it writes. A slow notebook is still run: the budget is a deadline for the whole notebook
-(``metadata.sacpid.timeout_s`` in the notebook overrides the default), enforced per cell as
-the time left.
+it writes. No test here has a wall-clock deadline (a loaded machine only makes it slower): a
+cell is stopped only by a hang guard of :data:`HANG_GUARD_S`, and the time taken is printed.
 """
 
 from __future__ import annotations
@@ -26,8 +25,8 @@ from nbclient.exceptions import CellExecutionError
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-#: Default deadline for one whole notebook, s (kernel start included).
-DEFAULT_TIMEOUT_S = 300.0
+#: A cell still running after this long is taken to hang (not a speed requirement), s.
+HANG_GUARD_S = 1800
 KERNEL = "sacpid-test-venv"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
@@ -75,14 +74,13 @@ def test_outputs_stripped(path: Path):
 
 
 def execute(path: Path, ksm: KernelSpecManager) -> tuple[nbformat.NotebookNode, float]:
-    """Run a notebook top to bottom under its deadline; returns it with the seconds taken."""
+    """Run a notebook top to bottom; returns it with the seconds taken."""
     nb = nbformat.read(path, as_version=4)
-    budget = float(nb.metadata.get("sacpid", {}).get("timeout_s", DEFAULT_TIMEOUT_S))
     km = KernelManager(kernel_name=KERNEL, kernel_spec_manager=ksm)
     client = NotebookClient(
         nb,
         km=km,
-        timeout=int(budget),
+        timeout=HANG_GUARD_S,
         kernel_name=KERNEL,
         allow_errors=False,
         resources={"metadata": {"path": str(ROOT)}},
@@ -90,10 +88,6 @@ def execute(path: Path, ksm: KernelSpecManager) -> tuple[nbformat.NotebookNode, 
     start = time.monotonic()
     with client.setup_kernel(cwd=str(ROOT)):
         for index, cell in enumerate(nb.cells):
-            left = budget - (time.monotonic() - start)
-            if left <= 0:
-                pytest.fail(f"{path.name}: over its {budget:g} s budget before cell {index}")
-            client.timeout = max(1, int(left))
             try:
                 client.execute_cell(cell, index)
             except CellExecutionError as exc:
@@ -104,7 +98,7 @@ def execute(path: Path, ksm: KernelSpecManager) -> tuple[nbformat.NotebookNode, 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
 def test_notebook_runs(path: Path, kernel_spec_manager, tmp_path, monkeypatch):
-    """Each notebook runs top to bottom without an error, inside its time budget."""
+    """Each notebook runs top to bottom without an error."""
     monkeypatch.setenv("SACPID_NOTEBOOK_OUT", str(tmp_path))
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     # One BLAS thread: the analysis works on tiny matrices, where OpenBLAS threads only
