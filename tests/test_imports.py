@@ -150,7 +150,8 @@ def test_graph_sees_the_package() -> None:
     graph = _graph()
     assert {"toolkit", "toolkit.pid", "toolkit.certify.gainset", "toolkit.cli"} <= set(graph)
     # Known edges, so that a broken parser cannot pass the tests below vacuously.
-    assert "toolkit.certify.checker" in graph["toolkit.certify.gainset"]
+    assert "toolkit.certify.proof" in graph["toolkit.certify.gainset"]
+    assert "toolkit.certify.checker" in graph["toolkit.certify.proof"]
     assert "toolkit.errors" in graph["toolkit.pid"]
     assert "toolkit.margins.engine" in graph["toolkit.margins"]
 
