@@ -100,3 +100,35 @@ def test_shipped_go1_sets_load_and_match_the_robot(name: str) -> None:
     assert (gs.schedule is not None) == ("scheduled" in name)
     assert gs.contains(dict(gs.nominal))
     assert all(tuple(gs.hand_tuned[g]) == (20.0, 0.0, 0.5) for g in gs.groups)
+
+
+def test_go1_training_config_trains_a_short_run(tmp_path) -> None:
+    """configs/sac_go1_switching.toml, cut to a few hundred steps of 1 s episodes, trains on
+    the Go1 env in its scheduled switching set with no gain-set violation."""
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    from toolkit.rl.config import load_config
+    from toolkit.rl.train import train
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "sac_go1_switching.toml")
+    assert cfg.env.overrides["gain_set"] == "data/gainsets/go1_scheduled_switching.json"
+    learning = dataclasses.replace(
+        cfg.learning, learning_starts=64, batch_size=32, buffer_size=1000, net_arch=(32, 32)
+    )
+    small = dataclasses.replace(
+        cfg,
+        steps=160,
+        workers=1,
+        learning=learning,
+        env=dataclasses.replace(cfg.env, max_episode_steps=50),
+        checkpoint=dataclasses.replace(cfg.checkpoint, interval=80),
+    )
+    res = train(small, tmp_path / "run")
+    assert res.gain_violations == 0
+    meta = json.loads(Path(res.policy_path).with_suffix(".json").read_text())
+    assert meta["env_config"]["robot"] == "go1"
+    assert meta["env_config"]["gain_set"].endswith("go1_scheduled_switching.json")
+    episodes = (tmp_path / "run" / "episodes.csv").read_text().splitlines()
+    assert len(episodes) > 1  # at least one finished Go1 episode was logged
