@@ -370,6 +370,10 @@ class ScenarioConfig:
     the ranges (:meth:`randomisation`) with a generator seeded by the reset seed; the drawn
     terrain level is capped at the env's level (the curriculum's).
 
+    ``start_joint_noise_rad`` (0, the default: off) offsets each joint's start angle by a
+    uniform draw in ``[-a, a]`` from the reset seed, drawn or not (:func:`toolkit.envs.scenario.
+    start_offsets`), so that episodes on flat ground without pushes differ from seed to seed.
+
     Parameters
     ----------
     payload_fraction, foot_friction, kt_scale : float
@@ -378,6 +382,7 @@ class ScenarioConfig:
     kt_scale_range : (float, float)
     push_probability : float
     terrain_range : (int, int)
+    start_joint_noise_rad : float
     """
 
     payload_fraction: float = 0.0
@@ -393,6 +398,8 @@ class ScenarioConfig:
     terrain_range: tuple[int, int] = ScenarioRandomisation.terrain
     friction_range: tuple[float, float] = ScenarioRandomisation.friction
     kt_scale_range: tuple[float, float] = ScenarioRandomisation.kt_scale
+    # Last: a field added after the stored env_config format (written only when non-zero).
+    start_joint_noise_rad: float = 0.0
 
     def __post_init__(self) -> None:
         from toolkit.envs.scenario import Scenario
@@ -400,7 +407,7 @@ class ScenarioConfig:
         _check_bools(self, "randomise_scenario")
         Scenario(
             payload_fraction=self.payload_fraction, foot_friction=self.foot_friction,
-            kt_scale=self.kt_scale,
+            kt_scale=self.kt_scale, start_joint_noise_rad=self.start_joint_noise_rad,
         )  # fmt: skip
         r = self.randomisation()  # checks the ranges; stores them as tuples (TOML: lists)
         for name, value in (

@@ -20,13 +20,7 @@ pitch and their rates, and the current gains normalised over the box. A fall or 
 terminates (a blow-up never raises: ``info["blowup"]``); the time limit comes from the
 registration (500 decisions = 10 s).
 
-Observation (:class:`~toolkit.envs.observation.ObservationBuilder`; float32, each entry clipped
-to ``[-obs_clip, obs_clip]``, NaN read as 0), in order: ``(q - q_stand) / 0.5 rad`` (12),
-``qdot / 10 rad/s`` (12), last applied ``tau / tau_max`` (12), the decision's mean mechanical
-power ``/ 10 W`` (1); then, each optional: ``sin, cos`` of ``2 pi`` gait phase (2); roll and
-pitch ``/ 0.5 rad`` and the base frame roll and pitch rates ``/ 5 rad/s`` (4); the gains mapped
-to ``[-1, 1]`` over their box (``3 x groups``, group-major as the action; 0 where a box has zero
-width).
+The observation's entries, their scales and order: :mod:`toolkit.envs.observation`.
 
 Safe fallback: when the monitor trips (checked on every physics step for attitude and height,
 once per decision for tracking), the nominal gains of the set replace the agent's at once and
@@ -73,6 +67,7 @@ from toolkit._pybullet import p
 from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
 from toolkit.envs.certificate import CertificateGuard, PhaseSchedule, planned_contacts
 from toolkit.envs.config import EnvConfig
+from toolkit.envs.episode_setup import ConditionHook, draw_episode
 from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats
 from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
 from toolkit.envs.observation import ObservationBuilder, render_frame
@@ -208,7 +203,7 @@ class Solo12GainTuningEnv(gym.Env):
         self._trip_sample: int | None = None
         self._t0 = 0.0  # sim.t at the decision's start
         self._in_certificate = False
-        self._settling = False
+        self._hook = ConditionHook()
         self._done = False
         # The episode's condition (drawn at each reset under randomise_scenario).
         self._randomisation = cfg.scenario.randomisation() if cfg.randomise_scenario else None
@@ -257,7 +252,8 @@ class Solo12GainTuningEnv(gym.Env):
 
         The episode's :class:`~toolkit.envs.scenario.Scenario` is the config's fixed one or,
         under ``randomise_scenario``, drawn from the reset seed (its terrain capped at the
-        env's level); it is :attr:`scenario` and ``info["scenario"]`` (a dict).
+        env's level); it is :attr:`scenario` and ``info["scenario"]`` (a dict). What the seed
+        draws, in order (the start-pose offsets too): :func:`~.episode_setup.draw_episode`.
 
         Options: ``{"terrain_level": L}`` sets the level for this and later episodes.
         """
@@ -267,20 +263,14 @@ class Solo12GainTuningEnv(gym.Env):
             self.set_terrain_level(opts.pop("terrain_level"))
         if opts:
             raise ToolkitInputError(f"unknown reset option(s): {', '.join(sorted(opts))}")
-        rng = self.np_random
-        terrain_seed = int(rng.integers(0, 2**31 - 1))
-        push_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
         cfg = self.config
-        if self._randomisation is not None:  # drawn after the terrain and push seeds
-            scenario_rng = np.random.default_rng(int(rng.integers(0, 2**63 - 1)))
-            scenario = self._randomisation.sample(scenario_rng, max_terrain=self.terrain_level)
-        else:
-            scenario = Scenario.from_config(cfg, self.terrain_level)
-        self.scenario = scenario
-        level = scenario.terrain_level
+        n = len(self.robot.joint_names)
+        draw = draw_episode(self.np_random, cfg, self._randomisation, self.terrain_level, n)
+        self.scenario = scenario = draw.scenario
+        terrain_seed, level = draw.terrain_seed, scenario.terrain_level
         self._pushes = Pushes(
             scenario.push_force_n, scenario.push_start_s, cfg.push_interval_s,
-            cfg.push_duration_s, push_rng,
+            cfg.push_duration_s, draw.push_rng,
         )  # fmt: skip
         self._set_speed(scenario.speed_mps)
         self._gains = self.action_map.initial(cfg.initial_gains)
@@ -311,15 +301,16 @@ class Solo12GainTuningEnv(gym.Env):
         sim = self.sim
         assert self._physics is not None  # built with the simulation
         self._physics.apply(scenario)  # payload, foot friction, torque limit (before settling)
+        sim.start_joint_offsets = draw.start_offsets  # every reset: the sim may be reused
         if self._ref_height is None:
             sim.world.reset(self.gait.configuration(0.0))
             self._ref_height = float(sim.world.base_state()[0][2])
         self._install_hook()
-        self._settling = True
+        self._hook.settling = True
         try:
             rec = sim.reset()
         finally:
-            self._settling = False
+            self._hook.settling = False
         self._in_certificate = self.certificate.inside(self._gains, self.phase_schedule.phases)
         self.stats.reset(x0=float(rec.base_position[0]))
         self._x_last = self.stats.x0
@@ -417,22 +408,13 @@ class Solo12GainTuningEnv(gym.Env):
             sim.close()
 
     def _install_hook(self) -> None:
-        sim = self.sim
+        """The condition's hook (:class:`~toolkit.envs.episode_setup.ConditionHook`), with
+        this episode's pushes, torque constant and the user's hook, where one is needed."""
+        sim, s, h = self.sim, self.scenario, self._hook
         assert sim is not None
-        scenario = self.scenario
-        needed = scenario.push_force_n > 0 or scenario.kt_scale != 1.0
-        sim.torque_hook = self._hook if needed or self.torque_hook is not None else None
-
-    def _hook(self, t: float, tau: np.ndarray) -> np.ndarray:
-        """Pushes (world force on the base), the user's torque hook, then the motors' torque
-        constant (the joint gets ``kt_scale`` times the torque the drive commands)."""
-        kt = self.scenario.kt_scale
-        if self._settling:  # no pushes nor user hook while it stands; the motors are physics
-            return tau * kt if kt != 1.0 else tau
-        self._pushes(self.sim.world, t)  # type: ignore[union-attr]
-        if self.torque_hook is not None:
-            tau = np.asarray(self.torque_hook(t, tau), dtype=float)
-        return tau * kt if kt != 1.0 else tau
+        h.kt, h.pushes, h.world, h.user = s.kt_scale, self._pushes, sim.world, self.torque_hook
+        needed = s.push_force_n > 0 or s.kt_scale != 1.0 or self.torque_hook is not None
+        sim.torque_hook = h if needed else None
 
     def _set_speed(self, speed: float) -> None:
         """The episode's commanded forward speed: the trot reference (and its inverse-dynamics

@@ -1,4 +1,5 @@
-"""Scenarios: the condition an episode runs in (payload, speed, pushes, terrain, friction, kt).
+"""Scenarios: the condition an episode runs in (payload, speed, pushes, terrain, friction, kt,
+start pose).
 
 A :class:`Scenario` is one condition; a :class:`ScenarioRandomisation` holds the ranges an
 episode's scenario is drawn from, with a :class:`numpy.random.Generator` seeded by the episode's
@@ -22,7 +23,12 @@ What each field changes in the simulation (:class:`ScenarioPhysics`, the env's h
 - ``kt_scale``: the motors' torque constant over nominal. The drive commands the current of the
   PID's torque at the nominal constant, so the joint receives ``kt_scale`` times it, and the
   current limit then gives ``kt_scale`` times the nominal torque limit (the back-EMF of the
-  torque-speed envelope and the energy model keep the nominal constant).
+  torque-speed envelope and the energy model keep the nominal constant);
+- ``start_joint_noise_rad`` (0: off): each joint's start angle is offset by a uniform draw in
+  ``[-a, a]`` from the episode's seed before the robot is put down and settles (the PID holds
+  the gait's start pose), as a robot put down by hand never stands exactly alike twice: the
+  feet land and grip in slightly different places. Without it an episode on flat ground
+  without pushes depends on nothing the seed draws, so every seed gives the same episode.
 
 Examples
 --------
@@ -40,6 +46,7 @@ from __future__ import annotations
 
 __all__ = [
     "MAX_PAYLOAD",
+    "MAX_START_NOISE",
     "SCENARIO_KEYS",
     "Pushes",
     "Scenario",
@@ -47,6 +54,7 @@ __all__ = [
     "ScenarioRandomisation",
     "scenario_from_mapping",
     "simulation_setup",
+    "start_offsets",
 ]
 
 import dataclasses
@@ -68,6 +76,9 @@ if TYPE_CHECKING:
 #: (``max(toolkit.plants.LinearizationConfig().payload_fractions)``; a test keeps them equal).
 MAX_PAYLOAD = 0.5
 
+#: Largest start-pose perturbation, rad (about 17 degrees: beyond placement error).
+MAX_START_NOISE = 0.3
+
 #: The nominal ground friction (:data:`toolkit.sim.world.FRICTION`; a test keeps them equal).
 _NOMINAL_FRICTION = 1.0
 
@@ -80,6 +91,7 @@ _LIMITS: dict[str, tuple[float, float]] = {
     "terrain_level": (0, 100),  # the env checks its own maximum
     "foot_friction": (0.05, 2.0),
     "kt_scale": (0.5, 1.5),
+    "start_joint_noise_rad": (0.0, MAX_START_NOISE),
 }
 _NOTES = {"payload_fraction": " (the certified plant family)"}
 
@@ -113,6 +125,9 @@ class Scenario:
         Lateral friction coefficient of the feet.
     kt_scale : float
         Motor torque constant over nominal.
+    start_joint_noise_rad : float
+        Half-width of the uniform offsets on the joints' start angles, rad, drawn from the
+        episode's seed (0: the gait's start pose exactly, as before this field existed).
 
     Raises
     ------
@@ -127,6 +142,7 @@ class Scenario:
     terrain_level: int = 0
     foot_friction: float = _NOMINAL_FRICTION
     kt_scale: float = 1.0
+    start_joint_noise_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for name, (low, high) in _LIMITS.items():
@@ -137,7 +153,7 @@ class Scenario:
     @classmethod
     def from_config(cls, config: Any, terrain_level: int | None = None) -> Scenario:
         """The fixed scenario of an :class:`~toolkit.envs.config.EnvConfig` (its gait speed,
-        pushes, terrain level and ``[scenario]`` payload, friction and kt scale).
+        pushes, terrain level and ``[scenario]`` payload, friction, kt scale and start noise).
 
         >>> from toolkit.envs.config import EnvConfig
         >>> Scenario.from_config(EnvConfig(payload_fraction=0.25), 2).payload_fraction
@@ -151,6 +167,7 @@ class Scenario:
             terrain_level=config.terrain_level if terrain_level is None else terrain_level,
             foot_friction=config.foot_friction,
             kt_scale=config.kt_scale,
+            start_joint_noise_rad=config.start_joint_noise_rad,
         )
 
     def env_overrides(self) -> dict[str, Any]:
@@ -167,6 +184,7 @@ class Scenario:
             "terrain_level": self.terrain_level,
             "foot_friction": self.foot_friction,
             "kt_scale": self.kt_scale,
+            "start_joint_noise_rad": self.start_joint_noise_rad,
             "randomise_scenario": False,
         }
 
@@ -226,8 +244,10 @@ def simulation_setup(
 
     Payload, foot friction and torque limit through :class:`ScenarioPhysics`; pushes (their
     directions drawn from ``seed``) and the torque constant through the simulation's torque
-    hook (wrapping any hook it has). The speed is the trot's and the terrain the
-    simulation's own: pass them to :func:`~toolkit.sim.simulate` (``trot``, ``terrain``).
+    hook (wrapping any hook it has); the start-pose offsets (:func:`start_offsets`, from a
+    stream of ``seed`` of their own) through ``sim.start_joint_offsets``. The speed is the
+    trot's and the terrain the simulation's own: pass them to :func:`~toolkit.sim.simulate`
+    (``trot``, ``terrain``).
 
     Examples
     --------
@@ -239,9 +259,13 @@ def simulation_setup(
     >>> res.fell
     False
     """
+    seed = int(seed)
 
     def prepare(sim: TrotSimulation) -> None:
         ScenarioPhysics(sim.world, sim.robot.foot_frames).apply(scenario)
+        if scenario.start_joint_noise_rad > 0:
+            rng = np.random.default_rng([seed, _START_STREAM])
+            sim.start_joint_offsets = start_offsets(scenario, rng, len(sim.robot.joint_names))
         kt = scenario.kt_scale
         if scenario.push_force_n <= 0 and kt == 1.0:
             return
@@ -260,6 +284,26 @@ def simulation_setup(
         sim.torque_hook = hook
 
     return prepare
+
+
+def start_offsets(scenario: Scenario, rng: np.random.Generator, n: int) -> np.ndarray | None:
+    """The joints' start-angle offsets of ``scenario``: ``n`` uniform draws in ``[-a, a]``
+    (``a = start_joint_noise_rad``), or ``None`` (and no draw) when it is 0.
+
+    Examples
+    --------
+    >>> start_offsets(Scenario(), np.random.default_rng(0), 12) is None
+    True
+    >>> d = start_offsets(Scenario(start_joint_noise_rad=0.05), np.random.default_rng(0), 12)
+    >>> d.shape, bool(np.abs(d).max() <= 0.05)
+    ((12,), True)
+    """
+    a = scenario.start_joint_noise_rad
+    return rng.uniform(-a, a, int(n)) if a > 0 else None
+
+
+#: Second entropy word of :func:`simulation_setup`'s start-offset stream (apart from pushes').
+_START_STREAM = 1
 
 
 def _check_range(name: str, value: Any, low: float, high: float, *, integer: bool = False) -> tuple:

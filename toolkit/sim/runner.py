@@ -163,6 +163,9 @@ class TrotSimulation:
         ground = self.world.terrain
         self._height_at = None if ground.heights is None else ground.height_at
         self.t = 0.0
+        #: Offsets (rad, one per joint) added to the start pose's joint angles at the next
+        #: :meth:`reset`s; ``None``: the gait's pose exactly (a scenario's start perturbation).
+        self.start_joint_offsets: np.ndarray | None = None
 
     @property
     def dt(self) -> float:
@@ -177,9 +180,16 @@ class TrotSimulation:
         """Place the robot at the gait's start pose on the ground and let it settle.
 
         The PID holds the reference at ``t = 0`` for ``settle_s``; then the gait clock is
-        reset to 0. Returns the record of the last settling step.
+        reset to 0. Returns the record of the last settling step. With
+        :attr:`start_joint_offsets` the joints start that far from the pose (the PID still
+        holds the pose's reference).
         """
-        self.world.reset(self.gait.configuration(0.0))
+        q0 = self.gait.configuration(0.0)
+        if self.start_joint_offsets is not None:
+            q0 = np.array(q0, dtype=float)
+            for j, dq in enumerate(self.start_joint_offsets):
+                q0[self.robot.q_index(j)] += float(dq)
+        self.world.reset(q0)
         q, _ = self.world.joint_states()
         self.pid.reset(q)
         rec = None
