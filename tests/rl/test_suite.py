@@ -116,6 +116,22 @@ def test_a_tiny_suite_runs_end_to_end_and_reuses_its_oracles(tmp_path, capsys) -
     assert tuned_file["provenance"]["scenario"]["payload_fraction"] == 0.5
     assert all(lv < 10000 for lv in tuned_file["provenance"]["episode_seeds"])  # disjoint seeds
     assert tuned_file["provenance"]["episode_levels"] == [0]
+    # Seeded with the tuned schedule: on its own training seeds it never scores below it.
+    seeded = tuned_file["provenance"]["seeded_with"]
+    assert seeded["tuned_file"] == "data/baselines/tuned_paper_scheduled.json"
+    assert seeded["oracle_training_score"] >= seeded["tuned_training_score"]
+    assert tuned_file["candidates"][1]["source"].startswith("tuned fixed schedule")
+    weights = {k: v for k, v in tuned_file["env_config"].items() if k.startswith("w_")}
+    assert tuned_file["provenance"]["objective"]["weights"] == weights  # the env's weights
+    assert doc["oracle_objective"]["maximises"].startswith("mean episode return")
+    assert doc["oracle_objective"]["weights"] == weights
+    check = heavy["oracle_check"]
+    assert check["seeded_with_tuned"] and check["status"] in (
+        "better",
+        "worse",
+        "trades power for tracking",
+    )
+    assert (heavy["name"] in doc["oracle_worse_than_tuned"]) == check["worse_than_tuned"]
     assert (plots / "suite.png").is_file()
     # A rerun (of the heavy scenario alone, for time) finds its oracle cached: same key.
     mtime = oracle_file(oracles, "heavy").stat().st_mtime_ns

@@ -11,7 +11,11 @@ the points an engineer would try first (:func:`structured_candidates`: the nomin
 integral action, the box's lowest corner, each block's lowest corner with the other blocks at
 nominal, the box centre), then points uniform in the box; then ``refine`` Gaussian
 perturbations (sigma 10% of the box width, clipped into the box) around the best so far. The
-best score is therefore never below the nominal's.
+best score is therefore never below the nominal's. ``extra_candidates`` (named gains, e.g. the
+tuned fixed schedule the evaluation suite's oracle must beat) run right after the nominal, on
+top of the ``candidates`` budget, so the best score is never below theirs either (on these
+episodes); the provenance lists them (``extra_candidates``: index, source, score, whether
+they had to be clipped into the box).
 
 **Episodes.** Every candidate runs the same ``seeds`` episodes (common random numbers): the
 env is the training env (the config's env id, ``[env.overrides]``), its gains held fixed
@@ -38,7 +42,7 @@ import datetime as _dt
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -117,6 +121,7 @@ def tune_fixed_gains(
     progress: Callable[[int, int, float], None] | None = None,
     command: str | None = None,
     levels: list[int] | None = None,
+    extra_candidates: Mapping[str, Any] | None = None,
 ) -> TunedGains:
     """Random search for the best fixed gains in the agent's gain set (module docstring).
 
@@ -141,11 +146,15 @@ def tune_fixed_gains(
     levels : list of int, optional
         Terrain levels of the episodes in turn (default: the training levels); the evaluation
         suite's per-scenario oracle tunes on its scenario's level only.
+    extra_candidates : mapping of str to array, optional
+        ``source -> gains (n_groups, 3)``: candidates run after the nominal, in this order,
+        each clipped into the box (module docstring); none by default.
 
     Raises
     ------
     ToolkitInputError
-        On bad counts or lengths, or an env id other than the toolkit's Solo12 env.
+        On bad counts or lengths, an extra candidate of the wrong shape or not finite, or an
+        env id other than the toolkit's Solo12 env.
     """
     from toolkit.rl.env_factory import SOLO12_ENV_ID, env_config
 
@@ -165,14 +174,17 @@ def tune_fixed_gains(
     nominal = np.clip(amap.nominal, lower, upper)
     probe.close()
 
-    total = candidates + refine
+    extras = _extras(extra_candidates or {}, lower, upper)
+    n_first = candidates + len(extras)  # the extras come on top of the budget
+    total = n_first + refine
     rows: list[dict[str, Any]] = []
     best = 0
     first = structured_candidates(nominal, lower, upper, amap.grouping.blocks)
+    first = [first[0], *(g for _, g, _ in extras), *first[1:]]  # right after the nominal
     for i in range(total):
-        if i < min(candidates, len(first)):
+        if i < min(n_first, len(first)):
             g = first[i]
-        elif i < candidates:
+        elif i < n_first:
             g = rng.uniform(lower, upper)
         else:
             sigma = _REFINE_SIGMA * (upper - lower)
@@ -180,13 +192,15 @@ def tune_fixed_gains(
                 rows[best]["gains"] + rng.normal(0.0, 1.0, lower.shape) * sigma, lower, upper
             )
         rows.append(_score(config, base, g, steps, ep_seeds, ep_levels))
+        if 1 <= i <= len(extras):
+            rows[-1]["source"] = extras[i - 1][0]
         if rows[-1]["score"] > rows[best]["score"]:
             best = i
         if progress is not None:
             progress(i + 1, total, rows[best]["score"])
     b = rows[best]
     env_cfg = base.replace(initial_gains=_as_tuple(b["gains"])).to_dict()
-    provenance = {
+    provenance: dict[str, Any] = {
         "command": command,
         "seed": seed,
         "episode_seeds": ep_seeds,
@@ -199,6 +213,11 @@ def tune_fixed_gains(
         "commit": commit,
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
+    if extras:  # only then: the files of plain `sacpid tune` keep their keys
+        provenance["extra_candidates"] = [
+            {"index": k + 1, "source": src, "score": rows[k + 1]["score"], "clipped": clipped}
+            for k, (src, _, clipped) in enumerate(extras)
+        ]
     return TunedGains(
         gains=np.array(b["gains"], dtype=float),
         labels=tuple(labels),
@@ -325,6 +344,26 @@ def training_levels(config: SACConfig, env_cfg: Any) -> list[int]:
     cap = config.curriculum.max_level
     top = env_cfg.max_terrain_level if cap is None else min(cap, env_cfg.max_terrain_level)
     return list(range(top + 1))
+
+
+def _extras(
+    extra: Mapping[str, Any], lower: np.ndarray, upper: np.ndarray
+) -> list[tuple[str, np.ndarray, bool]]:
+    """``(source, gains clipped into the box, whether clipping changed them)`` of each."""
+    out = []
+    for src, gains in extra.items():
+        try:
+            g = np.asarray(gains, dtype=float)
+        except (TypeError, ValueError):
+            g = np.full(1, np.nan)
+        if g.shape != lower.shape or not np.all(np.isfinite(g)):
+            raise ToolkitInputError(
+                f"extra candidate {src!r} must be finite gains of shape {lower.shape} (one "
+                f"(kp, ki, kd) per action group), got shape {g.shape}"
+            )
+        c = np.clip(g, lower, upper)
+        out.append((str(src), c, not np.array_equal(c, g)))
+    return out
 
 
 def _check_counts(candidates: int, refine: int, seeds: int, seconds: float, seed: int) -> None:

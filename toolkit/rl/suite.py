@@ -4,10 +4,18 @@
 then for each scenario runs, through :func:`toolkit.rl.evaluate.evaluate` (the same episode
 runner and statistics as ``sacpid evaluate``), the hand-tuned and nominal PIDs, the tuned fixed
 schedule of the suite file, every ``--policy`` and the scenario's **oracle**: the fixed schedule
-tuned in that very scenario by :func:`toolkit.rl.baselines.tune_fixed_gains` (training seeds
-below 10000, so disjoint from the evaluation seeds, on the scenario's terrain level), cached in
-``--oracle-dir`` as a ``sacpid tune`` file whose provenance holds the key of what it was tuned
-for (scenario, env, budget): a rerun reuses it, a change retunes it.
+tuned in that very scenario (:mod:`toolkit.rl.suite_oracle`: the search of ``sacpid tune`` on
+training seeds below 10000, so disjoint from the evaluation seeds, on the scenario's terrain
+level, maximising the env's reward with the env's weights, seeded with the tuned schedule so
+that its training-seed score is never below the tuned's), cached in ``--oracle-dir`` under
+the key of what it was tuned for: a rerun reuses it, a change retunes it. Each scenario's
+``oracle_check`` says whether the oracle still spends more power than the tuned schedule on
+the held-out seeds at equal tracking (``worse_than_tuned``; the document's
+``oracle_worse_than_tuned`` lists those scenarios).
+
+A ``[defaults]`` table holds scenario fields every ``[[scenario]]`` starts from (the shipped
+file: ``start_joint_noise_rad``, the seeded start-pose perturbation that makes the episodes on
+flat ground without pushes differ from seed to seed, so that their intervals mean something).
 
 Every controller runs the same seeds ``seed .. seed + episodes - 1`` (>= 10000) in a scenario,
 so changes against the tuned schedule are **paired**: :func:`paired_change` takes the
@@ -35,6 +43,7 @@ from __future__ import annotations
 
 __all__ = [
     "SUITE_FORMAT",
+    "TRACKING_TOLERANCE",
     "OracleBudget",
     "Suite",
     "gap_closed",
@@ -46,8 +55,6 @@ __all__ = [
 ]
 
 import dataclasses
-import hashlib
-import json
 import math
 import re
 import tomllib
@@ -61,6 +68,13 @@ import numpy as np
 from toolkit.envs.scenario import SCENARIO_KEYS, Scenario, scenario_from_mapping
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.evaluate import check_eval_seed, summarize
+from toolkit.rl.suite_oracle import (
+    OracleBudget,
+    oracle_check,
+    oracle_controller,
+    oracle_file,
+    oracle_objective,
+)
 
 #: ``format`` of the suite's JSON.
 SUITE_FORMAT = "sacpid-eval-suite/1"
@@ -70,28 +84,6 @@ TRACKING_TOLERANCE = 0.05
 
 _SUITE_KEYS = ("episodes", "seconds", "seed", "feedforward", "tuned")
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,40}$")
-
-
-@dataclass(frozen=True)
-class OracleBudget:
-    """The search budget of each scenario's oracle (:func:`~toolkit.rl.baselines.
-    tune_fixed_gains`): candidates, refinements, episodes per candidate, their length and
-    the search seed."""
-
-    candidates: int = 24
-    refine: int = 8
-    seeds: int = 3
-    seconds: float = 5.0
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for name, low in (("candidates", 1), ("refine", 0), ("seeds", 1), ("seed", 0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= 100_000:
-                raise ToolkitInputError(f"oracle.{name} must be an integer >= {low}, got {v!r}")
-        v = self.seconds
-        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v <= 60:
-            raise ToolkitInputError(f"oracle.seconds must lie in (0, 60], got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -128,8 +120,10 @@ class Suite:
 
 def load_suite(path: str | Path) -> Suite:
     """Read a suite TOML: ``[suite]`` (episodes, seconds, seed, feedforward, tuned),
-    ``[oracle]`` (:class:`OracleBudget`) and a ``[[scenario]]`` list (``name`` and any
-    :class:`~toolkit.envs.scenario.Scenario` fields; the rest nominal).
+    ``[oracle]`` (:class:`OracleBudget`), ``[defaults]`` (optional: scenario fields every
+    scenario starts from) and a ``[[scenario]]`` list (``name`` and any
+    :class:`~toolkit.envs.scenario.Scenario` fields; the rest from ``[defaults]``, else
+    nominal).
 
     Raises
     ------
@@ -149,10 +143,10 @@ def load_suite(path: str | Path) -> Suite:
         raise ToolkitInputError(f"suite file not found: {p}") from None
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ToolkitInputError(f"suite file {p} is not valid TOML: {exc}") from None
-    unknown = [k for k in data if k not in ("suite", "oracle", "scenario")]
+    unknown = [k for k in data if k not in ("suite", "oracle", "defaults", "scenario")]
     if unknown:
         raise ToolkitInputError(
-            f"{p}: unknown key '{unknown[0]}' (tables: suite, oracle, scenario)"
+            f"{p}: unknown key '{unknown[0]}' (tables: suite, oracle, defaults, scenario)"
         )
     top = data.get("suite", {})
     oracle = data.get("oracle", {})
@@ -162,6 +156,10 @@ def load_suite(path: str | Path) -> Suite:
         bad = [k for k in value if k not in keys]
         if bad:
             raise ToolkitInputError(f"{p}: unknown key '{table}.{bad[0]}'")
+    defaults = data.get("defaults", {})
+    if not isinstance(defaults, dict):
+        raise ToolkitInputError(f"{p}: [defaults] must be a table")
+    base = scenario_from_mapping(defaults, source=f"{p}: [defaults]")
     rows = data.get("scenario")
     if not isinstance(rows, list) or not rows or not all(isinstance(r, dict) for r in rows):
         raise ToolkitInputError(f"{p}: no scenario list (write [[scenario]] tables)")
@@ -176,7 +174,7 @@ def load_suite(path: str | Path) -> Suite:
         if any(n == name for n, _ in scenarios):
             raise ToolkitInputError(f"{p}: two scenarios are named {name!r}")
         values = {k: v for k, v in row.items() if k != "name"}
-        s = scenario_from_mapping(values, source=f"{p}: scenario {name!r}")
+        s = scenario_from_mapping(values, base=base, source=f"{p}: scenario {name!r}")
         if s.terrain_level > 4:
             raise ToolkitInputError(
                 f"{p}: scenario {name!r}: terrain_level must be in 0..4, got {s.terrain_level}"
@@ -245,71 +243,6 @@ def gap_closed(tuned: float, policy: float, oracle: float) -> float | None:
     gap = tuned - oracle
     ok = all(math.isfinite(x) for x in (tuned, policy, oracle))
     return (tuned - policy) / gap if ok and gap > 1e-12 else None
-
-
-def oracle_file(oracle_dir: str | Path, name: str) -> Path:
-    """The cache file of scenario ``name``'s oracle."""
-    return Path(oracle_dir) / f"oracle_{name}.json"
-
-
-def oracle_controller(
-    name: str,
-    scenario: Scenario,
-    env: dict[str, Any],
-    budget: OracleBudget,
-    oracle_dir: str | Path,
-    feedforward: str | None,
-    log: Any,
-) -> Any:
-    """The scenario's oracle: reuse its cache file when its key matches, else tune (and write)
-    it; ``log(message)`` says which. The controller's env config is the task's (the scenario
-    is applied at run time), so it compares with the others.
-
-    Parameters
-    ----------
-    name : str
-        The scenario's name (its cache file :func:`oracle_file`).
-    scenario : Scenario
-    env : dict
-        The flat env config it is tuned in (the scenario's fields replaced).
-    budget : OracleBudget
-    oracle_dir : path
-    feedforward : {None, "static"}
-    log : callable
-    """
-    from toolkit.rl.baselines import load_tuned_gains, save_tuned_gains, tune_fixed_gains
-    from toolkit.rl.config import AgentConfig, CurriculumConfig, EnvSection
-    from toolkit.rl.controllers import Controller, tuned_controller
-
-    tune_env = {**env, **scenario.env_overrides()}
-    tune_env.pop("initial_gains", None)
-    key_doc = {"scenario": scenario.to_dict(), "env": tune_env, "budget": vars(budget)}
-    key = hashlib.sha256(json.dumps(key_doc, sort_keys=True, default=str).encode()).hexdigest()
-    path = oracle_file(oracle_dir, name)
-    cached = path.is_file() and load_tuned_gains(path).provenance.get("oracle_key") == key[:16]
-    if cached:
-        log(f"oracle {name}: reusing {path}")
-    else:
-        log(f"oracle {name}: tuning ({budget.candidates + budget.refine} candidates)")
-        config = AgentConfig(
-            env=EnvSection(overrides=tune_env), curriculum=CurriculumConfig(enabled=False)
-        )
-        tuned = tune_fixed_gains(
-            config, candidates=budget.candidates, refine=budget.refine, seeds=budget.seeds,
-            seconds=budget.seconds, seed=budget.seed, levels=[scenario.terrain_level],
-            command=f"sacpid evaluate --suite ... (oracle of scenario {name!r})",
-        )  # fmt: skip
-        tuned.provenance.update(oracle_key=key[:16], scenario=scenario.to_dict(), suite=name)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_tuned_gains(tuned, path)
-    c = tuned_controller("oracle", path, feedforward=feedforward)
-    meta = dict(c.meta)
-    meta["env_config"] = {**meta["env_config"], **{k: env[k] for k in _TASK_KEYS if k in env}}
-    return Controller(c.name, c.label, c.initial_gains, None, meta)
-
-
-#: The env fields a scenario sets: the oracle's are put back to the task's for the checks.
-_TASK_KEYS = tuple(Scenario().env_overrides())
 
 
 def _label(controllers: Sequence[Any], name: str) -> str:
@@ -381,6 +314,8 @@ def _headline(scenarios: list[dict[str, Any]], policies: Sequence[str]) -> dict[
             share = gap_closed(p_t["mean"], p_p["mean"], p_o["mean"])
             track = t_p["mean"] <= (1 + TRACKING_TOLERANCE) * t_t["mean"]
             per[s["name"]] = {"share": share, "tracking_within_5pct": bool(track)}
+            if "oracle_check" in s:  # no gap to close there: the oracle is the weaker one
+                per[s["name"]]["oracle_worse_than_tuned"] = s["oracle_check"]["worse_than_tuned"]
             if share is not None:
                 gaps += p_t["mean"] - p_o["mean"]
                 closed += p_t["mean"] - p_p["mean"]
@@ -410,6 +345,7 @@ def run_suite(
         As :func:`~toolkit.rl.evaluate.evaluate`, for a bad tuned file or policy, or when the
         oracle is asked without ``oracle_dir``.
     """
+    from toolkit.rl.baselines import load_tuned_gains
     from toolkit.rl.controllers import load_policy, tuned_controller
     from toolkit.rl.evaluate import base_env_config, evaluate, fixed_controller
 
@@ -430,27 +366,37 @@ def run_suite(
         controllers = [*fixed, tuned, *pols]
         if oracle:
             assert oracle_dir is not None
-            controllers.append(
-                oracle_controller(name, scenario, env, suite.oracle, oracle_dir, ff, say)
-            )
+            controllers.append(oracle_controller(
+                name, scenario, env, suite.oracle, oracle_dir, ff, say, tuned_file=suite.tuned
+            ))  # fmt: skip
         say(f"scenario {name}: {len(controllers)} controllers x {suite.episodes} episodes")
         summary, episodes = evaluate(
             controllers, episodes=suite.episodes, seed=suite.seed,
             levels=[scenario.terrain_level], feedforward=ff, seconds=suite.seconds,
             workers=workers, scenario=scenario,
         )  # fmt: skip
-        row = {
+        row: dict[str, Any] = {
             "name": name,
             "scenario": scenario.to_dict(),
             "controllers": _scenario_rows(summary, episodes, controllers),
         }
         if oracle:
-            row["oracle_file"] = str(oracle_file(oracle_dir or ".", name))
+            path = oracle_file(oracle_dir or ".", name)
+            row["oracle_file"] = str(path)
+            prov = load_tuned_gains(path).provenance
+            row["oracle_check"] = oracle_check(row["controllers"], prov, TRACKING_TOLERANCE)
         rows.append(row)
     names = list(dict.fromkeys(c.name for c in pols))
+    extra: dict[str, Any] = {}
+    if oracle:
+        extra["oracle_objective"] = oracle_objective(env)
+        extra["oracle_worse_than_tuned"] = [
+            r["name"] for r in rows if r["oracle_check"]["worse_than_tuned"]
+        ]
     return {
         "format": SUITE_FORMAT,
         "scenarios": rows,
+        **extra,
         "headline": _headline(rows, names) if oracle else {},
         "tracking_condition": f"policy tracking RMSE <= (1 + {TRACKING_TOLERANCE}) x tuned",
         "scenario_keys": list(SCENARIO_KEYS),

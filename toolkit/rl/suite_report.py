@@ -1,6 +1,7 @@
 """The evaluation suite's table and plot (:mod:`toolkit.rl.suite`'s JSON document drawn).
 
-:func:`print_suite` prints the per-scenario table and the headline; :func:`write_suite_plot`
+:func:`print_suite` prints the per-scenario table, what the oracle optimises, the scenarios
+where it is still worse than the tuned schedule, and the headline; :func:`write_suite_plot`
 draws each controller's paired power change against the tuned schedule per scenario, its
 provenance in the footer and the PNG metadata.
 
@@ -22,7 +23,9 @@ from typing import Any
 
 def print_suite(doc: dict[str, Any]) -> None:
     """Print the per-scenario table: power, tracking (each with its paired change against the
-    tuned schedule and 95% interval), falls and certificate violations; then the headline."""
+    tuned schedule and 95% interval), falls and certificate violations; then what the oracle
+    maximises, the scenarios where it spends more power than the tuned schedule at equal
+    tracking on the held-out seeds (flagged), and the headline."""
 
     def cell(row: dict[str, Any], key: str) -> str:
         s, ch = row.get(key) or {}, (row.get("vs_tuned") or {}).get(key)
@@ -42,6 +45,19 @@ def print_suite(doc: dict[str, Any]) -> None:
                 f"{cell(row, 'tracking_rmse_rad'):>33} {row['falls']:>5} "
                 f"{'-' if cv is None else cv:>4}  {row['label']}"
             )
+    objective = doc.get("oracle_objective")
+    if objective:
+        weights = ", ".join(f"{k}={v:g}" for k, v in objective["weights"].items())
+        print(f"oracle: fixed gains tuned per scenario, maximising the {objective['maximises']}"
+              f" ({weights}; {objective.get('power_source', 'mechanical')} power), with the "
+              "tuned schedule as a candidate: never below it on the training seeds")  # fmt: skip
+    for s in doc["scenarios"]:
+        check = s.get("oracle_check") or {}
+        if check.get("worse_than_tuned"):
+            p, e = check["power_vs_tuned"] or {}, check["tracking_vs_tuned"] or {}
+            print(f"FLAG {s['name']}: the oracle is worse than tuned on the held-out seeds: "
+                  f"power {_signed(p.get('mean'))}, tracking {_signed(e.get('mean'))} "
+                  "(more power at equal tracking): no gap to close there")  # fmt: skip
     for name, h in (doc.get("headline") or {}).items():
         share = h["overall_share"]
         print(
@@ -100,6 +116,10 @@ def write_suite_plot(doc: dict[str, Any], path: str | Path) -> Path:
 
 def _num(x: Any, digits: int) -> str:
     return "nan" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _signed(x: float | None) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:+.1f}%"
 
 
 def _pct(x: float | None) -> str:
