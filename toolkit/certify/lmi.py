@@ -22,7 +22,8 @@ to a bounded transient within a cycle), for any gains in the boxes at every samp
 durations of at least ``N`` and ``M`` samples (longer phases only shrink the bound; the rate
 per sample is then at most ``max(gamma, rho_p)``), and any certified plant in each phase (the
 plant may change at each phase switch, not within a phase). Every number is vertex-checkable with
-numpy eigenvalues (:func:`verify_certificate`); the solver only proposes the ``P``.
+numpy eigenvalues (:func:`verify_certificate`, in :mod:`toolkit.certify.lmi_certificate` with
+:class:`SwitchingCertificate`, re-exported here); the solver only proposes the ``P``.
 
 The SDP (:mod:`toolkit.certify.sdp`) couples the phases: stance ``P_i >= I``, swing
 ``P_i <= P_j <= a P_i`` for all pairs, ``a`` set by the target decay; the state is scaled by a
@@ -39,12 +40,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from toolkit.certify.lmi_certificate import VERIFY_TOL, SwitchingCertificate, verify_certificate
 from toolkit.certify.sdp import (
     box_vertices,
     cycle_bound,
@@ -71,9 +72,6 @@ __all__ = [
     "vertex_closed_loops",
 ]
 
-#: Relative tolerance of :func:`verify_certificate` on each re-computed factor.
-VERIFY_TOL = 1e-9
-
 #: Rounds of plants added to the SDP before ``plants="all"`` gives up on a box.
 _MAX_CUTS = 8
 
@@ -86,56 +84,6 @@ class NoCertificateError(ToolkitInputError):
     ...
     toolkit.certify.lmi.NoCertificateError: no certificate for HFE
     """
-
-
-@dataclass(frozen=True)
-class SwitchingCertificate:
-    """A verified switched-system certificate of one joint group.
-
-    Attributes
-    ----------
-    group : str
-    boxes : mapping
-        ``phase -> (lower, upper)`` of ``(Kp, Ki, Kd)``; ``lower[1] > 0`` is the Ki floor.
-    plants : mapping
-        ``phase -> ((label, inertia, damping, stiffness), ...)``: the plants covered.
-    config : PIDConfig
-        The discrete law of the closed loops.
-    lyapunov : mapping
-        ``phase -> ndarray (M, n, n)``: ``P_p`` per plant, original (unscaled) state.
-    phase_rho : mapping
-        ``phase -> ndarray (M,)``: ``rho_p = max_v ||A_v||_{P_p}``, per sample.
-    cycle_factor : float
-        ``C`` of the module docstring (squared-norm growth bound per gait cycle; 0 for one
-        phase).
-    rho : float
-        The proven decay per sample, below 1: ``gamma`` with two phases, ``max rho_p`` with one.
-    switching : mapping
-        The model certified: gains, decision and phase samples, plants, Ki floor.
-    solver : str
-    solve_seconds : float
-    residuals : mapping
-        ``phase -> ndarray (M, 8)``: minimum eigenvalue of each vertex LMI in the basis where
-        ``P_p = I`` (``>= 0`` holds).
-    """
-
-    group: str
-    boxes: Mapping[str, tuple[tuple[float, ...], tuple[float, ...]]]
-    plants: Mapping[str, tuple[tuple[str, float, float, float], ...]]
-    config: PIDConfig
-    lyapunov: Mapping[str, np.ndarray]
-    phase_rho: Mapping[str, np.ndarray]
-    cycle_factor: float
-    rho: float
-    switching: Mapping[str, Any]
-    solver: str
-    solve_seconds: float
-    residuals: Mapping[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def phases(self) -> tuple[str, ...]:
-        """Phase names in switching order."""
-        return tuple(self.boxes)
 
 
 def trot_phase_samples(trot: TrotConfig | None = None, dt: float = 0.001) -> dict[str, int]:
@@ -235,76 +183,6 @@ def certify_switching(
         f"no switching certificate for {family.group} boxes "
         + ", ".join(f"{ph} {_fmt(*b)}" for ph, b in problem["boxes"].items())
     )
-
-
-def verify_certificate(
-    cert: SwitchingCertificate,
-    matrices: Mapping[str, np.ndarray] | None = None,
-    *,
-    tol: float = VERIFY_TOL,
-) -> None:
-    """Re-check every inequality of a certificate with numpy, trusting no solver.
-
-    Recomputes ``rho_p = max_v ||A_v||_{P_p}`` (spectral norm after a Cholesky factor of the
-    Jacobi-equilibrated ``P_p``), every ``kappa_ij`` (generalised eigenvalues), ``C`` and the
-    decay rate, and requires each stored value to match its recomputation within ``tol``
-    (relative) and the decay rate to lie below 1.
-
-    Parameters
-    ----------
-    cert : SwitchingCertificate
-    matrices : mapping, optional
-        ``phase -> (M, 8, n, n)`` vertex closed loops; default: rebuilt from the certificate's
-        plants, boxes and law (:func:`vertex_closed_loops`).
-    tol : float
-        Relative tolerance (:data:`VERIFY_TOL`).
-
-    Raises
-    ------
-    ToolkitInputError
-        The first inequality that fails, named.
-
-    Examples
-    --------
-    >>> from toolkit.plants import JointPlant
-    >>> fam = PlantFamily("KFE", (JointPlant("KFE", "j", "swing", 0.002, 0.12, 2e-3, 0.0,
-    ...                                      0.001),), dt=0.001)
-    >>> cert = certify_switching(fam, {"swing": ((3.0, 1.0, 0.3), (3.2, 1.2, 0.32))})
-    >>> verify_certificate(cert) is None
-    True
-    """
-    name = f"certificate of {cert.group}"
-    if not (0.0 < cert.rho < 1.0):
-        raise ToolkitInputError(f"{name}: decay rate {cert.rho!r} is not in (0, 1)")
-    if matrices is None:
-        matrices = {
-            ph: vertex_closed_loops(cert.plants[ph], *cert.boxes[ph], cert.config)
-            for ph in cert.phases
-        }
-    for ph in cert.phases:
-        if float(cert.boxes[ph][0][1]) <= 0.0:
-            raise ToolkitInputError(f"{name}: {ph} box has no positive Ki floor")
-    rho, _, chol = p_norms(cert.lyapunov, matrices, name)
-    for ph in cert.phases:
-        stored = np.asarray(cert.phase_rho[ph], dtype=float)
-        if stored.shape != rho[ph].shape or np.any(rho[ph] > stored * (1 + tol)):
-            raise ToolkitInputError(
-                f"{name}: {ph} vertex inequality ||A_v||_P <= rho fails "
-                f"(recomputed {rho[ph].max():.12g} against stored {stored.max():.12g})"
-            )
-        if np.any(stored >= 1.0):
-            raise ToolkitInputError(f"{name}: a {ph} contraction factor is not below 1")
-    samples = {ph: int(cert.switching["phase_samples"][ph]) for ph in cert.phases}
-    c, gamma = cycle_bound(cert.phases, rho, chol, samples)
-    if len(cert.phases) == 2 and not (c <= cert.cycle_factor * (1 + tol) and c < 1.0):
-        raise ToolkitInputError(
-            f"{name}: phase-switching bound fails (recomputed C {c:.12g}, stored "
-            f"{cert.cycle_factor:.12g})"
-        )
-    if abs(gamma - cert.rho) > tol * gamma or gamma >= 1.0:
-        raise ToolkitInputError(
-            f"{name}: decay rate {cert.rho!r} is not the one its matrices prove ({gamma!r})"
-        )
 
 
 def largest_certified_box(
