@@ -14,6 +14,9 @@ only, so the reference enters through Kp and Ki alone::
     u = C_r(z) r - C(z) y,   C_r(z) = z^-d [Kp + Ki dt z / (z - 1)]
 
 and the reference-to-angle response is ``C_r P / (1 + C P)``, the torque ``C_r / (1 + C P)``.
+
+The worst-case margins on a Kp x Kd grid (:func:`margin_map_response`, :class:`MarginMapData`)
+are in :mod:`toolkit.views.margin_map`, re-exported here.
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import control
 import numpy as np
@@ -33,9 +35,7 @@ from toolkit.margins import Margins, is_stable
 from toolkit.pid import PIDConfig, pid_polynomials, pid_transfer_function, validate_gains
 from toolkit.pid_ss import reference_step
 from toolkit.plants import PlantFamily, joint_plant_arrays
-
-if TYPE_CHECKING:  # toolkit.certify is not imported at run time (its package loads CasADi)
-    from toolkit.certify.spec import MarginSpec
+from toolkit.views.margin_map import MarginMapData, margin_map_response
 
 __all__ = [
     "BodeData",
@@ -118,26 +118,6 @@ class StepData:
     labels: tuple[str, ...]
     stable: np.ndarray
     gains: np.ndarray
-
-
-@dataclass(frozen=True)
-class MarginMapData:
-    """Worst-case margins over a family on a Kp x Kd grid at fixed Ki: fields (n_kd, n_kp)."""
-
-    kp: np.ndarray
-    kd: np.ndarray
-    ki: float
-    gain_margin_db: np.ndarray
-    phase_margin_deg: np.ndarray
-    ms: np.ndarray
-    stable: np.ndarray
-    box: tuple[np.ndarray, np.ndarray] | None = None
-    nominal: np.ndarray | None = None
-    hand_tuned: np.ndarray | None = None
-    #: The spec whose limits are drawn as contours (``|GM|``, PM, Ms); ``None``: no contours.
-    spec: MarginSpec | None = None
-    #: The same map on a finer grid around ``box`` (drawn as a zoomed inset), or ``None``.
-    inset: MarginMapData | None = None
 
 
 # ----------------------------------------------------------------------------- compute
@@ -390,92 +370,6 @@ def step_response(
     angle, torque = angle[0], torque[0]
     labels = tuple(family.labels[i] for i in idx)
     return StepData(t, angle, torque, amplitude, labels, np.array(stable), g)
-
-
-def margin_map_response(
-    family: PlantFamily,
-    ki: float,
-    kp_range: tuple[float, float],
-    kd_range: tuple[float, float],
-    config: PIDConfig | None = None,
-    n: int = 40,
-    *,
-    box: tuple[np.ndarray, np.ndarray] | None = None,
-    nominal: np.ndarray | None = None,
-    hand_tuned: np.ndarray | None = None,
-    spec: MarginSpec | None = None,
-    inset_points: int | None = None,
-) -> MarginMapData:
-    """Worst-case gain and phase margins over the family on an ``n x n`` Kp-Kd grid.
-
-    Grid points are cell centres of ``kp_range x kd_range``, so the zero gain is never
-    evaluated. ``box`` is ``(lower (3,), upper (3,))`` for (kp, ki, kd), drawn by
-    :func:`margin_map_plot` with the ``nominal`` and ``hand_tuned`` gains. With a ``box`` and
-    ``inset_points``, ``inset`` holds the same map on an ``inset_points`` grid around the box
-    (the box padded by half its width on each side), which the plot draws as a zoomed inset;
-    ``spec``'s limits are drawn as contours.
-
-    Examples
-    --------
-    >>> from toolkit.plants import JointPlant
-    >>> fam = PlantFamily("g", (JointPlant("g", "j", "op", 1e-3, 0.0, 1e-3, 3.6e-4, 1e-3),), 1e-3)
-    >>> mm = margin_map_response(fam, 0.0, (0.0, 10.0), (0.0, 1.0), n=4)
-    >>> mm.gain_margin_db.shape, mm.kp.tolist()
-    ((4, 4), [1.25, 3.75, 6.25, 8.75])
-    """
-    if int(n) != n or n < 2:
-        raise ToolkitInputError(f"margin map size n must be an integer >= 2, got {n}")
-    n = int(n)
-    validate_gains([ki], "ki")
-    axes = []
-    for name, (lo, hi) in (("kp_range", kp_range), ("kd_range", kd_range)):
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
-            raise ToolkitInputError(f"{name} must satisfy 0 <= lo < hi, got {(lo, hi)}")
-        axes.append(lo + (np.arange(n) + 0.5) * (hi - lo) / n)
-    kp, kd = axes
-    kpg, kdg = np.meshgrid(kp, kd)
-    grid = np.stack([kpg.ravel(), np.full(kpg.size, float(ki)), kdg.ravel()], axis=-1)
-    worst = family_margins(grid, family, config).worst(axis=-1)
-
-    def shaped(a: np.ndarray) -> np.ndarray:
-        return np.asarray(a).reshape(n, n)
-
-    def arr(x):
-        return None if x is None else np.asarray(x, float)
-
-    inset = None
-    if box is not None and inset_points is not None:
-        b_lo, b_hi = np.asarray(box[0], float), np.asarray(box[1], float)
-        ranges = []
-        for i in (0, 2):
-            # pad by half the width, at least 5% of the value (a box can be thin in Kd)
-            pad = max(0.5 * (b_hi[i] - b_lo[i]), 0.05 * max(abs(b_hi[i]), 1e-6))
-            ranges.append((max(b_lo[i] - pad, 0.0), b_hi[i] + pad))
-        inset = margin_map_response(
-            family,
-            ki,
-            ranges[0],
-            ranges[1],
-            config,
-            inset_points,
-            box=box,
-            nominal=nominal,
-            spec=spec,
-        )
-    return MarginMapData(
-        kp,
-        kd,
-        float(ki),
-        shaped(worst.gain_margin_db),
-        shaped(worst.phase_margin_deg),
-        shaped(worst.ms),
-        shaped(worst.stable),
-        None if box is None else (np.asarray(box[0], float), np.asarray(box[1], float)),
-        arr(nominal),
-        arr(hand_tuned),
-        spec,
-        inset,
-    )
 
 
 # ----------------------------------------------------------------------------- helpers
