@@ -27,6 +27,9 @@ __all__ = [
     "touchdown_text",
 ]
 
+#: The first columns of the per-phase tables (schedule, switching): group, phase, the box.
+_PHASE_BOX_HEAD = f"{'group':<5} {'phase':<6} {'Kp box':<15} {'Ki box':<15} {'Kd box':<15}"
+
 
 def switching_rows(gain_set) -> list[dict[str, Any]]:
     """One row per group and phase of a set's switching certificate (empty without one).
@@ -74,17 +77,15 @@ def switching_table(rows: list[dict[str, Any]]) -> str:
     group phase  Kp box          K
     """
     head = (
-        f"{'group':<5} {'phase':<6} {'Kp box':<15} {'Ki box':<15} {'Kd box':<15} "
-        f"{'volume':>7} {'decay/sample':>12} {'worst found':>11} {'LMIs':>4} {'solve s':>7}"
+        f"{_PHASE_BOX_HEAD} {'volume':>7} {'decay/sample':>12} {'worst found':>11} "
+        f"{'LMIs':>4} {'solve s':>7}"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
-        box = _box_cells(r["lower"], r["upper"])
         vol = "-" if r["volume_fraction"] is None else f"{100 * r['volume_fraction']:.2g}%"
         lines.append(
-            f"{r['group']:<5} {r['phase']:<6} {box[0]:<15} {box[1]:<15} {box[2]:<15} "
-            f"{vol:>7} {r['decay_rate_per_sample']:>12.9f} {r['falsified_worst_growth']:>11.9f} "
-            f"{r['vertex_lmis']:>4} {r['solve_seconds']:>7.1f}"
+            f"{_phase_box_cells(r)} {vol:>7} {r['decay_rate_per_sample']:>12.9f} "
+            f"{r['falsified_worst_growth']:>11.9f} {r['vertex_lmis']:>4} {r['solve_seconds']:>7.1f}"
         )
     if rows:
         r = rows[0]
@@ -286,18 +287,11 @@ def summary_rows(gain_set) -> list[dict[str, Any]]:
 
 
 def _schedule_table(rows: list[dict[str, Any]]) -> str:
-    head = (
-        f"{'group':<5} {'phase':<6} {'Kp box':<15} {'Ki box':<15} {'Kd box':<15} "
-        f"{'dwell':>6} {'per-decision':>12}"
-    )
+    head = f"{_PHASE_BOX_HEAD} {'dwell':>6} {'per-decision':>12}"
     lines = [head, "-" * len(head)]
     for r in rows:
-        box = _box_cells(r["lower"], r["upper"])
         per_decision = {True: "yes", False: "no", None: "-"}[r["decision_updates_certified"]]
-        lines.append(
-            f"{r['group']:<5} {r['phase']:<6} {box[0]:<15} {box[1]:<15} {box[2]:<15} "
-            f"{r['max_dwell_samples'] or '-':>6} {per_decision:>12}"
-        )
+        lines.append(f"{_phase_box_cells(r)} {r['max_dwell_samples'] or '-':>6} {per_decision:>12}")
     lines.append(
         "dwell, per-decision: the margin schedule's dwell-time check (Ki = 0, gains fixed per "
         "phase); the switching certificate, where printed, supersedes it"
@@ -329,3 +323,9 @@ def _table(rows: list[dict[str, Any]]) -> str:
 def _box_cells(lower, upper) -> list[str]:
     """``["lo-hi", ...]`` per gain, 4 significant digits: one box cell of every table here."""
     return [f"{lo:.4g}-{hi:.4g}" for lo, hi in zip(lower, upper, strict=True)]
+
+
+def _phase_box_cells(row: dict[str, Any]) -> str:
+    """A per-phase table's first cells for ``row``, under :data:`_PHASE_BOX_HEAD`."""
+    box = _box_cells(row["lower"], row["upper"])
+    return f"{row['group']:<5} {row['phase']:<6} {box[0]:<15} {box[1]:<15} {box[2]:<15}"
