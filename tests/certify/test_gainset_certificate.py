@@ -287,3 +287,18 @@ def test_the_shipped_single_box_set_is_switching_certified_on_every_plant():
         assert np.all(lo >= llo - 1e-9) and np.all(hi <= lhi + 1e-9)
         assert lo[1] > 0.0  # the Ki floor: Ki = 0 holds the integral, no decay to prove
         assert gs.contains(gs.nominal)
+
+
+def test_switching_step_proves_the_phases_of_the_families_trot() -> None:
+    """Families that carry their robot's trot (Go1's 0.52 s: 260 samples a phase at 1 kHz) get
+    a proof at those phases, searched and falsified there, not at the default trot's 225."""
+    from toolkit.gait import TrotConfig
+    from toolkit.plants import LinearizationConfig, PlantFamilies
+
+    trot = TrotConfig(period=0.52, duty=0.5)
+    fams = PlantFamilies("go1", {"KFE": FAMILY}, LinearizationConfig(trot=trot))
+    gs = switching_gain_set(_margin_set(), fams, steps=1, bisection_steps=2, sweeps=0)
+    proof = gs.switching["KFE"]
+    assert proof["switching"]["phase_samples"] == {"stance": 260, "swing": 260}
+    # The gait search ran two cycles of those phases (2 x 520 samples).
+    assert proof["falsification"]["searches"]["gait"]["samples"] == 1040

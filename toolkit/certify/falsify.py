@@ -325,12 +325,14 @@ def falsify_boxes(
     max_delta: float = 0.2,
     sweeps: int = 1,
     seed: int = 0,
+    phase_samples: Mapping[str, int] | None = None,
 ) -> dict[str, Growth]:
     """Every search on a group's phase boxes at its extreme plants; the worst of each kind.
 
     Extreme plants: per phase, those of least and greatest inertia and stiffness. Keys:
     ``"sample"`` (vertex switching every sample), ``"decision"`` (every decision),
-    ``"random"``, and with two phases ``"gait"`` (every stance/swing extreme-plant pair).
+    ``"random"``, and with two phases ``"gait"`` (every stance/swing extreme-plant pair, with
+    ``phase_samples`` passed to :func:`gait_search`: the phases the proof assumes).
 
     Examples
     --------
@@ -363,7 +365,7 @@ def falsify_boxes(
     if set(boxes) == {"stance", "swing"}:
         for ps, pw in itertools.product(extreme["stance"], extreme["swing"]):
             g = gait_search(boxes, {"stance": ps, "swing": pw}, cfg,
-                            decision_samples=decision_samples, max_delta=max_delta,
-                            sweeps=sweeps)  # fmt: skip
+                            phase_samples=phase_samples, decision_samples=decision_samples,
+                            max_delta=max_delta, sweeps=sweeps)  # fmt: skip
             keep("gait", g, f"J {ps[0]:.4g}/{pw[0]:.4g}")
     return out

@@ -89,6 +89,9 @@ class NoCertificateError(ToolkitInputError):
 def trot_phase_samples(trot: TrotConfig | None = None, dt: float = 0.001) -> dict[str, int]:
     """Whole samples in the stance and swing phases of a trot at control period ``dt``.
 
+    ``trot`` defaults to :class:`~toolkit.gait.TrotConfig`'s defaults (Solo12's trot); a
+    robot's own is ``TrotConfig.for_robot(robot)``.
+
     >>> trot_phase_samples()
     {'stance': 225, 'swing': 225}
     """
@@ -120,7 +123,9 @@ def certify_switching(
     config : PIDConfig, optional
         The discrete law (default: ``PIDConfig(dt=family.dt)``).
     phase_samples : mapping, optional
-        Minimum samples per phase (default: :func:`trot_phase_samples`).
+        Minimum samples per phase (default: :func:`trot_phase_samples` of the default
+        :class:`~toolkit.gait.TrotConfig`, Solo12's trot: 225 at 1 kHz; for another robot pass
+        its own, as :func:`~toolkit.certify.proof.switching_gain_set` does from its families).
     decision_samples : int
         Samples per agent decision (recorded: arbitrary switching covers every period).
     plants : {"all", "extreme"}

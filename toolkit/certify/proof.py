@@ -244,7 +244,10 @@ def switching_gain_set(
     adversarial search (:func:`~toolkit.certify.falsify.falsify_boxes`) then runs on the
     certified boxes; growth above the proven rate is an error. ``plants`` is passed to
     :func:`~toolkit.certify.lmi.certify_switching` (``"all"``: every plant of the family,
-    which :func:`check_switching` requires of a file).
+    which :func:`check_switching` requires of a file). The phases proven are those of the trot
+    that :class:`~toolkit.plants.PlantFamilies` were sampled along (the robot's own, from
+    ``robots.toml``); a plain mapping of families has none and gets
+    :func:`~toolkit.certify.lmi.trot_phase_samples`' default (Solo12's trot).
 
     Raises
     ------
@@ -253,14 +256,22 @@ def switching_gain_set(
         falsified growth above the proven rate.
     """
     from toolkit.certify.falsify import falsify_boxes
-    from toolkit.certify.lmi import NoCertificateError, certify_switching, largest_certified_box
+    from toolkit.certify.lmi import (
+        NoCertificateError,
+        certify_switching,
+        largest_certified_box,
+        trot_phase_samples,
+    )
 
     say = progress or (lambda msg: None)
+    # The robot's gait, not Solo12's: Go1 trots at 0.52 s (260-sample phases at 1 kHz).
+    trot = families.trot if isinstance(families, PlantFamilies) else None
     schedule = {ph: dict(gs.schedule[ph]) for ph in PHASES} if gs.schedule is not None else None
     bounds, proofs = dict(gs.bounds), {}
     for g in gs.groups:
         start = time.perf_counter()
         fam, nom = families[g], np.asarray(gs.nominal[g], dtype=float)
+        phase_samples = None if trot is None else trot_phase_samples(trot, fam.dt)
         margin = covered_boxes(gs, g)
         if nom[1] <= 0.0:
             raise ToolkitInputError(
@@ -284,7 +295,7 @@ def switching_gain_set(
         common: list[tuple[float, float | None]] = []
         scale, cert = largest_certified_box(fam, floored, anchor, ki_floor=1e-12, steps=steps,
                                             bisection_steps=bisection_steps, tried=common,
-                                            plants=plants)  # fmt: skip
+                                            plants=plants, phase_samples=phase_samples)  # fmt: skip
         tried = [({ph: s for ph in floored}, rho) for s, rho in common]
         if cert is None:
             raise ToolkitInputError(
@@ -300,6 +311,7 @@ def switching_gain_set(
                     cert_mid = certify_switching(
                         fam, _scaled(floored, nom, {"stance": mid, "swing": scale}),
                         bisection_steps=bisection_steps, plants=plants,
+                        phase_samples=phase_samples,
                     )  # fmt: skip
                 except NoCertificateError:
                     tried.append(({"stance": mid, "swing": scale}, None))
@@ -309,7 +321,8 @@ def switching_gain_set(
                 lo_s, cert, scales["stance"] = mid, cert_mid, mid
         say(f"switching {g}: certified at scales {scales}, decay {cert.rho:.9f}/sample; "
             "falsifying")  # fmt: skip
-        worst = falsify_boxes(fam, cert.boxes, cert.config, seed=seed, sweeps=sweeps)
+        worst = falsify_boxes(fam, cert.boxes, cert.config, seed=seed, sweeps=sweeps,
+                              phase_samples=phase_samples)  # fmt: skip
         top = max(w.growth for w in worst.values())
         if not top <= cert.rho * (1 + 1e-9):
             raise ToolkitInputError(
