@@ -91,7 +91,7 @@ def switching_table(rows: list[dict[str, Any]]) -> str:
         r = rows[0]
         lines.append(
             f"switching model: gains {r['gains']}; stance/swing phases of at least "
-            f"{rows[0]['phase_samples']} samples (the trot's), decisions every "
+            f"{rows[0]['phase_samples']} samples (as certified), decisions every "
             f"{r['decision_samples']} samples (covered: any period); plants covered: "
             + ", ".join(f"{x['group']} {x['phase']} {len(x['plants'])}" for x in rows)
         )
