@@ -45,8 +45,9 @@ from toolkit.errors import ToolkitInputError
 def export_bundle(
     policy: str | Path, gainset: str | Path, out: str | Path, *, command: str = ""
 ) -> dict[str, Any]:
-    """Write the deploy bundle of ``policy`` (a zip with its ``.json`` metadata) and the
-    certified gain set ``gainset`` into the new folder ``out``; returns the manifest.
+    """Write the deploy bundle of ``policy`` (a zip with its ``.json`` metadata, or a policy
+    bundle of ``sacpid export --ship``, whose actor is copied) and the certified gain set
+    ``gainset`` into the new folder ``out``; returns the manifest.
 
     Raises
     ------
@@ -56,12 +57,24 @@ def export_bundle(
         existing non-empty folder, a file, or in a missing folder; an actor the exporter
         does not write.
     """
+    from toolkit.deploy.policy import load_policy_manifest, policy_source
+
     commit = code_commit()
-    pol, gs_path, target = Path(policy), Path(gainset), Path(out)
-    if not pol.is_file():
-        raise ToolkitInputError(f"policy not found: {pol}")
-    meta_path = pol.with_suffix(".json")
-    meta = _metadata(pol, meta_path)
+    gs_path, target = Path(gainset), Path(out)
+    src = policy_source(policy)
+    pol = src.path
+    if src.kind == "deploy":
+        raise ToolkitInputError(f"policy {pol} is a deploy bundle already; export its source")
+    meta_path = src.metadata
+    assert meta_path is not None
+    if src.kind == "bundle":
+        from toolkit.rl.controllers import _read_policy_metadata
+
+        meta = _read_policy_metadata(pol, meta_path)
+        source = load_policy_manifest(pol)["policy"]
+    else:
+        meta = _metadata(pol, meta_path)
+        source = {"sha256": file_sha256(pol)}
     check_backend(pol, meta)
     if not gs_path.is_file():
         raise ToolkitInputError(f"gain-set file not found: {gs_path}")
@@ -76,13 +89,18 @@ def export_bundle(
     _check_target(target)
     env_config = dict(meta["env_config"], gain_set=str(gs_path))
     manifest_body = _describe(env_config, meta)
-    weights = read_actor(pol, meta)
-    if weights.obs_size != manifest_body["observation"]["size"]:
+    if src.kind == "bundle":  # the shipped actor itself (checked against the zip once)
+        assert src.onnx is not None
+        onnx_bytes = src.onnx.read_bytes()
+        obs_size = _onnx_obs_size(onnx_bytes)
+    else:
+        weights = read_actor(pol, meta)
+        onnx_bytes, obs_size = actor_onnx(weights), weights.obs_size
+    if obs_size != manifest_body["observation"]["size"]:
         raise ToolkitInputError(
-            f"policy {pol}: its actor reads {weights.obs_size} observations, its env config "
+            f"policy {pol}: its actor reads {obs_size} observations, its env config "
             f"{manifest_body['observation']['size']}"
         )
-    onnx_bytes = actor_onnx(weights)
     recorded_config = meta["env_config"]
     manifest = {
         "format": BUNDLE_FORMAT,
@@ -101,7 +119,9 @@ def export_bundle(
         },
         "policy": {
             "source": str(pol),
-            "sha256": file_sha256(pol),
+            # The trained zip's hash (a policy bundle records the zip it was converted from).
+            "sha256": source["sha256"],
+            **({"bundle_source": source.get("source")} if src.kind == "bundle" else {}),
             "metadata": str(meta_path),
             "metadata_sha256": file_sha256(meta_path),
             "algo": meta.get("algo"),
@@ -174,6 +194,14 @@ def observation_parts(env: Any) -> list[dict[str, Any]]:
 
 
 # ---------------------------------------------------------------------- internals
+def _onnx_obs_size(onnx_bytes: bytes) -> int:
+    """The observation length an ONNX actor reads (its input's last dimension)."""
+    import onnx
+
+    dims = onnx.load_from_string(onnx_bytes).graph.input[0].type.tensor_type.shape.dim
+    return int(dims[-1].dim_value)
+
+
 def _metadata(pol: Path, meta_path: Path) -> dict[str, Any]:
     from toolkit.rl.algorithms import policy_backend
     from toolkit.rl.controllers import _check_policy_zip, _read_policy_metadata
