@@ -2,12 +2,15 @@
 
 ``sacpid evaluate --policy PATH [--policy NAME=PATH ...] [--baselines hand,nominal[,NAME=FILE]]
 --episodes 20 --seed 10000 --terrain flat,rough:1,rough:2 [--feedforward] --json FILE
---plots DIR``. Policies given under the same name (training seeds) are evaluated one by one
-and aggregated over seeds. A ``NAME=FILE`` entry of ``--baselines`` is a tuned fixed-gain
-baseline written by ``sacpid tune`` (e.g. ``tuned=runs/tuned.json``). Prints a comparison
-table; the JSON holds every metric as ``{mean, ci_low, ci_high}`` per controller, relative
-changes against each baseline (tuned ones included), and the provenance (command, seeds,
-policies, tuned baselines, version, date, commit).
+--plots DIR``. ``PATH`` is a model zip with its ``.json`` metadata or an ONNX actor bundle
+(a shipped ``data/policies/NAME`` of ``sacpid export --ship``, or a deploy bundle of ``sacpid
+export``; :func:`toolkit.rl.controllers.load_policy`). Policies given under the same name
+(training seeds) are evaluated one by one and aggregated over seeds. A ``NAME=FILE`` entry of
+``--baselines`` is a tuned fixed-gain baseline written by ``sacpid tune`` (e.g.
+``tuned=runs/tuned.json``). Prints a comparison table; the JSON holds every metric as ``{mean,
+ci_low, ci_high}`` per controller, relative changes against each baseline (tuned ones
+included), and the provenance (command, seeds, policies, tuned baselines, version, date,
+commit).
 """
 
 from __future__ import annotations
@@ -51,7 +54,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--policy", action="append", default=[], metavar="[NAME=]PATH",
-        help="SB3 policy zip with its .json metadata (repeatable; same NAME = training seeds)",
+        help="policy zip with its .json metadata, or an ONNX policy bundle folder "
+        "(data/policies/NAME; repeatable; same NAME = training seeds)",
     )  # fmt: skip
     p.add_argument(
         "--baselines", default="hand,nominal",
@@ -143,6 +147,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "policies": {
             c.label: {
                 "path": str(c.policy_path),
+                **({"format": "onnx bundle"} if c.onnx_path is not None else {}),
                 "algo": c.meta.get("algo"),
                 "train_steps": c.meta.get("steps"),
                 "train_seed": c.meta.get("seed"),

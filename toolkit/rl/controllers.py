@@ -8,7 +8,9 @@ loaders check what must match the evaluation before anything runs:
 - :func:`tuned_controller`: a ``sacpid tune`` file, refused when tuned with another
   feedforward setting or when its gains no longer lie inside its gain set;
 - :func:`load_policy`: a model zip (SBX or SB3, as its metadata's ``backend`` says) with its
-  ``.json`` sidecar, refused when trained with another feedforward setting;
+  ``.json`` sidecar, or an ONNX actor bundle (a shipped policy bundle of ``sacpid export
+  --ship``, whose ``NAME.json`` is that sidecar; or a deploy bundle of ``sacpid export``,
+  whose manifest records it), refused when trained with another feedforward setting;
 - :func:`check_same_scenario`: every policy and tuned baseline must have been trained or tuned
   on the same robot, gait, start, termination and disturbances as the evaluation (the
   :data:`SCENARIO_FIELDS`), or comparing them says nothing.
@@ -83,7 +85,8 @@ class Controller:
         Env ``initial_gains`` (``"nominal"`` for policies: they start there; one triple per
         action group for a tuned baseline).
     policy_path : Path or None
-        The model zip of a policy (SB3's zip format, of the backend ``meta`` names).
+        The model zip of a policy (SB3's zip format, of the backend ``meta`` names), or the
+        folder of its ONNX actor bundle (:attr:`onnx_path`).
     meta : dict
         A policy's metadata sidecar (empty for ``hand`` and ``nominal``); for a tuned baseline
         ``{"tuned": path, "env_config": the tuned env config}``.
@@ -99,6 +102,12 @@ class Controller:
     def is_policy(self) -> bool:
         """Whether actions come from a trained policy."""
         return self.policy_path is not None
+
+    @property
+    def onnx_path(self) -> Path | None:
+        """The bundle's ``actor.onnx`` of a policy read from a bundle, else ``None``."""
+        p = self.policy_path
+        return p / "actor.onnx" if p is not None and p.is_dir() else None
 
     @property
     def is_tuned(self) -> bool:
@@ -164,27 +173,44 @@ def _check_tuned_inside(controller: Controller, path: str | Path) -> None:
 
 
 def load_policy(spec: str, *, feedforward: str | None) -> Controller:
-    """A policy from ``[NAME=]PATH`` (zip with a ``.json`` sidecar), setting checked.
+    """A policy from ``[NAME=]PATH``, setting checked.
 
-    The metadata's ``backend`` says which package loads the zip (SBX or SB3); metadata
-    without one was written before backends existed, by SB3 (torch).
+    ``PATH`` is a model zip with its ``.json`` sidecar (the metadata's ``backend`` says which
+    package loads it, SBX or SB3; metadata without one was written before backends existed, by
+    SB3), or an ONNX actor bundle (its folder, ``manifest.json`` or ``actor.onnx``): a policy
+    bundle, whose ``NAME.json`` is the zip's sidecar byte for byte, or a deploy bundle, whose
+    manifest records the metadata (:func:`toolkit.deploy.policy.policy_source`). The metadata
+    (training setting, env config, gain set, legacy acknowledgement, algo, seed) is checked
+    the same way whichever file holds it.
 
     Raises
     ------
     ToolkitInputError
-        When the zip or its metadata is missing or malformed (not a zip, truncated, no model of
-        its backend inside, metadata not JSON, an unknown algo or backend), or the policy was
-        trained in another setting (feedforward) than the one asked.
+        When the zip or bundle or its metadata is missing or malformed (not a zip, truncated,
+        no model of its backend inside, a bundle file whose hash differs from its manifest's,
+        metadata not JSON, an unknown algo or backend), or the policy was trained in another
+        setting (feedforward) than the one asked.
+
+    Examples
+    --------
+    >>> load_policy("sac=data/policies/sac_paper", feedforward=None).label
+    'sac/seed1'
     """
+    from toolkit.deploy.policy import deploy_bundle_metadata, policy_source
+
     name, _, path = spec.rpartition("=")
-    p = Path(path)
-    if not p.is_file():
-        raise ToolkitInputError(f"policy not found: {p}")
-    meta_path = p.with_suffix(".json")
-    if not meta_path.is_file():
-        raise ToolkitInputError(f"policy {p} has no metadata file {meta_path}")
-    meta = _read_policy_metadata(p, meta_path)
-    _check_policy_zip(p, policy_backend(meta))
+    src = policy_source(path)
+    p = src.path
+    if src.kind == "deploy":
+        meta = deploy_bundle_metadata(p)
+        _check_metadata(meta, p / "manifest.json")
+    else:
+        assert src.metadata is not None
+        if not src.metadata.is_file():
+            raise ToolkitInputError(f"policy {p} has no metadata file {src.metadata}")
+        meta = _read_policy_metadata(p, src.metadata)
+    if src.kind == "zip":
+        _check_policy_zip(p, policy_backend(meta))
     trained_ff = (meta.get("setting") or {}).get("feedforward", "missing")
     _check_feedforward(f"policy {p} was trained", "it", trained_ff, feedforward)
     name = name or meta.get("algo", p.stem)
@@ -222,14 +248,20 @@ def _check_policy_zip(p: Path, backend: str) -> None:
 
 def _read_policy_metadata(p: Path, meta_path: Path) -> dict[str, Any]:
     """The ``.json`` sidecar of a policy, its shape and algorithm checked."""
-    from toolkit.rl.config import ALGOS, BACKENDS
-
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ToolkitInputError(f"policy metadata {meta_path} is not valid JSON ({exc})") from None
     if not isinstance(meta, dict):
         raise ToolkitInputError(f"policy metadata {meta_path} must be a JSON object")
+    _check_metadata(meta, meta_path)
+    return meta
+
+
+def _check_metadata(meta: dict[str, Any], meta_path: Path) -> None:
+    """The algorithm, env config and backend of a policy's metadata."""
+    from toolkit.rl.config import ALGOS, BACKENDS
+
     if meta.get("algo") not in ALGOS:
         raise ToolkitInputError(
             f"policy metadata {meta_path}: unknown algo {meta.get('algo')!r}; "
@@ -242,7 +274,6 @@ def _read_policy_metadata(p: Path, meta_path: Path) -> dict[str, Any]:
             f"policy metadata {meta_path}: unknown backend {meta['backend']!r}; "
             f"known: {', '.join(BACKENDS)}"
         )
-    return meta
 
 
 def _check_feedforward(what: str, pronoun: str, have: Any, want: str | None) -> None:

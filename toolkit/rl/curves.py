@@ -90,7 +90,7 @@ def load_curves(specs: Sequence[str]) -> list[Curve]:
         with a non-numeric value (``x.csv`` beside ``x.zip``, else the run's ``episodes.csv``,
         as :func:`toolkit.rl.result_plots.read_curve` finds it).
     """
-    from toolkit.rl.result_plots import curve_path, read_curve
+    from toolkit.rl.result_plots import curve_path, metadata_path, read_curve
 
     curves: list[Curve] = []
     for spec in specs:
@@ -107,7 +107,7 @@ def load_curves(specs: Sequence[str]) -> list[Curve]:
         need = ("step", "return", "avg_mech_power_w")
         if any(np.isnan(cols[k]).any() for k in need):
             raise ToolkitInputError(f"training curve {curve_path(p)} lacks values of {need}")
-        meta_path = p.with_suffix(".json")
+        meta_path = metadata_path(p)
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         label = f"{name.strip()}/seed{meta.get('seed', len(curves))}"
         curves.append(

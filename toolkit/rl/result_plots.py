@@ -10,8 +10,8 @@
 
 Examples
 --------
->>> curve_path("data/policies/sac_paper.zip").name
-'sac_paper.csv'
+>>> curve_path("data/policies/sac_paper").as_posix()
+'data/policies/sac_paper/sac_paper.csv'
 """
 
 from __future__ import annotations
@@ -24,12 +24,35 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["curve_path", "read_curve", "write_plots"]
+__all__ = ["curve_path", "metadata_path", "read_curve", "write_plots"]
 
 
 def curve_path(policy: str | Path) -> Path:
-    """The learning-curve CSV shipped beside a policy zip (``x.zip -> x.csv``)."""
-    return Path(policy).with_suffix(".csv")
+    """The learning-curve CSV of a policy: beside a zip (``x.zip -> x.csv``), inside a shipped
+    bundle (``NAME/NAME.csv``, :func:`toolkit.deploy.policy.policy_source`)."""
+    src = _source(policy)
+    return src.curve if src is not None else Path(policy).with_suffix(".csv")
+
+
+def metadata_path(policy: str | Path) -> Path:
+    """The metadata of a policy: ``x.json`` beside a zip, ``NAME/NAME.json`` in a bundle.
+
+    >>> metadata_path("data/policies/sac_paper").name
+    'sac_paper.json'
+    """
+    src = _source(policy)
+    meta = src.metadata if src is not None else None
+    return meta if meta is not None else Path(policy).with_suffix(".json")
+
+
+def _source(policy: str | Path) -> Any:
+    from toolkit.deploy.policy import policy_source
+    from toolkit.errors import ToolkitInputError
+
+    try:
+        return policy_source(policy)
+    except ToolkitInputError:  # nothing there (the caller says so), or not a policy
+        return None
 
 
 def read_curve(policy: str | Path) -> dict[str, np.ndarray] | None:
