@@ -32,13 +32,13 @@ demo: $(BIN)/.installed
 	@echo "(data/gainsets/solo12_scheduled.json), not in a switching-certified one; their"
 	@echo "metadata acknowledges it (a notice on stderr), the nominal baseline is the"
 	@echo "switching-certified data/gainsets/solo12_switching.json:"
-	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_paper.zip \
+	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_paper \
 		--baselines hand,nominal,tuned=data/baselines/tuned_paper_scheduled.json \
 		--episodes 1 --seed 10000 --terrain flat,rough:1 --seconds 5
 	@echo
 	@echo "Shipped SAC policy (feedforward setting, started at the tuned schedule) against the"
 	@echo "same baselines, held-out seeds:"
-	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_ff.zip --feedforward \
+	$(BIN)/sacpid evaluate --policy sac=data/policies/sac_ff --feedforward \
 		--baselines hand,nominal,tuned=data/baselines/tuned_ff_scheduled.json \
 		--episodes 1 --seed 10000 --terrain flat,rough:1 --seconds 5
 	@echo

@@ -11,15 +11,16 @@ decisions on observations recorded from a real env episode of the bundle's confi
 - ``decision + samples``: decide, the per-sample calls and end_decision (the runtime's whole
   load per decision);
 - the reference: the same actor as a bare numpy float32 matmul chain (weights read from the
-  bundle's ``actor.onnx``), and, with ``--sb3``, stable-baselines3's ``predict`` of the zip.
+  bundle's ``actor.onnx``), and, with ``--sb3 ZIP``, stable-baselines3's ``predict`` of a
+  policy zip (a training run's ``runs/NAME/policy.zip``: the repository ships ONNX bundles).
 
 Medians of per-call wall times (``time.perf_counter_ns``: a latency is wall time), printed in
 microseconds with the ratios to the reference; ``--cpu`` uses the thread's CPU time
 (``time.thread_time_ns``) instead. On a shared machine other jobs inflate both; the ratios are
 what to compare across runs. The bundle comes from ``--bundle`` or is exported first into a
-temporary folder (``sacpid export`` of the shipped paper policy).
+temporary folder (``sacpid export`` of the shipped paper policy bundle).
 
-Usage: ``python benchmarks/deploy.py [--bundle DIR] [--decisions 500] [--rounds 5] [--sb3]
+Usage: ``python benchmarks/deploy.py [--bundle DIR] [--decisions 500] [--rounds 5] [--sb3 ZIP]
 [--cpu]``
 """
 
@@ -35,7 +36,7 @@ import numpy as np
 
 from toolkit.deploy import SafeGainScheduler
 
-POLICY = "data/policies/sac_paper.zip"
+POLICY = "data/policies/sac_paper"
 GAIN_SET = "data/gainsets/solo12_scheduled.json"
 
 
@@ -92,7 +93,7 @@ def main() -> None:
     parser.add_argument("--bundle", default=None, help="bundle folder (default: export one)")
     parser.add_argument("--decisions", type=int, default=500)
     parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--sb3", action="store_true", help="also time SB3's predict")
+    parser.add_argument("--sb3", metavar="ZIP", help="also time SB3's predict of this policy zip")
     parser.add_argument("--cpu", action="store_true", help="thread CPU time instead of wall time")
     args = parser.parse_args()
     tmp = None
@@ -112,7 +113,7 @@ def main() -> None:
     if args.sb3:
         from stable_baselines3 import SAC
 
-        model = SAC.load(POLICY, device="cpu")
+        model = SAC.load(args.sb3, device="cpu")
     n_samples = sched.samples_per_decision
     times: dict[str, list[int]] = {"decide": [], "decision + samples": [], "numpy MLP": []}
     if model is not None:

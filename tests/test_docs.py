@@ -514,17 +514,29 @@ def test_shipped_policies_are_labelled_apart_from_multi_seed_means():
     assert len(means) == 3 and not any("shipped" in r for r in means)
 
 
-def test_a_shipped_zip_that_is_not_its_seed_is_refused(tmp_path: Path):
+def test_a_shipped_bundle_that_is_not_its_seed_is_refused(tmp_path: Path):
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "results").symlink_to(ROOT / "data" / "results")
     (tmp_path / "data" / "gainsets").symlink_to(ROOT / "data" / "gainsets")
     pol = tmp_path / "data" / "policies"
     (pol / "seeds").mkdir(parents=True)
-    for f in (ROOT / "data" / "policies" / "seeds").glob("*.zip"):
+    for f in (ROOT / "data" / "policies" / "seeds").iterdir():
         (pol / "seeds" / f.name).symlink_to(f)
-    (pol / "sac_paper.zip").write_bytes(b"not the seed")
-    (pol / "sac_ff.zip").symlink_to(ROOT / "data" / "policies" / "sac_ff.zip")
-    with pytest.raises(ValueError, match=r"sac_paper\.zip is not"):
+    (pol / "sac_ff").symlink_to(ROOT / "data" / "policies" / "sac_ff")
+    # The paper bundle re-shipped from another seed: its manifest names another zip.
+    (pol / "sac_paper").symlink_to(ROOT / "data" / "policies" / "seeds" / "sac_paper_s0")
+    with pytest.raises(ValueError, match=r"data/policies/sac_paper is not"):
+        docs_headline.headline_rows(tmp_path)
+    # Its actor swapped for another seed's under the right manifest: refused too.
+    (pol / "sac_paper").unlink()
+    (pol / "sac_paper").mkdir()
+    for f in (ROOT / "data" / "policies" / "sac_paper").iterdir():
+        (pol / "sac_paper" / f.name).symlink_to(f)
+    (pol / "sac_paper" / "actor.onnx").unlink()
+    (pol / "sac_paper" / "actor.onnx").symlink_to(
+        ROOT / "data" / "policies" / "seeds" / "sac_paper_s0" / "actor.onnx"
+    )
+    with pytest.raises(ValueError, match=r"sac_paper/actor\.onnx does not match"):
         docs_headline.headline_rows(tmp_path)
 
 

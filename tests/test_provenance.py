@@ -21,7 +21,9 @@ from toolkit.rl.config import ALGOS, config_from_dict, config_hash, load_config
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"
-POLICIES = sorted((DATA / "policies").rglob("*.json"))
+#: The metadata of every shipped policy (``NAME/NAME.json`` of its bundle; the manifests are
+#: checked by tests/deploy/test_ship.py).
+POLICIES = sorted(p for p in (DATA / "policies").rglob("*.json") if p.name != "manifest.json")
 BASELINES = sorted((DATA / "baselines").glob("*.json"))
 RESULTS = sorted((DATA / "results").glob("*.json"))
 TRAIN_CONFIGS = sorted((REPO / "configs").glob("sac_*.toml"))
@@ -53,7 +55,10 @@ def _argv(command: str) -> tuple[str, dict[str, list[str]]]:
 
 
 def _policy_meta(path: str) -> dict:
-    return json.loads((REPO / path).with_suffix(".json").read_text())
+    """The metadata of a policy path a result recorded (``X.zip``, converted to ``X/``)."""
+    from toolkit.rl.result_plots import metadata_path
+
+    return json.loads(metadata_path(REPO / path).read_text())
 
 
 def test_every_shipped_file_is_covered():
@@ -63,7 +68,11 @@ def test_every_shipped_file_is_covered():
 @pytest.mark.parametrize("meta_path", POLICIES, ids=_rel)
 def test_policy_provenance(meta_path: Path):
     meta = json.loads(meta_path.read_text())
-    assert meta_path.with_suffix(".zip").is_file()
+    # Shipped as an ONNX actor bundle beside its training curve (the zip it came from is the
+    # one the manifest names, by SHA-256).
+    assert meta_path.parent.name == meta_path.stem
+    manifest = json.loads((meta_path.parent / "manifest.json").read_text())
+    assert manifest["metadata"] == meta_path.name and manifest["policy"]["sha256"]
     assert meta_path.with_suffix(".csv").is_file()  # its training curve
     assert meta["algo"] in ALGOS
     # The one run killed when the certified set landed (sac_wide seed 0, exported from its

@@ -6,7 +6,9 @@ Every number of that section is read here from a committed file (``data/results/
 A *multi-seed mean* (the policies of 3 training seeds, each evaluated on the same held-out
 episodes) and a *shipped policy's own result* (one of those seeds, the file in
 ``data/policies/``) are separate rows with separate labels; a shipped policy is tied to its
-seed by the SHA-256 of the zip, so a re-shipped file that is not that seed fails the build.
+seed by the SHA-256 of the zip it was converted from (each ONNX bundle's manifest records it,
+and the bundle's actor must match its manifest), so a re-shipped policy that is not that seed
+fails the build.
 
 Run ``python docs/hooks/docs_headline.py --write README.md`` to regenerate the section in place.
 """
@@ -50,7 +52,7 @@ class Headline:
     file: str  # under data/results/
     key: str  # a ``controllers`` key, or a ``per_seed`` key for one policy
     baselines: str  # the file holding ``hand`` (and ``tuned``), same protocol
-    shipped: str | None = None  # data/policies/X.zip that must be this seed's zip
+    shipped: str | None = None  # data/policies/X (bundle) that must be this seed's policy
 
 
 HEADLINES: tuple[Headline, ...] = (
@@ -69,7 +71,7 @@ HEADLINES: tuple[Headline, ...] = (
         "rl_eval_paper_scheduled_delta20.json",
         "sac_delta20/seed1",
         "rl_eval_paper_scheduled.json",
-        "data/policies/sac_paper.zip",
+        "data/policies/sac_paper",
     ),
     Headline(
         "feedforward",
@@ -86,7 +88,7 @@ HEADLINES: tuple[Headline, ...] = (
         "rl_eval_ff_tunedinit_48k.json",
         "sac_tunedinit_48k/seed2",
         "rl_eval_ff_tunedinit_48k.json",
-        "data/policies/sac_ff.zip",
+        "data/policies/sac_ff",
     ),
     Headline(
         "feedforward",
@@ -117,7 +119,7 @@ def headline_rows(root: Path) -> list[dict[str, Any]]:
         row = (doc["per_seed"] if one else doc["controllers"])[h.key]
         if h.shipped is not None:
             policy = prov["policies"][h.key]["path"]
-            if _sha(root / h.shipped) != _sha(root / policy):
+            if _policy_sha(root / h.shipped) != _policy_sha(root / policy):
                 raise ValueError(f"{h.shipped} is not {policy} evaluated in {h.file}")
         n_seeds = None if one else sum(k.startswith(h.key + "/") for k in doc.get("per_seed", {}))
         over_seeds = {} if one else doc.get("relative_change_over_seeds", {}).get(h.key, {})
@@ -324,6 +326,20 @@ def _load(root: Path, name: str) -> dict[str, Any]:
 
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _policy_sha(path: Path) -> str:
+    """The SHA-256 of a policy's trained zip: the file's own, or the one its ONNX bundle's
+    manifest records (a ``X.zip`` that is gone reads its bundle ``X/``), the bundle's actor
+    checked against the manifest."""
+    if not path.exists() and path.suffix == ".zip":
+        path = path.with_suffix("")
+    if not path.is_dir():
+        return _sha(path)
+    manifest = json.loads((path / "manifest.json").read_text())
+    if _sha(path / "actor.onnx") != manifest["files"]["actor.onnx"]["sha256"]:
+        raise ValueError(f"{path}/actor.onnx does not match its manifest")
+    return str(manifest["policy"]["sha256"])
 
 
 def _change(value: float, base: float) -> float:

@@ -33,11 +33,11 @@ BASE: dict[str, list[list[str]]] = {
     "train": [["--config", CONFIG]],
     "tune": [["--config", CONFIG], ["--out", f"{TMP}/tuned.json"]],
     "evaluate": [["--baselines", "hand"]],
-    "curves": [["--policy", "a=data/policies/sac_paper.csv"]],
+    "curves": [["--policy", "a=data/policies/sac_paper/sac_paper.csv"]],
     "simulate": [["--seconds", "0.5"]],
     "sweep": [["--config", "configs/sweep_sac_paper_switching.toml"]],
     "export": [
-        ["--policy", "data/policies/sac_paper.zip"],
+        ["--policy", "data/policies/sac_paper"],
         ["--gainset", "data/gainsets/solo12_scheduled.json"],
         ["--out", f"{TMP}/bundle"],
     ],

@@ -370,7 +370,8 @@ def _headline(root: Path) -> tuple[list[str], list[tuple[str, str, float, str]]]
         "",
         "A multi-seed row is the mean over the training seeds (each policy evaluated on the same "
         "held-out episodes); a shipped-policy row is that one policy's own result, the file in "
-        "`data/policies/` (tied to its seed by the zip's SHA-256).",
+        "`data/policies/` (tied to its seed by the SHA-256 of the zip its ONNX bundle was "
+        "converted from).",
         "",
         *docs_headline.headline_table(rows),
         "",

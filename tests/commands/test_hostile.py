@@ -30,7 +30,10 @@ COMMANDS: dict[str, tuple[list[str], dict[str, str]]] = {
     "train": (["train", "--config", CONFIG], {"--out": "dir"}),
     "tune": (["tune", "--config", CONFIG], {"--out": "file"}),
     "evaluate": (["evaluate", "--baselines", "hand"], {"--json": "file", "--plots": "dir"}),
-    "curves": (["curves", "--policy", "a=data/policies/sac_paper.csv"], {"--json": "file"}),
+    "curves": (
+        ["curves", "--policy", "a=data/policies/sac_paper/sac_paper.csv"],
+        {"--json": "file"},
+    ),
     "validate": (["validate"], {"--out": "file"}),
     "notebooks": (["notebooks"], {"--out": "dir"}),
     "falsify": (["falsify", "--seconds", "0.5"], {"--json": "file", "--plot": "file"}),

@@ -92,7 +92,7 @@ def test_evaluate_takes_the_acknowledgement_from_the_metadata(
     from toolkit.commands.evaluate import _legacy_sets
     from toolkit.rl.controllers import controller_env_config, load_policy, tuned_controller
 
-    policy = load_policy("sac=data/policies/sac_paper.zip", feedforward=None)
+    policy = load_policy("sac=data/policies/sac_paper", feedforward=None)
     tuned = tuned_controller("tuned", "data/baselines/tuned_paper_scheduled.json", feedforward=None)
     switching = tuned_controller(
         "sw", "data/baselines/tuned_paper_switching.json", feedforward=None

@@ -1,8 +1,13 @@
 """Bundles exported once per session, and one recorded env episode replayed by the runtime.
 
-Everything is real: ``sacpid export`` on the shipped SB3 policy, PyBullet episodes of the
-gain-tuning env, onnxruntime. The bundles come from the CLI, so its refusals and its output
-are what the tests check.
+Everything is real: ``sacpid export`` on the shipped policy bundle, PyBullet episodes of the
+gain-tuning env, onnxruntime, stable-baselines3. The bundles come from the CLI, so its
+refusals and its output are what the tests check.
+
+The repository ships the policy as an ONNX actor bundle (``data/policies/sac_paper/``), not as
+the SB3 zip it was converted from (its parity with the zip is recorded in the manifest). The
+comparisons with SB3's own ``predict`` use that actor's trained weights put into an SB3 SAC
+(:func:`sb3_from_bundle`): SB3's forward pass against the ONNX graph, on the trained weights.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import pytest
 from toolkit.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-POLICY = ROOT / "data/policies/sac_paper.zip"
+POLICY = ROOT / "data/policies/sac_paper"
+POLICY_META = POLICY / "sac_paper.json"
 GAIN_SET = ROOT / "data/gainsets/solo12_scheduled.json"
 SWITCHING_SET = ROOT / "data/gainsets/solo12_scheduled_switching.json"
 
@@ -37,14 +43,60 @@ def paper_bundle(tmp_path_factory) -> Path:
     return export(POLICY, GAIN_SET, tmp_path_factory.mktemp("bundles") / "sac_paper")
 
 
+def sb3_from_bundle(bundle: Path) -> Any:
+    """An SB3 SAC whose actor carries the weights of ``bundle``'s ``actor.onnx`` (the
+    critics keep their initial weights: ``predict`` never reads them)."""
+    import gymnasium as gym
+    import onnx
+    import torch
+    from onnx import numpy_helper
+    from stable_baselines3 import SAC
+
+    w = {t.name: numpy_helper.to_array(t) for t in onnx.load(str(bundle / "actor.onnx")).graph
+         .initializer}  # fmt: skip
+    low = w["low"]
+    high = (low + w["span"]).astype(np.float32)
+    env = gym.make("Pendulum-v1")  # only to build the model; the spaces are replaced
+    env.observation_space = gym.spaces.Box(-10.0, 10.0, (w["W0"].shape[1],), np.float32)
+    env.action_space = gym.spaces.Box(low, high, dtype=np.float32)
+    hidden = [int(w[f"W{i}"].shape[0]) for i in range(2)]
+    model = SAC("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": hidden})
+    actor = model.policy.actor
+    linears = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
+    assert len(linears) == 3
+    with torch.no_grad():
+        for i, lin in enumerate(linears):
+            lin.weight.copy_(torch.from_numpy(w[f"W{i}"].copy()))
+            lin.bias.copy_(torch.from_numpy(w[f"b{i}"].copy()))
+    return model
+
+
 @pytest.fixture(scope="session")
-def switching_bundle(tmp_path_factory) -> Path:
+def sb3_model() -> Any:
+    """The shipped policy's actor as stable-baselines3 runs it."""
+    return sb3_from_bundle(POLICY)
+
+
+@pytest.fixture(scope="session")
+def sb3_zip(tmp_path_factory, sb3_model) -> Path:
+    """``sb3_model`` saved as an SB3 zip with the shipped metadata and training curve: the
+    zip ``sacpid train`` writes, for the paths that read zips."""
+    root = tmp_path_factory.mktemp("zip")
+    policy = root / "sac_paper.zip"
+    sb3_model.save(str(policy))
+    shutil.copyfile(POLICY_META, policy.with_suffix(".json"))
+    shutil.copyfile(POLICY / "sac_paper.csv", policy.with_suffix(".csv"))
+    return policy
+
+
+@pytest.fixture(scope="session")
+def switching_bundle(tmp_path_factory, sb3_zip) -> Path:
     """The same actor recorded against the switching-certified scheduled set: the env's
     certificate is active there (standing reset, 225-sample phase hold)."""
     root = tmp_path_factory.mktemp("switching")
     policy = root / "sac_switching.zip"
-    shutil.copyfile(POLICY, policy)
-    meta = json.loads(POLICY.with_suffix(".json").read_text())
+    shutil.copyfile(sb3_zip, policy)
+    meta = json.loads(POLICY_META.read_text())
     rel = str(SWITCHING_SET.relative_to(ROOT))
     meta["env_config"]["gain_set"] = rel
     meta["gain_set"] = {
@@ -54,14 +106,6 @@ def switching_bundle(tmp_path_factory) -> Path:
     }
     policy.with_suffix(".json").write_text(json.dumps(meta))
     return export(policy, SWITCHING_SET, root / "bundle")
-
-
-@pytest.fixture(scope="session")
-def sb3_model() -> Any:
-    """The shipped policy as stable-baselines3 loads it."""
-    from stable_baselines3 import SAC
-
-    return SAC.load(str(POLICY), device="cpu")
 
 
 def with_fallback(bundle: Path, dest: Path, **fallback: float) -> Path:

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from tests.deploy.conftest import GAIN_SET, POLICY, ROOT, export
+from tests.deploy.conftest import GAIN_SET, POLICY, POLICY_META, ROOT, export
 from toolkit.cli import main
 from toolkit.deploy import SafeGainScheduler, file_sha256, load_manifest
 from toolkit.errors import ToolkitInputError
@@ -24,8 +24,12 @@ def test_bundle_holds_the_actor_the_certified_set_and_a_manifest(paper_bundle: P
     ]
     assert (paper_bundle / "gainset.json").read_bytes() == GAIN_SET.read_bytes()
     m = load_manifest(paper_bundle)
-    meta = json.loads(POLICY.with_suffix(".json").read_text())
-    assert m["policy"]["sha256"] == file_sha256(POLICY)
+    meta = json.loads(POLICY_META.read_text())
+    # The trained zip's SHA-256, which the shipped bundle recorded when it was converted.
+    shipped = json.loads((POLICY / "manifest.json").read_text())
+    assert m["policy"]["sha256"] == shipped["policy"]["sha256"]
+    assert m["policy"]["source"] == str(POLICY) and m["policy"]["metadata"] == str(POLICY_META)
+    assert file_sha256(paper_bundle / "actor.onnx") == file_sha256(POLICY / "actor.onnx")
     assert m["gain_set"]["sha256"] == meta["gain_set"]["sha256"] == file_sha256(GAIN_SET)
     assert m["env_config"] == meta["env_config"] and m["setting"]["feedforward"] is None
     assert m["provenance"]["command"].startswith("sacpid export --policy")
@@ -104,7 +108,7 @@ def _sbx_policy(tmp_path: Path, algo: str, sb3_model) -> Path:
     )
     policy = tmp_path / f"sbx_{algo}.zip"
     model.save(str(policy))
-    meta = json.loads(POLICY.with_suffix(".json").read_text())
+    meta = json.loads(POLICY_META.read_text())
     policy.with_suffix(".json").write_text(json.dumps({**meta, "algo": algo, "backend": "sbx"}))
     return policy
 
@@ -129,10 +133,10 @@ def test_sbx_actor_exports_and_matches_sbx_predict(tmp_path: Path, sb3_model, al
     assert json.loads((bundle / "manifest.json").read_text())["policy"]["backend"] == "sbx"
 
 
-def test_refuses_an_sbx_actor_that_is_not_an_mlp(capsys, tmp_path: Path) -> None:
+def test_refuses_an_sbx_actor_that_is_not_an_mlp(capsys, tmp_path: Path, sb3_zip) -> None:
     policy = tmp_path / "sbx_policy.zip"
-    shutil.copyfile(POLICY, policy)
-    meta = json.loads(POLICY.with_suffix(".json").read_text())
+    shutil.copyfile(sb3_zip, policy)
+    meta = json.loads(POLICY_META.read_text())
     policy.with_suffix(".json").write_text(json.dumps({**meta, "algo": "crossq", "backend": "sbx"}))
     out = tmp_path / "b"
     argv = ["export", "--policy", str(policy), "--gainset", str(GAIN_SET), "--out", str(out)]

@@ -62,16 +62,24 @@ def test_an_sb3_config_keeps_its_pre_backend_hash_and_another_backend_changes_it
     assert config_hash(dataclasses.replace(cfg, backend="sbx")) != config_hash(cfg)
 
 
-def test_shipped_policy_metadata_without_backend_loads_as_sb3():
+def test_shipped_policy_metadata_without_backend_loads_as_sb3(tmp_path):
+    """A zip with the shipped metadata (no ``backend``: trained before backends existed)
+    loads with SB3; the shipped bundle itself runs its ONNX actor."""
+    import gymnasium as gym
     from stable_baselines3 import SAC
 
+    from toolkit.deploy.policy import OnnxPolicy
     from toolkit.rl.controllers import load_policy
     from toolkit.rl.evaluate import _model
 
-    meta = json.loads((REPO / "data" / "policies" / "sac_paper.json").read_text())
-    assert "backend" not in meta  # trained before backends existed
-    pol = load_policy(f"sac={REPO / 'data' / 'policies' / 'sac_paper.zip'}", feedforward=None)
+    shipped = REPO / "data" / "policies" / "sac_paper"
+    meta_text = (shipped / "sac_paper.json").read_text()
+    assert "backend" not in json.loads(meta_text)
+    SAC("MlpPolicy", gym.make("Pendulum-v1"), device="cpu").save(str(tmp_path / "p.zip"))
+    (tmp_path / "p.json").write_text(meta_text)
+    pol = load_policy(f"sac={tmp_path / 'p.zip'}", feedforward=None)
     assert type(_model(pol)) is SAC
+    assert type(_model(load_policy(f"sac={shipped}", feedforward=None))) is OnnxPolicy
 
 
 @pytest.mark.parametrize(
@@ -88,19 +96,19 @@ def test_bad_backend_or_algo_refused_in_one_line(data, fragment):
 
 
 def test_policy_metadata_with_an_unknown_backend_refused(tmp_path):
-    import shutil
+    import zipfile
 
     from toolkit.rl.controllers import load_policy
 
     src = REPO / "data" / "policies" / "sac_paper"
-    shutil.copy(src.with_suffix(".zip"), tmp_path / "p.zip")
-    meta = json.loads(src.with_suffix(".json").read_text())
+    with zipfile.ZipFile(tmp_path / "p.zip", "w") as zf:  # an SB3 zip's members
+        zf.writestr("data", "{}")
+        zf.writestr("policy.pth", b"weights")
+    meta = json.loads((src / "sac_paper.json").read_text())
     (tmp_path / "p.json").write_text(json.dumps({**meta, "backend": "keras"}))
     with pytest.raises(ToolkitInputError, match="unknown backend 'keras'"):
         load_policy(str(tmp_path / "p.zip"), feedforward=None)
     # An SBX model pickles its parameters into `data`: a zip without it is no SBX model.
-    import zipfile
-
     with zipfile.ZipFile(tmp_path / "p.zip", "w") as zf:
         zf.writestr("policy.pth", b"weights")
     (tmp_path / "p.json").write_text(json.dumps({**meta, "backend": "sbx"}))

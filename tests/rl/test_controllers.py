@@ -160,7 +160,9 @@ def test_malformed_policy_metadata_refused_at_load(tmp_path: Path, text, fragmen
 
 def test_shipped_policies_pass_the_checks():
     repo = Path(__file__).resolve().parents[2]
-    for p in sorted((repo / "data" / "policies").rglob("*.zip")):
-        meta = json.loads(p.with_suffix(".json").read_text())
+    bundles = sorted(m.parent for m in (repo / "data" / "policies").rglob("manifest.json"))
+    assert len(bundles) == 54
+    for p in bundles:
+        meta = json.loads((p / f"{p.name}.json").read_text())
         c = load_policy(str(p), feedforward=meta["setting"]["feedforward"])
         assert c.is_policy and c.meta["algo"] == meta["algo"]

@@ -78,7 +78,7 @@ def test_cli_on_the_committed_sac_and_ddpg_seeds(tmp_path, capsys):
     args = ["curves"]
     for algo in ("sac", "ddpg"):
         for s in range(3):
-            args += ["--policy", f"{algo}={SEEDS / f'{algo}_sched_paper_delta20_s{s}.zip'}"]
+            args += ["--policy", f"{algo}={SEEDS / f'{algo}_sched_paper_delta20_s{s}'}"]
     out_json, out_png = tmp_path / "se.json", tmp_path / "se.png"
     assert main([*args, "--json", str(out_json), "--plot", str(out_png)]) == 0
     res = json.loads(out_json.read_text())

@@ -2,10 +2,11 @@
 
 ``sacpid curves --policy NAME=PATH ... [--window 5] [--threshold R] [--json FILE]
 [--plot FILE.png]``. Each ``--policy`` is a policy zip with its training curve beside it
-(``x.csv``); policies under one name are training seeds. Prints, per name, the final and mean
-training return, the steps to reach the threshold and the final training power, each with a
-95% interval over the seeds; writes them as JSON (key ``sample_efficiency``, with provenance)
-and the learning curves as a plot. See :mod:`toolkit.rl.curves`.
+(``x.csv``) or a shipped policy bundle (``NAME/NAME.csv``); policies under one name are
+training seeds. Prints, per name, the final and mean training return, the steps to reach the
+threshold and the final training power, each with a 95% interval over the seeds; writes them
+as JSON (key ``sample_efficiency``, with provenance) and the learning curves as a plot. See
+:mod:`toolkit.rl.curves`.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--policy", action="append", default=[], metavar="NAME=PATH", required=True,
-        help="a policy zip with its training curve (x.csv beside x.zip); repeat per seed",
+        help="a policy zip with its training curve (x.csv beside x.zip) or a shipped policy "
+        "bundle (NAME/NAME.csv); repeat per seed",
     )  # fmt: skip
     p.add_argument("--window", type=int, default=5, help="episodes averaged (5)")
     p.add_argument(
