@@ -143,7 +143,7 @@ def test_a_tampered_bundle_and_a_converted_zip_path(tmp_path: Path) -> None:
     c = load_policy("sac=data/policies/sac_paper.zip", feedforward=None)
     assert c.policy_path == Path("data/policies/sac_paper") and c.onnx_path is not None
     with pytest.raises(ToolkitInputError, match="policy not found"):
-        load_policy(str(tmp_path / "sac_paper.zip"), feedforward=None)
+        load_policy(str(tmp_path / "gone.zip"), feedforward=None)  # no bundle gone/ either
     (tmp_path / "empty").mkdir()
     with pytest.raises(ToolkitInputError, match="no bundle"):
         load_policy(str(tmp_path / "empty"), feedforward=None)
