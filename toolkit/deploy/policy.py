@@ -168,7 +168,15 @@ def load_policy_manifest(bundle: str | Path) -> dict[str, Any]:
 def deploy_bundle_metadata(bundle: str | Path) -> dict[str, Any]:
     """The policy metadata a deploy bundle's (checked) manifest records, in the keys of a
     ``.json`` sidecar: ``algo``, ``backend``, ``seed``, ``steps``, ``setting``, ``env_config``
-    (its gain set the bundle's own copy, whose hash the manifest checks) and ``gain_set``."""
+    (its gain set the bundle's own copy, whose hash the manifest checks) and ``gain_set``.
+
+    Examples
+    --------
+    >>> deploy_bundle_metadata("no/such/bundle")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: bundle not found: no/such/bundle...
+    """
     from toolkit.deploy.runtime import load_manifest
 
     root = Path(bundle)

@@ -65,11 +65,20 @@ def ship_policy(
         A missing or unreadable zip, metadata or curve; ``out`` an existing non-empty folder,
         a file, or in a missing folder; an actor the exporter does not write; ONNX actions
         that differ from the zip's by more than :data:`PARITY_TOLERANCE`.
+
+    Examples
+    --------
+    >>> ship_policy("data/policies/sac_paper", "out")  # a bundle already  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    toolkit.errors.ToolkitInputError: policy data/policies/sac_paper is a folder: --ship ...
     """
     from toolkit.deploy.export import _check_target, _metadata
 
     commit = code_commit()
     pol, target = Path(policy), Path(out)
+    if pol.is_dir():
+        raise ToolkitInputError(f"policy {pol} is a folder: --ship converts a model zip")
     if not pol.is_file():
         raise ToolkitInputError(f"policy not found: {pol}")
     meta_path = pol.with_suffix(".json")

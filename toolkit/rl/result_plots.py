@@ -29,7 +29,11 @@ __all__ = ["curve_path", "metadata_path", "read_curve", "write_plots"]
 
 def curve_path(policy: str | Path) -> Path:
     """The learning-curve CSV of a policy: beside a zip (``x.zip -> x.csv``), inside a shipped
-    bundle (``NAME/NAME.csv``, :func:`toolkit.deploy.policy.policy_source`)."""
+    bundle (``NAME/NAME.csv``, :func:`toolkit.deploy.policy.policy_source`).
+
+    >>> curve_path("runs/x/policy.zip").name
+    'policy.csv'
+    """
     src = _source(policy)
     return src.curve if src is not None else Path(policy).with_suffix(".csv")
 
