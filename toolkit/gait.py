@@ -133,29 +133,59 @@ def solve_leg_ik(
     >>> bool(np.abs(q2 - q).max() > 0)
     True
     """
-    model, data = robot.model, robot.data()
-    q = np.array(q, dtype=float)
-    for leg, target in targets.items():
-        leg_idx = robot.legs.index(leg)
-        frame = model.getFrameId(robot.foot_frames[leg_idx])
-        joints = [j for j in range(len(robot.joint_names)) if robot.leg_of(j) == leg]
-        qi = [robot.q_index(j) for j in joints]
-        vi = [robot.v_index(j) for j in joints]
-        err = np.inf
-        for _ in range(iterations):
-            pin.framesForwardKinematics(model, data, q)
-            err_vec = np.asarray(target) - data.oMf[frame].translation
-            err = float(np.linalg.norm(err_vec))
-            if err < tolerance:
-                break
-            jac = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)[:3, vi]
-            step = np.linalg.solve(jac.T @ jac + damping * np.eye(len(vi)), jac.T @ err_vec)
-            q[qi] += step
-        if err > 1e-3:
-            raise ToolkitInputError(
-                f"foot target for leg {leg} out of reach (residual {err:.4f} m)"
+    legs = _LegChains(robot)
+    return legs.solve(robot.data(), q, targets, iterations, tolerance, damping)
+
+
+class _LegChains:
+    """Per leg: the foot frame and the leg joints' ``q`` and ``v`` indices, looked up once
+    (a gait's IK table solves every leg at every sample, thousands of Newton iterations)."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.model = model = robot.model
+        n = len(robot.joint_names)
+        self.chains: dict[str, tuple[int, list[int], list[int]]] = {}
+        for leg_idx, leg in enumerate(robot.legs):
+            joints = [j for j in range(n) if robot.leg_of(j) == leg]
+            self.chains[leg] = (
+                model.getFrameId(robot.foot_frames[leg_idx]),
+                [robot.q_index(j) for j in joints],
+                [robot.v_index(j) for j in joints],
             )
-    return q
+
+    def solve(
+        self,
+        data: pin.Data,
+        q: np.ndarray,
+        targets: dict[str, np.ndarray],
+        iterations: int,
+        tolerance: float,
+        damping: float,
+    ) -> np.ndarray:
+        """:func:`solve_leg_ik` on ``data`` (every quantity read is recomputed from ``q``
+        first, so a reused ``data`` gives the same floats as a fresh one)."""
+        model = self.model
+        q = np.array(q, dtype=float)
+        for leg, target in targets.items():
+            frame, qi, vi = self.chains[leg]
+            ridge = damping * np.eye(len(vi))
+            err = np.inf
+            for _ in range(iterations):
+                pin.framesForwardKinematics(model, data, q)
+                err_vec = np.asarray(target) - data.oMf[frame].translation
+                # What np.linalg.norm computes for a real vector, without its wrapper.
+                err = math.sqrt(err_vec.dot(err_vec))
+                if err < tolerance:
+                    break
+                jac = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+                jac = jac[:3, vi]
+                step = np.linalg.solve(jac.T @ jac + ridge, jac.T @ err_vec)
+                q[qi] += step
+            if err > 1e-3:
+                raise ToolkitInputError(
+                    f"foot target for leg {leg} out of reach (residual {err:.4f} m)"
+                )
+        return q
 
 
 class TrotGait:
@@ -261,10 +291,12 @@ class TrotGait:
         q = self.nominal_configuration.copy()
         joint_q = [self.robot.q_index(j) for j in range(len(self.robot.joint_names))]
         table = np.empty((n + 1, len(joint_q)))
+        # solve_leg_ik's defaults, on one pin.Data and the legs' indices looked up once.
+        legs, data = _LegChains(self.robot), self.robot.data()
         for k in range(n):
             t = k * self.config.period / n
             feet = self.foot_targets(t)
-            q = solve_leg_ik(self.robot, q, dict(zip(self.robot.legs, feet, strict=True)))
+            q = legs.solve(data, q, dict(zip(self.robot.legs, feet, strict=True)), 50, 1e-9, 1e-8)
             table[k] = q[joint_q]
         table[n] = table[0]
         return table
@@ -272,10 +304,14 @@ class TrotGait:
     def configuration(self, t: float) -> np.ndarray:
         """Full configuration (nq,) at time ``t``: nominal base pose, legs from the table."""
         q = self.nominal_configuration.copy()
-        q[[self.robot.q_index(j) for j in range(len(self.robot.joint_names))]] = (
-            self.joint_reference(t)
-        )
+        q[self._joint_q] = self.joint_reference(t)
         return q
+
+    @cached_property
+    def _joint_q(self) -> list[int]:
+        """The actuated joints' indices in ``q`` (looked up once: the feedforward tables read
+        a configuration at every sample)."""
+        return [self.robot.q_index(j) for j in range(len(self.robot.joint_names))]
 
     def joint_reference(self, t: float) -> np.ndarray:
         """Actuated-joint reference (12,) at time ``t``, linear interpolation of the table."""

@@ -75,34 +75,54 @@ def stance_torques(
     >>> bool(np.allclose(tau[[2, 5]], tau[[5, 2]], atol=1e-3))  # FL/FR knees alike
     True
     """
-    model = robot.model
-    data = data or model.createData()
-    n = len(robot.joint_names)
-    vi = np.array([robot.v_index(j) for j in range(n)])
-    v = np.zeros(model.nv)
-    a = np.zeros(model.nv)
-    if v_joints is not None:
-        v[vi] = v_joints
-    if a_joints is not None:
-        a[vi] = a_joints
-    tau_full = pin.rnea(model, data, np.asarray(q, float), v, a)
-    stance = [i for i, c in enumerate(contacts) if c]
-    if not stance:
-        return np.array(tau_full[vi])
-    if v_joints is None and a_joints is None:
-        force = np.array([0.0, 0.0, robot.total_mass * GRAVITY])
-    else:
-        # Base force in the base frame = world frame (the reference base is level).
-        force = np.array(tau_full[:3])
-    share = force / len(stance)
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    tau = np.array(tau_full[vi])
-    for i in stance:
-        frame = model.getFrameId(robot.foot_frames[i])
-        jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:3, vi]
-        tau -= jac.T @ share
-    return tau
+    chains = _StanceChains(robot)
+    return chains.torques(data or robot.model.createData(), q, contacts, v_joints, a_joints)
+
+
+class _StanceChains:
+    """What :func:`stance_torques` reads of a robot, looked up once (a gait's torque table
+    calls it at every sample): velocity indices of the joints, foot frames, total mass."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.model = model = robot.model
+        n = len(robot.joint_names)
+        self.vi = np.array([robot.v_index(j) for j in range(n)])
+        self.frames = [model.getFrameId(f) for f in robot.foot_frames]
+        self.weight = robot.total_mass * GRAVITY
+
+    def torques(
+        self,
+        data: pin.Data,
+        q: np.ndarray,
+        contacts: np.ndarray,
+        v_joints: np.ndarray | None = None,
+        a_joints: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """:func:`stance_torques` on ``data``."""
+        model, vi = self.model, self.vi
+        v = np.zeros(model.nv)
+        a = np.zeros(model.nv)
+        if v_joints is not None:
+            v[vi] = v_joints
+        if a_joints is not None:
+            a[vi] = a_joints
+        tau_full = pin.rnea(model, data, np.asarray(q, float), v, a)
+        stance = [i for i, c in enumerate(contacts) if c]
+        if not stance:
+            return np.array(tau_full[vi])
+        if v_joints is None and a_joints is None:
+            force = np.array([0.0, 0.0, self.weight])
+        else:
+            # Base force in the base frame = world frame (the reference base is level).
+            force = np.array(tau_full[:3])
+        share = force / len(stance)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        tau = np.array(tau_full[vi])
+        for i in stance:
+            jac = pin.getFrameJacobian(model, data, self.frames[i], pin.LOCAL_WORLD_ALIGNED)
+            tau -= jac[:3, vi].T @ share
+        return tau
 
 
 class GaitTorqueTable:
@@ -132,6 +152,7 @@ class GaitTorqueTable:
         self.period = gait.config.period
         h = self.period / n
         data = robot.model.createData()
+        chains = _StanceChains(robot)
         torques = np.empty((n + 1, len(robot.joint_names)))
         rates = np.empty_like(torques)
         for k in range(n):
@@ -141,14 +162,14 @@ class GaitTorqueTable:
             rates[k] = qd
             contacts = gait.contacts(t + 1e-9)
             if kind == "static":
-                torques[k] = stance_torques(robot, q, contacts, data=data)
+                torques[k] = chains.torques(data, q, contacts)
             else:
                 qdd = (
                     gait.joint_reference(t + h)
                     - 2 * gait.joint_reference(t)
                     + gait.joint_reference(t - h)
                 ) / h**2
-                torques[k] = stance_torques(robot, q, contacts, qd, qdd, data=data)
+                torques[k] = chains.torques(data, q, contacts, qd, qdd)
         torques[n], rates[n] = torques[0], rates[0]
         self.torques, self.rates = torques, rates
         self._n = n
