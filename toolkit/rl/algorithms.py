@@ -157,10 +157,18 @@ def _persistent_compilation_cache() -> None:
     (``<cache>/jax``, :func:`toolkit.certify.verify_cache.cache_dir`), unless a folder is set
     already (``JAX_COMPILATION_CACHE_DIR``): the JIT warm-up of a process (about 10 s, far
     more under load) is then paid once per machine, not by every training, resume or sweep
-    trial. JAX keys its entries by the computation, the flags and its own version."""
+    trial. JAX keys its entries by the computation, the flags and its own version.
+
+    Every compilation is kept (unless ``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS`` is set):
+    JAX's default keeps only those that took a second or more, and each of the learner's
+    70-odd (updates, action sampling, target updates) takes less on its own, so none was kept
+    and every process compiled them all again (about 10 s of its start-up; a loaded executable
+    computes the same floats as a compiled one)."""
     import jax
 
     from toolkit.certify.verify_cache import cache_dir
 
     if not getattr(jax.config, "jax_compilation_cache_dir", None):  # untyped JAX config
         jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "jax"))
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
