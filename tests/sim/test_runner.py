@@ -166,3 +166,32 @@ def test_run_trips_once(solo12) -> None:
         sim.run(20, log, trip=lambda *rph: asked.append(rph) or len(asked) == 5,
                 on_trip=lambda: tripped.append(log))  # fmt: skip
     assert len(asked) == 5 and len(tripped) == 1 and log.count == 20
+
+
+def test_set_trot_in_a_used_world_runs_as_a_fresh_simulation_of_that_trot(solo12) -> None:
+    """The gain-tuning env keeps a flat world across episodes of different speeds: the
+    episode after ``set_trot`` must be the one a fresh simulation of that trot runs."""
+    from toolkit.gait import TrotConfig
+
+    slow, fast = TrotConfig(speed=0.15), TrotConfig(speed=0.3)
+    kw = {"settle_s": 0.05, "feedforward": "static"}
+    used = TrotSimulation(solo12, HAND, "flat", trot=slow, **kw)
+    fresh = TrotSimulation(solo12, HAND, "flat", trot=fast, **kw)
+    try:
+        used.reset()
+        used.run(100, StepLog(12))  # an episode at the old speed first
+        used.set_trot(fast)
+        assert used.gait is fresh.gait  # the shared table of that trot
+        logs = []
+        for sim in (used, fresh):
+            sim.reset()
+            log = StepLog(12)
+            sim.run(100, log)
+            logs.append(log)
+        assert logs[0].count == 100
+        for name in ("tau", "qdot", "err2", "rp", "height"):
+            assert np.array_equal(getattr(logs[0], name), getattr(logs[1], name)), name
+        assert np.array_equal(used.feedforward.torques, fresh.feedforward.torques)
+    finally:
+        used.close()
+        fresh.close()

@@ -290,7 +290,9 @@ class Solo12GainTuningEnv(gym.Env):
         joint = self.grouping.joint_gains(self._gains, self._contacts)
         pid_gains = PIDGains(joint[:, 0], joint[:, 1], joint[:, 2])
         key = (level, terrain_seed if level > 0 else None, self.trot.speed)
-        fresh = self.sim is None or key != self._sim_key or key[1] is not None
+        # Another speed on the same flat ground keeps the world (set_trot below).
+        sim_key = self._sim_key
+        fresh = sim_key is None or key[:2] != sim_key[:2] or key[1] is not None
         if fresh or self.stats.blowup:
             # A fresh world for every new ground (PyBullet reuses a flat world exactly; a
             # heightfield world only approximately, so rough episodes always rebuild), and
@@ -307,6 +309,9 @@ class Solo12GainTuningEnv(gym.Env):
             self._physics = ScenarioPhysics(self.sim.world, self.robot.foot_frames)
         else:
             assert self.sim is not None  # not fresh: a simulation exists
+            if key != self._sim_key:
+                self.sim.set_trot(self.trot)
+                self._sim_key = key
             self.sim.pid.set_gains(pid_gains)
         sim = self.sim
         assert self._physics is not None  # built with the simulation

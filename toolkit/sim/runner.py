@@ -173,6 +173,14 @@ class TrotSimulation:
         """Change the PID gains from the next step on (bumpless)."""
         self.pid.set_gains(gains)
 
+    def set_trot(self, trot: TrotConfig) -> None:
+        """Follow another trot (a new commanded speed) from the next :meth:`reset` on, in the
+        same world: the gait reference and its feedforward table are those a new simulation
+        of ``trot`` builds."""
+        self.gait = trot_gait(self.robot, trot)
+        if self.feedforward is not None:
+            self.feedforward = GaitTorqueTable(self.gait, self.feedforward.kind)
+
     def reset(self) -> StepRecord:
         """Place the robot at the gait's start pose on the ground and let it settle.
 
