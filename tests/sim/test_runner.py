@@ -195,3 +195,34 @@ def test_set_trot_in_a_used_world_runs_as_a_fresh_simulation_of_that_trot(solo12
     finally:
         used.close()
         fresh.close()
+
+
+@pytest.mark.parametrize(
+    ("kw", "physics_steps"),
+    [
+        ({}, 300),  # settles standing: all 0.3 s
+        ({"fall_height": 0.3}, 1),  # "falls" at once: the settling stops after one step
+        ({"torque_hook": lambda t, tau: tau * math.nan}, 0),  # blows up before any step
+    ],
+)
+def test_reset_settles_as_stepping_at_time_zero_would(solo12, kw, physics_steps) -> None:
+    """The settling loop (reference looked up once, one record) ends where, and as, the
+    step-by-step loop of ``_step(0.0)`` does."""
+    fast = TrotSimulation(solo12, HAND, "flat", feedforward="static", **kw)
+    slow = TrotSimulation(solo12, HAND, "flat", feedforward="static", **kw)
+    try:
+        got = fast.reset()
+        slow.world.reset(slow.gait.configuration(0.0))
+        slow.pid.reset(slow.world.joint_states()[0])
+        for _ in range(round(slow.settle_s / slow.dt)):
+            want = slow._step(0.0)
+            if want.done:
+                break
+        assert fast.world.steps == slow.world.steps == physics_steps
+        assert (got.fell, got.blowup) == (want.fell, want.blowup)
+        for name in ("q", "qdot", "q_ref", "tau", "base_position", "rpy"):
+            assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
+        assert np.array_equal(fast.pid.integral, slow.pid.integral)
+    finally:
+        fast.close()
+        slow.close()

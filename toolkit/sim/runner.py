@@ -190,13 +190,30 @@ class TrotSimulation:
         self.world.reset(self.gait.configuration(0.0))
         q, _ = self.world.joint_states()
         self.pid.reset(q)
-        rec = None
-        for _ in range(round(self.settle_s / self.dt)):
-            rec = self._step(0.0)
-            if rec.done:
-                break
+        n = round(self.settle_s / self.dt)
+        rec = self._settle(n) if n > 0 else None
         self.t = 0.0
         return rec if rec is not None else self._record(0.0, q, np.zeros_like(q), q, q * 0)
+
+    def _settle(self, n: int) -> StepRecord:
+        """Up to ``n`` steps holding the reference at ``t = 0``, exactly as ``n`` calls of
+        ``_step(0.0)`` stopping at the first done one; the reference is looked up once and
+        only the returned (last) step's record is built (every reset settles, 300 steps)."""
+        q_ref = self.gait.joint_reference(0.0)
+        ff = self.feedforward(0.0) if self.feedforward is not None else None
+        rate = self.gait.joint_reference_rate(0.0)
+        fall_height, fall_angle = self.fall_height, self.fall_angle
+        for i in range(n):
+            q, qdot, tau, blowup = self._advance(0.0, q_ref, rate, ff, False)
+            if tau is None:
+                return self._record(0.0, q, qdot, q_ref, np.zeros_like(q), blowup=True)
+            if blowup or i == n - 1:
+                return self._record(0.0, q, qdot, q_ref, tau, blowup=blowup)
+            # The done test of _record: broken (a blow-up) or fallen.
+            _, _, roll, pitch, height, broken = self._attitude()
+            if broken or height < fall_height or max(abs(roll), abs(pitch)) > fall_angle:
+                return self._record(0.0, q, qdot, q_ref, tau)
+        raise AssertionError("unreachable: the last step returns")  # pragma: no cover
 
     def step(self) -> StepRecord:
         """One control period of the gait: read, control, apply, step the physics."""
