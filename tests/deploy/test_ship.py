@@ -24,7 +24,7 @@ SHIPPED = sorted((ROOT / "data" / "policies").rglob("manifest.json"))
 def test_data_policies_ships_small_onnx_bundles_and_no_zip() -> None:
     """Every shipped policy is a bundle whose actor is small and was checked against its zip;
     no model zip is left (resuming uses the git-ignored run folders)."""
-    assert len(SHIPPED) == 54
+    assert len(SHIPPED) >= 54  # 54 converted from the zips, then the runs shipped since
     assert not list((ROOT / "data" / "policies").rglob("*.zip"))
     total = 0
     for manifest in SHIPPED:
