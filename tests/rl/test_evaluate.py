@@ -263,3 +263,23 @@ def test_wrong_shape_action_names_the_expected_shape(shape):
         env.step(np.zeros((3, 3), np.float32))  # the gain layout itself is accepted
     finally:
         env.close()
+
+
+def test_baselines_of_another_robot_keep_its_gain_set() -> None:
+    """The default gain set is Solo12's: Go1's fixed baselines take the set its tuned
+    baseline (or policy) was made in, and Solo12's keep the default."""
+    from pathlib import Path
+
+    from toolkit.rl.controllers import tuned_controller
+
+    root = Path(__file__).resolve().parents[2]
+    go1 = tuned_controller(
+        "tuned", root / "data/baselines/tuned_go1_switching.json", feedforward=None
+    )
+    base = base_env_config([fixed_controller("hand"), go1], None)
+    assert base.robot == "go1"
+    assert base.gain_set == "data/gainsets/go1_scheduled_switching.json"
+    solo = tuned_controller(
+        "tuned", root / "data/baselines/tuned_paper_switching.json", feedforward=None
+    )
+    assert base_env_config([solo], None).gain_set == EnvConfig().gain_set

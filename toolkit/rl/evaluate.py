@@ -309,19 +309,21 @@ def check_eval_seed(seed: int) -> None:
 def base_env_config(controllers: Sequence[Controller], feedforward: str | None) -> Any:
     """The baselines' env config: the first policy's (same gait, reward and episode), else the
     first tuned baseline's, else the default; with the evaluation's feedforward and the
-    default gain-set file."""
+    default gain-set file (for another robot than the default's, the policy's own set)."""
     from toolkit.envs import EnvConfig
 
     pol = next((c for c in controllers if c.is_policy), None)
     pol = pol or next((c for c in controllers if c.is_tuned), None)
     cfg = controller_env_config(pol) if pol is not None else EnvConfig()
     # The baselines' gain set is the current default: the certified file when it exists (its
-    # nominal gains are then the certified ones), whatever set a policy trained with.
+    # nominal gains are then the certified ones), whatever set a policy trained with. The
+    # default set is Solo12's: another robot (Go1) keeps the set its policy or tuned baseline
+    # was made in, whose nominal gains are then the baselines' "nominal".
+    default = EnvConfig()
+    gain_set = default.gain_set if cfg.robot == default.robot else cfg.gain_set
     # Delta actions of zero keep the initial (hand or nominal) gains fixed, whatever action mode
     # the policy used (absolute zeros would mean the box centre).
-    return dataclasses.replace(
-        cfg, feedforward=feedforward, gain_set=EnvConfig().gain_set, action_mode="delta"
-    )
+    return dataclasses.replace(cfg, feedforward=feedforward, gain_set=gain_set, action_mode="delta")
 
 
 def _run_task(task: tuple[Controller, Any, int, int, float, bool, Any]) -> EpisodeResult:
