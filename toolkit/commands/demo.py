@@ -8,7 +8,6 @@ import numpy as np
 
 from toolkit._provenance import __version__
 from toolkit.commands._common import margin_record, print_margin_table, robot_families
-from toolkit.pid import HAND_TUNED_GAINS
 
 __all__ = ["cmd_demo", "register"]
 
@@ -26,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_demo(args: argparse.Namespace) -> int:
     """``sacpid demo``: linearise the robot and tabulate margins of the hand-tuned gains."""
     from toolkit.loops import family_margins
+    from toolkit.pid import HAND_TUNED_GAINS
 
     robot, families = robot_families(args.robot)
     n_plants = sum(len(f) for f in families.values())

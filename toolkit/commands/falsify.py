@@ -37,16 +37,19 @@ from toolkit._provenance import code_commit
 from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
-__all__ = ["DEFAULT_GAIN_SET", "cmd_falsify", "plot_runs", "register"]
+__all__ = ["DEFAULT_GAIN_SET", "DEFAULT_MAX_DELTA", "cmd_falsify", "plot_runs", "register"]
 
 #: The switching-certified scheduled set the command walks by default.
 DEFAULT_GAIN_SET = "data/gainsets/solo12_scheduled_switching.json"
 
+#: :data:`toolkit.envs.falsify_runs.DEFAULT_MAX_DELTA`, written out because that module loads
+#: gymnasium, PyBullet and cvxpy, which building the parser must not (tests/test_cli_imports.py
+#: checks that the two agree).
+DEFAULT_MAX_DELTA = 0.2
+
 
 def register(subparsers) -> argparse.ArgumentParser:
     """Add the ``falsify`` subcommand to an ``argparse`` subparsers object."""
-    from toolkit.envs.falsify_runs import DEFAULT_MAX_DELTA
-
     p = subparsers.add_parser(
         "falsify",
         help="walk the worst gain schedules of a switching-certified set in PyBullet",

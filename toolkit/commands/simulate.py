@@ -37,7 +37,6 @@ import numpy as np
 
 from toolkit.commands._common import default_gain_set_path, legacy_arg, outputs
 from toolkit.errors import ToolkitInputError
-from toolkit.sim.runner import ENERGY_KEYS, SIMULATE_KEYS
 
 __all__ = [
     "BASELINE_TERRAINS",
@@ -67,8 +66,23 @@ SCENARIO_OPTIONS = {
 BASELINE_TERRAINS = ("flat", "rough:2")
 
 #: The keys of ``--json``, in order: the fixed-gain metrics, then energy and speed tracking
-#: (``cot`` is the electrical CoT, the same number as ``cot_elec``).
-JSON_KEYS = (*SIMULATE_KEYS, *ENERGY_KEYS)
+#: (``cot`` is the electrical CoT, the same number as ``cot_elec``). Built on first use by the
+#: module ``__getattr__`` below: ``toolkit.sim`` loads PyBullet and python-control, which
+#: building the ``sacpid`` parser must not.
+JSON_KEYS: tuple[str, ...]
+
+
+def __getattr__(name: str) -> tuple[str, ...]:
+    if name == "JSON_KEYS":
+        return _json_keys()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _json_keys() -> tuple[str, ...]:
+    from toolkit.sim.runner import ENERGY_KEYS, SIMULATE_KEYS
+
+    return (*SIMULATE_KEYS, *ENERGY_KEYS)
+
 
 #: Keys of the text output's lines that repeat another one (``cot_elec`` is ``cot``).
 _TEXT_SKIP = frozenset({"cot_elec"})
@@ -351,7 +365,7 @@ def fixed_gain_baseline(
                 res = simulate(robot, g, terrain, seconds=seconds, seed=int(seed))
                 d = res.as_dict()
                 row = {"gains": name, "terrain": terrain, "seed": int(seed),
-                       **{k: _jsonable(d[k]) for k in JSON_KEYS},
+                       **{k: _jsonable(d[k]) for k in _json_keys()},
                        "duration_s": res.duration_s, "blowups": res.blowups,
                        "base_height_m": _jsonable(res.base_height_m)}  # fmt: skip
                 rows.append(row)
@@ -471,7 +485,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         regeneration=bool(getattr(args, "regeneration", False)),
     )  # fmt: skip
     values = res.as_dict()
-    out: dict[str, Any] = {k: _jsonable(values[k]) for k in JSON_KEYS}
+    out: dict[str, Any] = {k: _jsonable(values[k]) for k in _json_keys()}
     if scenario is not None:  # only then: the nominal output keeps its keys
         out["scenario"] = scenario.to_dict()
     if recorder is not None:
@@ -483,7 +497,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
           f"{args.seconds:g} s measured (ran {res.duration_s:g} s)")  # fmt: skip
     if scenario is not None:
         print("scenario: " + ", ".join(f"{k} {v:g}" for k, v in scenario.to_dict().items()))
-    for key in JSON_KEYS:
+    for key in _json_keys():
         if key in _TEXT_SKIP:
             continue
         label, unit = _LABELS[key]
