@@ -225,16 +225,30 @@ def test_checkpoints_record_the_gain_set_and_resume_refuses_another(trained_run)
         _check_gain_set_unchanged(Checkpoint(ckpt.step, ckpt.path, old), setup)
 
 
-def test_export_policy_writes_the_pair_and_the_curve(trained_run, tmp_path):
-    from toolkit.rl.train import export_policy
+def test_ship_policy_of_the_smoke_run_writes_the_bundle(trained_run, tmp_path):
+    # Shipping a run's policy.zip (export_policy's job before ONNX bundles): the sidecar and the
+    # run's curve (episodes.csv, no policy.csv beside the zip) byte for byte, an ONNX actor that
+    # acts as the zip does, and the run's zip left as it was (resuming needs it).
+    from toolkit.deploy.policy import OnnxPolicy
+    from toolkit.deploy.ship import PARITY_TOLERANCE, ship_policy
 
     _, res = trained_run
-    written = export_policy(res.run_dir, tmp_path / "ship" / "sac_x")
-    assert [p.name for p in written] == ["sac_x.zip", "sac_x.json", "sac_x.csv"]
-    assert written[0].read_bytes() == res.policy_path.read_bytes()
-    meta = json.loads(written[1].read_text())
-    assert meta["exported_from"] == str(res.run_dir) and meta["steps"] == 300
-    assert written[2].read_bytes() == (res.run_dir / "episodes.csv").read_bytes()
-    assert sorted(p.name for p in written[0].parent.iterdir()) == [
-        "sac_x.csv", "sac_x.json", "sac_x.zip",
+    zip_bytes = res.policy_path.read_bytes()
+    out = tmp_path / "ship" / "sac_x"
+    out.parent.mkdir()
+    manifest = ship_policy(res.policy_path, out, decisions=10)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "actor.onnx", "manifest.json", "sac_x.csv", "sac_x.json",
     ]  # fmt: skip
+    assert (out / "sac_x.json").read_bytes() == res.policy_path.with_suffix(".json").read_bytes()
+    assert (out / "sac_x.csv").read_bytes() == (res.run_dir / "episodes.csv").read_bytes()
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+    assert manifest["policy"]["steps"] == 300 and manifest["policy"]["algo"] == "sac"
+    assert manifest["parity"]["observations"] >= 10
+    assert manifest["parity"]["max_abs_error"] <= PARITY_TOLERANCE
+    assert res.policy_path.read_bytes() == zip_bytes
+    model = SAC.load(res.policy_path, device="cpu")
+    obs = np.random.default_rng(1).uniform(-1, 1, (8, *model.observation_space.shape))
+    want, _ = model.predict(obs.astype(np.float32), deterministic=True)
+    got, _ = OnnxPolicy(out / "actor.onnx").predict(obs.astype(np.float32), deterministic=True)
+    np.testing.assert_allclose(got, want, atol=PARITY_TOLERANCE)

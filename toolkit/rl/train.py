@@ -24,6 +24,10 @@ left are removed on start and resume; checkpoints refused on resume are set asid
 (``refused-step_*``) so that pruning keeps the valid ones; ``logs/progress.csv`` is appended
 to on resume.
 
+The result, ``policy.json`` and the logger are :mod:`toolkit.rl.train_records` (re-exported
+here); shipping a run's ``policy.zip`` is ``sacpid export --ship``
+(:func:`toolkit.deploy.ship.ship_policy`).
+
 With ``resume=True`` the newest checkpoint that verifies is loaded (model, replay buffer,
 curriculum, guard counts, step count) and training continues to ``config.steps``; killing the
 process loses at most one checkpoint interval.
@@ -44,14 +48,12 @@ Examples
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import os
 import tempfile
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -60,7 +62,7 @@ import numpy as np
 from toolkit._io import atomic_write_text
 from toolkit._provenance import __version__
 from toolkit.errors import ToolkitInputError
-from toolkit.rl.algorithms import algorithm_class, backend_version, limit_learner_threads
+from toolkit.rl.algorithms import algorithm_class, limit_learner_threads
 from toolkit.rl.callbacks import (
     CheckpointEveryCallback,
     Curriculum,
@@ -86,7 +88,13 @@ from toolkit.rl.config import (
     config_to_dict,
     updates_per_call,
 )
-from toolkit.rl.env_factory import env_config, env_setting, make_env
+from toolkit.rl.env_factory import env_config, make_env
+from toolkit.rl.train_records import (  # TrainResult and policy_metadata_path lived here
+    TrainResult,
+    policy_metadata,
+    policy_metadata_path,
+    run_logger,
+)
 from toolkit.rl.training_setup import GainSetRecord, TrainingSetup, gain_set_checker
 
 __all__ = [
@@ -94,33 +102,12 @@ __all__ = [
     "TrainResult",
     "TrainingSetup",
     "build_model",
-    "export_policy",
     "gain_set_checker",
     "load_run_config",
     "make_vec_env",
     "policy_metadata_path",
     "train",
 ]
-
-
-@dataclass(frozen=True)
-class TrainResult:
-    """What :func:`train` did."""
-
-    run_dir: Path
-    steps: int
-    start_step: int
-    policy_path: Path
-    gain_violations: int
-    terrain_level: int
-    wall_s: float
-    resumed_from: Path | None
-
-
-def policy_metadata_path(policy: str | os.PathLike[str]) -> Path:
-    """The metadata sidecar of a policy zip: ``x.zip -> x.json``."""
-    p = Path(policy)
-    return p.with_suffix(".json")
 
 
 def load_run_config(run_dir: str | os.PathLike[str]) -> SACConfig:
@@ -196,25 +183,6 @@ def build_model(config: SACConfig, vec_env):
     return cls("MlpPolicy", vec_env, **kwargs)
 
 
-def _logger(run_dir: Path, *, append: bool = False):
-    """SB3's logger on ``<run>/logs``; a resumed run appends to ``progress.csv`` (SB3's own CSV
-    writer truncates it, losing the rows before the kill)."""
-    from stable_baselines3.common.logger import Logger, configure
-
-    formats = ["csv"]
-    try:
-        import torch.utils.tensorboard  # noqa: F401
-
-        formats.append("tensorboard")
-    except ImportError:  # pragma: no cover - tensorboard is a dependency
-        pass
-    progress = run_dir / "logs" / "progress.csv"
-    if not (append and progress.is_file() and progress.stat().st_size > 0):
-        return configure(str(run_dir / "logs"), formats)
-    logger = configure(str(run_dir / "logs"), [f for f in formats if f != "csv"])
-    return Logger(logger.dir, [*logger.output_formats, _appending_csv(progress)])
-
-
 def _expectations(config: SACConfig, vec_env) -> dict[str, Any]:
     return {
         "algo": config.algo,
@@ -268,7 +236,7 @@ def train(
     model = _model(config, vec_env, ckpt)
     start = int(model.num_timesteps)
     atomic_write_text(run / "config.json", json.dumps(config_to_dict(config), indent=2))
-    model.set_logger(_logger(run, append=ckpt is not None))
+    model.set_logger(run_logger(run, append=ckpt is not None))
     save = _checkpoint_writer(setup, run, model, expect, curriculum, guard)
     callbacks = [
         GainGuardCallback(guard, verbose),
@@ -300,7 +268,7 @@ def train(
     finally:
         vec_env.close()
     policy = run / "policy.zip"
-    meta = _policy_metadata(setup, done, guard, curriculum, expect, t0, ckpt, start)
+    meta = policy_metadata(setup, done, guard, curriculum, expect, t0, ckpt, start)
     write_policy_pair(policy, lambda p: model.save(p), json.dumps(meta, indent=2))
     return TrainResult(
         run,
@@ -408,62 +376,6 @@ def _temp(run: Path, suffix: str) -> Path:
     return Path(name)
 
 
-def _appending_csv(path: Path) -> Any:
-    """SB3's CSV writer continuing an existing ``progress.csv`` (its header read back)."""
-    from stable_baselines3.common.logger import CSVOutputFormat
-
-    text = path.read_text()
-    if not text.endswith("\n"):  # a row torn by the kill: drop it, keep the whole ones
-        path.write_text(text[: text.rfind("\n") + 1])
-    fmt = CSVOutputFormat.__new__(CSVOutputFormat)  # its __init__ opens with "w+"
-    # "r+": SB3 rewrites the file from the start when new keys appear, which needs a
-    # readable, seekable file that is not truncated on open. The logger closes it.
-    fmt.file = open(path, "r+")
-    header = fmt.file.readline().rstrip("\n")
-    fmt.keys = header.split(",") if header else []
-    fmt.separator, fmt.quotechar = ",", '"'
-    fmt.file.seek(0, os.SEEK_END)
-    return fmt
-
-
-def _policy_metadata(
-    setup: TrainingSetup,
-    done: int,
-    guard: GainGuard,
-    curriculum: Curriculum,
-    expect: dict[str, Any],
-    t0: float,
-    ckpt: Checkpoint | None,
-    start: int,
-) -> dict[str, Any]:
-    """``policy.json``: what the policy is, how it was trained, in which gain set."""
-    config = setup.config
-    record = setup.gain_set_record
-    return {
-        "algo": config.algo,
-        "backend": config.backend,
-        "backend_version": backend_version(config.backend),
-        "updates_per_call": updates_per_call(config),
-        "env_id": config.env.id,
-        "setting": env_setting(setup.env_config),
-        "env_config": setup.env_config_json(),
-        "train_config": config_to_dict(config),
-        "steps": done,
-        "seed": config.seed,
-        "train_terrain_seeds": "drawn per reset from [0, 10000); evaluation uses >= 10000",
-        "gain_set": record.as_dict() if record is not None else None,
-        "gain_violations": guard.violations,
-        "gains_checked": guard.checked,
-        "curriculum": curriculum.state(),
-        "obs_shape": expect["obs_shape"],
-        "action_shape": expect["action_shape"],
-        "version": __version__,
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "wall_s": round(time.perf_counter() - t0, 1),
-        "resumed_from_step": start if ckpt is not None else None,
-    }
-
-
 def _check_gain_set_unchanged(ckpt: Checkpoint, setup: TrainingSetup) -> None:
     """Refuse to resume when the gain-set file changed since the checkpoint (re-certified, say):
     the policy and replay buffer were learnt in the old set, and the config hash only sees the
@@ -484,35 +396,3 @@ def _check_gain_set_unchanged(ckpt: Checkpoint, setup: TrainingSetup) -> None:
             f"{path or 'provisional'} (SHA-256 {str(have)[:12]} then, {str(want)[:12]} now): "
             "start a new run (--out) instead of resuming"
         )
-
-
-def export_policy(run_dir: str | os.PathLike[str], dest: str | os.PathLike[str]) -> list[Path]:
-    """Copy a run's policy for shipping: ``dest.zip`` (the model), ``dest.json`` (metadata,
-    with the training config inside) and ``dest.csv`` (the training curve, ``episodes.csv``).
-
-    Returns
-    -------
-    list of Path
-        The three files written (atomically).
-    """
-    from toolkit._io import atomic_write_bytes
-
-    run, stem = Path(run_dir), Path(dest).with_suffix("")
-    src = run / "policy.zip"
-    if not src.is_file():
-        raise ToolkitInputError(f"no trained policy in {run} (policy.zip missing)")
-    try:
-        meta = json.loads(policy_metadata_path(src).read_text())
-    except (OSError, ValueError) as exc:
-        raise ToolkitInputError(f"policy metadata of {src} is unreadable ({exc})") from None
-    meta["exported_from"] = str(run)
-    data = src.read_bytes()
-    # The zip and its sidecar as a pair (never a new zip beside the old metadata).
-    pair = write_policy_pair(
-        stem.with_suffix(".zip"), lambda p: p.write_bytes(data), json.dumps(meta, indent=2) + "\n"
-    )
-    return [
-        pair,
-        stem.with_suffix(".json"),
-        atomic_write_bytes(stem.with_suffix(".csv"), (run / "episodes.csv").read_bytes()),
-    ]
