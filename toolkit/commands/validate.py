@@ -10,6 +10,10 @@ Exit status 0 when every check passes, 1 when one fails (the file is written eit
 base free, feet on the ground, ``--payload`` fractions; JSON and a plot, exit 0: the 20% target
 is reported per onset, not failed), and ``--substep-table`` measures the swing and stance
 limits at each ``--substeps`` count against the ZOH analysis (:mod:`toolkit.sim.substep_limits`).
+``--stance-model contact_mimo`` scores the stance onsets against the whole-body model of
+:mod:`toolkit.stance_model` instead of the dead-load plants, and ``--measured FILE`` takes the
+measurements of a stored ``--stance`` run instead of simulating
+(:func:`toolkit.sim.stance_scoring.stance_rescore`).
 """
 
 from __future__ import annotations
@@ -84,6 +88,19 @@ def register(subparsers) -> argparse.ArgumentParser:
         action="append",
         choices=("kp_low", "kp_high", "kd_high"),
         help="--stance: only this onset (repeatable; default all three)",
+    )
+    p.add_argument(
+        "--stance-model",
+        choices=("dead_load", "contact_mimo"),
+        default=None,
+        help="--stance: the model the onsets are predicted with (default dead_load; "
+        "contact_mimo: the whole standing robot's joint loops, toolkit.stance_model)",
+    )
+    p.add_argument(
+        "--measured",
+        default=None,
+        help="--stance: score the measurements of this stored --stance JSON instead of "
+        "simulating (its rows' groups, payloads and onsets)",
     )
     p.add_argument(
         "--plot", default=None, help="--stance: PNG of the comparison (default: --out with .png)"
@@ -163,6 +180,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
         raise ToolkitInputError("--plot needs --stance")
     if args.onset is not None and mode != "stance":
         raise ToolkitInputError("--onset needs --stance")
+    for flag, value in (("--stance-model", args.stance_model), ("--measured", args.measured)):
+        if value is not None and mode != "stance":
+            raise ToolkitInputError(f"{flag} needs --stance")
     if mode != "swing" and (args.leg is not None or args.rotor_inertia != "gear"):
         raise ToolkitInputError("--leg and --rotor-inertia apply to the swing-leg validation only")
     if args.substeps is not None and any(not 1 <= n <= 64 for n in args.substeps):
@@ -210,6 +230,10 @@ def _command_of(args: argparse.Namespace) -> str:
     for flag, values in (("--payload", args.stance_payloads), ("--substeps", args.substeps)):
         if values:
             words += [flag, *map(str, values)]
+    for flag, value in (("--stance-model", getattr(args, "stance_model", None)),
+                        ("--measured", getattr(args, "measured", None))):  # fmt: skip
+        if value is not None:
+            words += [flag, str(value)]
     return shlex.join([*words, "--out", str(args.out)])
 
 
@@ -217,18 +241,42 @@ def _cmd_stance(args: argparse.Namespace, robot: Any) -> int:
     from pathlib import Path
 
     from toolkit._io import atomic_write_text
+    from toolkit.errors import ToolkitInputError
+    from toolkit.pid import HAND_TUNED_GAINS
+    from toolkit.sim.stance_scoring import stance_rescore
     from toolkit.sim.stance_validation import StanceConfig, stance_plot, stance_validate
 
+    if args.measured is not None and (args.stance_payloads or args.group or args.onset
+                                      or args.substeps):  # fmt: skip
+        raise ToolkitInputError(
+            "--measured scores the stored run's rows: --payload, --group, --onset and "
+            "--substeps do not apply"
+        )
+    stored = _stored_stance(args.measured, robot.name) if args.measured is not None else None
+    # The stored run's nominal gains, so its rows are predicted at the gains they were run at.
+    stored_cfg = ((stored or {}).get("provenance") or {}).get("config") or {}
+    nominal = tuple(float(g) for g in stored_cfg.get("nominal", HAND_TUNED_GAINS))
     config = StanceConfig(
+        nominal=(nominal[0], nominal[1], nominal[2]),
         payloads=tuple(args.stance_payloads) if args.stance_payloads else (0.0, 0.25, 0.5),
         groups=tuple(args.group) if args.group else None,
         substeps=int(args.substeps[0]) if args.substeps else 1,
         onsets=tuple(dict.fromkeys(args.onset)) if args.onset else ("kp_low", "kp_high", "kd_high"),
+        stance_model=args.stance_model or "dead_load",
     )
     started = _dt.datetime.now(_dt.UTC)
-    result = stance_validate(robot, config)
+    extra: dict[str, Any] = {}
+    if stored is not None:
+        if Path(args.measured).resolve() == Path(args.out).resolve():
+            raise ToolkitInputError("--out must differ from --measured (the stored run is kept)")
+        result = stance_rescore(robot, stored, config)
+        # The measurements' own provenance: which run, which command, which simulator.
+        extra["measured"] = {"file": str(args.measured),
+                             "provenance": stored.get("provenance")}  # fmt: skip
+    else:
+        result = stance_validate(robot, config)
     plot = Path(args.plot) if args.plot else Path(args.out).with_suffix(".png")
-    prov = {**_provenance(args, robot, config.as_dict(), started), "plots": [str(plot)]}
+    prov = {**_provenance(args, robot, config.as_dict(), started), **extra, "plots": [str(plot)]}
     doc = {"provenance": prov, **result}
     path = atomic_write_text(args.out, json.dumps(_clean(doc), indent=1) + "\n")
     stance_plot(result, plot, prov)
@@ -245,6 +293,24 @@ def _cmd_stance(args: argparse.Namespace, robot: Any) -> int:
               f"{r['measured']:10.4g} {rel:>8}  {ok}")  # fmt: skip
     print(f"wrote {path} and {plot}")
     return 0
+
+
+def _stored_stance(path: str, robot: str) -> dict[str, Any]:
+    """The stored ``--stance`` document at ``path``, refused in one line if it is not one."""
+    from pathlib import Path
+
+    from toolkit.errors import ToolkitInputError
+
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise ToolkitInputError(f"--measured {path}: cannot read a JSON document ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("rows"), list):
+        raise ToolkitInputError(f"--measured {path}: not a --stance result (no rows)")
+    stored_robot = (doc.get("provenance") or {}).get("robot")
+    if stored_robot not in (None, robot):
+        raise ToolkitInputError(f"--measured {path} was measured on {stored_robot}, not {robot}")
+    return doc
 
 
 def _cmd_substep_table(args: argparse.Namespace, robot: Any) -> int:

@@ -27,6 +27,11 @@ finds the onset with:
   suppresses by design; the first difference over two late windows catches it once the fast
   modes have decayed (``growth_horizon_s``).
 
+``StanceConfig(stance_model="contact_mimo")`` predicts with the whole-body model of
+:mod:`toolkit.stance_model` instead (rows then also keep ``predicted_dead_load``), and
+:func:`toolkit.sim.stance_scoring.stance_rescore` scores a stored run's measurements against
+a model without simulating.
+
 Examples
 --------
 >>> from toolkit.robots import load_robot
@@ -56,6 +61,7 @@ from toolkit.plants import JointPlant, LinearizationConfig, linearize, static_jo
 from toolkit.robots import Robot
 from toolkit.sim.validation_model import _loop_parts, oscillates
 from toolkit.sim.world import SimWorld
+from toolkit.stance_model import STANCE_MODELS, contact_stance_predictions
 
 __all__ = [
     "ONSETS",
@@ -102,8 +108,13 @@ class StanceConfig:
     growth_horizon_s: float = 1.5
     bisection_rel_width: float = 0.005
     target_rel_error: float = 0.2
+    stance_model: str = "dead_load"
 
     def __post_init__(self) -> None:
+        if self.stance_model not in STANCE_MODELS:
+            raise ToolkitInputError(
+                f"stance_model must be one of {', '.join(STANCE_MODELS)}, got {self.stance_model!r}"
+            )
         if not self.payloads or any(
             not (isinstance(f, int | float) and math.isfinite(f) and 0 <= f <= 2)
             for f in self.payloads
@@ -123,8 +134,12 @@ class StanceConfig:
             raise ToolkitInputError("bisection_rel_width must lie in (0, 1)")
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready copy."""
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        """JSON-ready copy (``stance_model`` only where not the default, so the dead-load
+        run's provenance keeps its format)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        if out["stance_model"] == "dead_load":
+            del out["stance_model"]
+        return out
 
 
 def stance_plants(robot: Robot, group: str, payload: float) -> list[JointPlant]:
@@ -152,17 +167,29 @@ def stance_predictions(
     *,
     integrator: str = "zoh",
     substeps: int = 1,
+    model: str = "dead_load",
 ) -> dict[str, float]:
     """Predicted onsets (module docstring) of ``group``'s worst stance joint at ``payload``.
 
     ``integrator="euler"`` predicts PyBullet's own integrator at ``substeps`` instead of ZOH.
+    ``model="contact_mimo"``: the whole-body MIMO loop of :mod:`toolkit.stance_model` (ZOH
+    only) instead of the SISO dead-load plants.
 
     Examples
     --------
     >>> from toolkit.robots import load_robot
     >>> round(stance_predictions(load_robot("solo12"), "HFE", 0.5)["kp_low"], 3)
     1.529
+    >>> round(stance_predictions(load_robot("solo12"), "HAA", 0.0, model="contact_mimo")
+    ...       ["kp_low"], 3)
+    0.389
     """
+    if model not in STANCE_MODELS:
+        raise ToolkitInputError(f"model must be one of {', '.join(STANCE_MODELS)}, got {model!r}")
+    if model == "contact_mimo":
+        if integrator != "zoh":
+            raise ToolkitInputError("the contact_mimo stance model predicts the ZOH loop only")
+        return contact_stance_predictions(robot, group, payload, nominal)
     plants = stance_plants(robot, group, payload)
     out: dict[str, float] = {}
     for name, (i, direction) in ONSETS.items():
@@ -382,21 +409,18 @@ def stance_validate(robot: Robot, config: StanceConfig | None = None) -> dict[st
         with StanceRig(robot, payload, cfg.substeps, cfg.nominal, cfg.settle_s) as rig:
             for group in groups:
                 pred = stance_predictions(robot, group, payload, cfg.nominal)
+                chosen = _chosen_predictions(robot, group, payload, cfg, pred)
+                # The bisection starts from the dead-load model's guess whatever the model
+                # scored, so the measurement does not depend on the model it is compared with.
                 pred_int = stance_predictions(
                     robot, group, payload, cfg.nominal, integrator="euler", substeps=cfg.substeps
                 )
                 for onset in cfg.onsets:
                     meas = rig.measured_onset(group, onset, pred_int[onset], cfg)
-                    m, p_ = meas["measured"], pred[onset]
-                    finite = math.isfinite(m) and p_ and math.isfinite(p_)
-                    rel = m / p_ - 1 if finite else math.nan
-                    rows.append({
-                        "group": group, "payload": payload, "onset": onset,
-                        "substeps": cfg.substeps, "predicted": p_,
-                        "predicted_sim_integrator": pred_int[onset], **meas, "rel_error": rel,
-                        "sim_onset_found": bool(0 < m < math.inf),
-                        "within_target": bool(abs(rel) <= cfg.target_rel_error),
-                    })  # fmt: skip
+                    row = {"group": group, "payload": payload, "onset": onset,
+                           "substeps": cfg.substeps, "predicted": pred[onset],
+                           "predicted_sim_integrator": pred_int[onset], **meas}  # fmt: skip
+                    rows.append(_scored(row, chosen, pred, cfg))
     return {"rows": rows, "all_within_target": all(r["within_target"] for r in rows)}
 
 
@@ -430,12 +454,13 @@ def stance_plot(result: dict[str, Any], path: str | Path, provenance: dict[str, 
     from toolkit._io import atomic_write_bytes
 
     data = stance_response(result)
+    model = str(result["rows"][0].get("stance_model", "dead-load")) if result["rows"] else ""
     fig, axes = plt.subplots(1, len(data), figsize=(4.2 * len(data), 3.6), squeeze=False)
     for ax, (onset, groups) in zip(axes[0], data.items(), strict=True):
         for k, (group, d) in enumerate(groups.items()):
             colour = f"C{k}"
             pay = [100 * f for f in d["payload"]]
-            ax.plot(pay, d["predicted"], "--", color=colour, label=f"{group} dead-load model")
+            ax.plot(pay, d["predicted"], "--", color=colour, label=f"{group} {model} model")
             ax.plot(pay, [m if m else np.nan for m in d["measured"]], "o-", color=colour,
                     label=f"{group} PyBullet")  # fmt: skip
         ax.set_yscale("log")
@@ -454,6 +479,31 @@ def stance_plot(result: dict[str, Any], path: str | Path, provenance: dict[str, 
     fig.savefig(buf, format="png", dpi=110, metadata=meta)
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def _chosen_predictions(
+    robot: Robot, group: str, payload: float, cfg: StanceConfig, dead: dict[str, float]
+) -> dict[str, float]:
+    """The onsets of ``cfg.stance_model`` (``dead`` itself for the default)."""
+    if cfg.stance_model == "dead_load":
+        return dead
+    return stance_predictions(robot, group, payload, cfg.nominal, model=cfg.stance_model)
+
+
+def _scored(
+    row: dict[str, Any], chosen: dict[str, float], dead: dict[str, float], cfg: StanceConfig
+) -> dict[str, Any]:
+    """``row`` with ``predicted`` from ``chosen`` and its error; the dead-load columns kept."""
+    onset, m = row["onset"], float(row["measured"])
+    p_ = chosen[onset]
+    finite = math.isfinite(m) and p_ and math.isfinite(p_)
+    rel = m / p_ - 1 if finite else math.nan
+    out = dict(row)
+    if cfg.stance_model != "dead_load":
+        out.update(stance_model=cfg.stance_model, predicted=p_, predicted_dead_load=dead[onset])
+    out.update(rel_error=rel, sim_onset_found=bool(0 < m < math.inf),
+               within_target=bool(abs(rel) <= cfg.target_rel_error))  # fmt: skip
+    return out
 
 
 def _plant_onset(
