@@ -73,6 +73,24 @@ class ContactStanceModel:
     cy: np.ndarray
     dt: float
 
+    @classmethod
+    def from_continuous(
+        cls, a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float
+    ) -> ContactStanceModel:
+        """ZOH of ``xdot = a x + b tau``, ``q = c x`` at ``dt`` (torque held over a period).
+
+        >>> m = ContactStanceModel.from_continuous(np.array([[0.0, 1.0], [0.0, 0.0]]),
+        ...                                        np.array([[0.0], [1.0]]),
+        ...                                        np.array([[1.0, 0.0]]), 0.1)
+        >>> np.round(m.bd[:, 0], 4).tolist()   # a double integrator: (dt^2 / 2, dt)
+        [0.005, 0.1]
+        """
+        a, b, c = (np.asarray(x, dtype=float) for x in (a, b, c))
+        nx, nu = a.shape[0], b.shape[1]
+        # ZOH of (a, b) at once: the exponential of the augmented [[a, b], [0, 0]].
+        big = expm(np.block([[a, b], [np.zeros((nu, nx + nu))]]) * dt)
+        return cls(big[:nx, :nx], big[:nx, nx:], c, float(dt))
+
     def unstable(self, gains: np.ndarray, config: PIDConfig | None = None) -> bool:
         """Whether the loop under ``gains`` (n, 3), ``ki = 0``, has an eigenvalue on or out of
         the unit circle.
@@ -150,11 +168,7 @@ def contact_stance_model(
     damping = np.zeros((nv, nv))
     damping[vj, vj] = [robot.actuator_of(j).viscous_friction for j in range(vj.size)]
     a, b, c = reduced_dynamics(minv_c, stiffness, damping, selection)
-    dt = robot.control_period
-    nx, nu = a.shape[0], b.shape[1]
-    # ZOH of (a, b) at once: the exponential of the augmented [[a, b], [0, 0]].
-    big = expm(np.block([[a, b], [np.zeros((nu, nx + nu))]]) * dt)
-    return ContactStanceModel(big[:nx, :nx], big[:nx, nx:], c, float(dt))
+    return ContactStanceModel.from_continuous(a, b, c, robot.control_period)
 
 
 def reduced_dynamics(

@@ -97,6 +97,13 @@ def register(subparsers) -> argparse.ArgumentParser:
         "contact_mimo: the whole standing robot's joint loops, toolkit.stance_model)",
     )
     p.add_argument(
+        "--hold-settled",
+        action="store_true",
+        help="--stance: switch the gains bumplessly about the settled pose (the reference "
+        "becomes the settled pose, the PID's static torque joins the feedforward) instead of "
+        "on the settling error, which saturates the high-Kp runs",
+    )
+    p.add_argument(
         "--measured",
         default=None,
         help="--stance: score the measurements of this stored --stance JSON instead of "
@@ -180,7 +187,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
         raise ToolkitInputError("--plot needs --stance")
     if args.onset is not None and mode != "stance":
         raise ToolkitInputError("--onset needs --stance")
-    for flag, value in (("--stance-model", args.stance_model), ("--measured", args.measured)):
+    for flag, value in (("--stance-model", args.stance_model), ("--measured", args.measured),
+                        ("--hold-settled", args.hold_settled or None)):  # fmt: skip
         if value is not None and mode != "stance":
             raise ToolkitInputError(f"{flag} needs --stance")
     if mode != "swing" and (args.leg is not None or args.rotor_inertia != "gear"):
@@ -234,6 +242,8 @@ def _command_of(args: argparse.Namespace) -> str:
                         ("--measured", getattr(args, "measured", None))):  # fmt: skip
         if value is not None:
             words += [flag, str(value)]
+    if getattr(args, "hold_settled", False):
+        words += ["--hold-settled"]
     return shlex.join([*words, "--out", str(args.out)])
 
 
@@ -247,10 +257,10 @@ def _cmd_stance(args: argparse.Namespace, robot: Any) -> int:
     from toolkit.sim.stance_validation import StanceConfig, stance_plot, stance_validate
 
     if args.measured is not None and (args.stance_payloads or args.group or args.onset
-                                      or args.substeps):  # fmt: skip
+                                      or args.substeps or args.hold_settled):  # fmt: skip
         raise ToolkitInputError(
-            "--measured scores the stored run's rows: --payload, --group, --onset and "
-            "--substeps do not apply"
+            "--measured scores the stored run's rows: --payload, --group, --onset, "
+            "--substeps and --hold-settled do not apply"
         )
     stored = _stored_stance(args.measured, robot.name) if args.measured is not None else None
     # The stored run's nominal gains, so its rows are predicted at the gains they were run at.
@@ -263,6 +273,7 @@ def _cmd_stance(args: argparse.Namespace, robot: Any) -> int:
         substeps=int(args.substeps[0]) if args.substeps else 1,
         onsets=tuple(dict.fromkeys(args.onset)) if args.onset else ("kp_low", "kp_high", "kd_high"),
         stance_model=args.stance_model or "dead_load",
+        hold_settled=bool(args.hold_settled),
     )
     started = _dt.datetime.now(_dt.UTC)
     extra: dict[str, Any] = {}

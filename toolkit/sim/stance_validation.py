@@ -109,6 +109,7 @@ class StanceConfig:
     bisection_rel_width: float = 0.005
     target_rel_error: float = 0.2
     stance_model: str = "dead_load"
+    hold_settled: bool = False
 
     def __post_init__(self) -> None:
         if self.stance_model not in STANCE_MODELS:
@@ -137,8 +138,9 @@ class StanceConfig:
         """JSON-ready copy (``stance_model`` only where not the default, so the dead-load
         run's provenance keeps its format)."""
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        if out["stance_model"] == "dead_load":
-            del out["stance_model"]
+        for key, default in (("stance_model", "dead_load"), ("hold_settled", False)):
+            if out[key] == default:
+                del out[key]
         return out
 
 
@@ -295,6 +297,7 @@ class StanceRig:
     substeps: int = 1
     nominal: tuple[float, float, float] = HAND_TUNED_GAINS
     settle_s: float = 0.5
+    hold_settled: bool = False
     world: SimWorld = field(init=False)
 
     def __post_init__(self) -> None:
@@ -322,6 +325,16 @@ class StanceRig:
 
         Returns the group's joint deviations from the pose, ``(n, 4)``, and whether a torque
         saturated (or the state blew up) after the switch.
+
+        The robot does not settle at the pose: the feet's forces are not the minimum-norm
+        ones the feedforward assumes, and the joints' PID holds the difference 0.014-0.03 rad
+        off it (Solo12). ``hold_settled=False`` (the stored runs) switches the gains on that
+        error, a torque step of ``(g - Kp_nominal) e`` that saturates the high-Kp runs (the
+        ``kp_high`` onsets of ``stance_validation.json`` are such steps, not instabilities).
+        ``hold_settled=True`` makes the switch bumpless: the reference becomes the settled
+        pose and the PID's static torque there joins the feedforward, so the settled state
+        is an equilibrium at every gain and only the ``step`` perturbs it; the deviations are
+        then from the settled pose.
         """
         robot, w = self.robot, self.world
         idx = list(robot.groups[group])
@@ -334,21 +347,26 @@ class StanceRig:
             q, _ = w.joint_states()
             w.apply_torques(pid.step(self.ref, q) + self.feedforward)
             w.step()
+        pose, feedforward = self.ref, self.feedforward
+        if self.hold_settled:
+            q_s, _ = w.joint_states()
+            feedforward = feedforward + kp * (self.ref - q_s)  # the nominal PID's static part
+            pose = q_s.copy()
         for arr, g in zip((kp, ki, kd), gains, strict=True):
             arr[idx] = float(g)
         pid.set_gains(PIDGains(kp, ki, kd))
-        ref = self.ref.copy()
+        ref = pose.copy()
         ref[idx[0]] += step
         ys = np.empty((int(n), len(idx)))
         limit = robot.torque_limits()
         saturated = False
         for k in range(int(n)):
             q, _ = w.joint_states()
-            ys[k] = q[idx] - self.ref[idx]
+            ys[k] = q[idx] - pose[idx]
             if not np.all(np.isfinite(q)):
                 ys[k:] = np.nan
                 return ys, True
-            tau = pid.step(ref, q) + self.feedforward
+            tau = pid.step(ref, q) + feedforward
             saturated = saturated or bool(np.any(np.abs(tau) >= limit))
             w.apply_torques(tau)
             w.step()
@@ -406,7 +424,9 @@ def stance_validate(robot: Robot, config: StanceConfig | None = None) -> dict[st
             raise ToolkitInputError(f"unknown group {g!r}; groups: {', '.join(robot.groups)}")
     rows = []
     for payload in cfg.payloads:
-        with StanceRig(robot, payload, cfg.substeps, cfg.nominal, cfg.settle_s) as rig:
+        with StanceRig(
+            robot, payload, cfg.substeps, cfg.nominal, cfg.settle_s, cfg.hold_settled
+        ) as rig:
             for group in groups:
                 pred = stance_predictions(robot, group, payload, cfg.nominal)
                 chosen = _chosen_predictions(robot, group, payload, cfg, pred)
