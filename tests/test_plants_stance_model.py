@@ -69,18 +69,20 @@ def test_one_joint_model_gives_the_siso_dead_load_onsets(solo12) -> None:
     plant = stance_plants(solo12, "HAA", 0.0)[0]
     a, b, c = reduced_dynamics(np.array([[1 / plant.inertia]]), np.array([[plant.stiffness]]),
                                np.array([[plant.damping]]), np.eye(1))  # fmt: skip
-    model = ContactStanceModel.from_continuous(a, b, c, plant.dt)
     cfg = PIDConfig(dt=plant.dt)
-    for i, direction in ONSETS.values():
+    # ZOH (the analysis) and PyBullet's semi-implicit Euler at 1 and 3 sub-steps.
+    for integrator, substeps in (("zoh", 1), ("euler", 1), ("euler", 3)):
+        model = ContactStanceModel.from_continuous(a, b, c, plant.dt, integrator, substeps)
+        for i, direction in ONSETS.values():
 
-        def unstable(g: float, i: int = i) -> bool:
-            gains = np.array([HAND_TUNED_GAINS], dtype=float)
-            gains[0, i] = g
-            return model.unstable(gains, cfg)
+            def unstable(g: float, i: int = i, model=model) -> bool:
+                gains = np.array([HAND_TUNED_GAINS], dtype=float)
+                gains[0, i] = g
+                return model.unstable(gains, cfg)
 
-        mimo = bisect_onset(unstable, HAND_TUNED_GAINS[i], direction, rel_width=1e-9)
-        siso = _plant_onset(plant, HAND_TUNED_GAINS, i, direction, "zoh", 1)
-        assert_allclose(mimo, siso, rtol=1e-6)
+            mimo = bisect_onset(unstable, HAND_TUNED_GAINS[i], direction, rel_width=1e-9)
+            siso = _plant_onset(plant, HAND_TUNED_GAINS, i, direction, integrator, substeps)
+            assert_allclose(mimo, siso, rtol=1e-6)
 
 
 def test_solo12_standing_model_shape_and_stiffness(solo12) -> None:
@@ -119,8 +121,11 @@ def test_bad_input_is_refused(solo12) -> None:
         spectral_radius(model, np.tile([3.0, 1.0, 0.3], (12, 1)))
     with pytest.raises(ToolkitInputError, match="no free motion"):
         reduced_dynamics(np.zeros((2, 2)), np.eye(2), np.eye(2), np.eye(2))
-    with pytest.raises(ToolkitInputError, match="ZOH"):
-        stance_predictions(solo12, "HAA", 0.0, integrator="euler", model="contact_mimo")
+    eye = np.eye(2)
+    with pytest.raises(ToolkitInputError, match="integrator"):
+        ContactStanceModel.from_continuous(eye, eye[:, :1], eye[:1], 1e-3, "rk4")
+    with pytest.raises(ToolkitInputError, match="substeps"):
+        ContactStanceModel.from_continuous(eye, eye[:, :1], eye[:1], 1e-3, "euler", 0)
     with pytest.raises(ToolkitInputError, match="model"):
         stance_predictions(solo12, "HAA", 0.0, model="springs")
     with pytest.raises(ToolkitInputError, match="XYZ"):

@@ -75,21 +75,51 @@ class ContactStanceModel:
 
     @classmethod
     def from_continuous(
-        cls, a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float
+        cls,
+        a: np.ndarray,
+        b: np.ndarray,
+        c: np.ndarray,
+        dt: float,
+        integrator: str = "zoh",
+        substeps: int = 1,
     ) -> ContactStanceModel:
-        """ZOH of ``xdot = a x + b tau``, ``q = c x`` at ``dt`` (torque held over a period).
+        """Sample ``xdot = a x + b tau``, ``q = c x`` at ``dt``, the torque held over a period.
+
+        ``integrator="zoh"``: the exact sampling (the analysis). ``"euler"``: PyBullet's
+        semi-implicit Euler over ``substeps`` per period, for ``x = [xi, xi']`` (the form of
+        :func:`reduced_dynamics`): per sub-step ``h``, ``xi'+ = xi' + h (a_2 x + b_2 tau)``,
+        ``xi+ = xi + h xi'+`` (as :func:`toolkit.sim.validation_model.plant_polynomials`).
 
         >>> m = ContactStanceModel.from_continuous(np.array([[0.0, 1.0], [0.0, 0.0]]),
         ...                                        np.array([[0.0], [1.0]]),
         ...                                        np.array([[1.0, 0.0]]), 0.1)
         >>> np.round(m.bd[:, 0], 4).tolist()   # a double integrator: (dt^2 / 2, dt)
         [0.005, 0.1]
+        >>> e = ContactStanceModel.from_continuous(np.array([[0.0, 1.0], [0.0, 0.0]]),
+        ...                                        np.array([[0.0], [1.0]]),
+        ...                                        np.array([[1.0, 0.0]]), 0.1, "euler")
+        >>> np.round(e.bd[:, 0], 4).tolist()   # semi-implicit Euler: (dt^2, dt)
+        [0.01, 0.1]
         """
         a, b, c = (np.asarray(x, dtype=float) for x in (a, b, c))
         nx, nu = a.shape[0], b.shape[1]
-        # ZOH of (a, b) at once: the exponential of the augmented [[a, b], [0, 0]].
-        big = expm(np.block([[a, b], [np.zeros((nu, nx + nu))]]) * dt)
-        return cls(big[:nx, :nx], big[:nx, nx:], c, float(dt))
+        if integrator == "zoh":
+            # ZOH of (a, b) at once: the exponential of the augmented [[a, b], [0, 0]].
+            big = expm(np.block([[a, b], [np.zeros((nu, nx + nu))]]) * dt)
+            return cls(big[:nx, :nx], big[:nx, nx:], c, float(dt))
+        if integrator != "euler":
+            raise ToolkitInputError(f"integrator must be 'zoh' or 'euler', got {integrator!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise ToolkitInputError(f"substeps must be an integer >= 1, got {substeps!r}")
+        n, h = nx // 2, dt / substeps
+        # One sub-step: the rate first (from the old state), then the position from the new rate.
+        rate_a = np.hstack([np.zeros((n, n)), np.eye(n)]) + h * a[n:]
+        step_a = np.vstack([np.hstack([np.eye(n), np.zeros((n, n))]) + h * rate_a, rate_a])
+        step_b = np.vstack([h * h * b[n:], h * b[n:]])
+        ad, bd = np.eye(nx), np.zeros((nx, nu))
+        for _ in range(substeps):
+            ad, bd = step_a @ ad, step_a @ bd + step_b
+        return cls(ad, bd, c, float(dt))
 
     def unstable(self, gains: np.ndarray, config: PIDConfig | None = None) -> bool:
         """Whether the loop under ``gains`` (n, 3), ``ki = 0``, has an eigenvalue on or out of
@@ -108,8 +138,14 @@ def contact_stance_predictions(
     group: str,
     payload: float,
     nominal: tuple[float, float, float] = HAND_TUNED_GAINS,
+    *,
+    integrator: str = "zoh",
+    substeps: int = 1,
 ) -> dict[str, float]:
     """Onsets ``kp_low``, ``kp_high``, ``kd_high`` of ``group`` on the standing robot.
+
+    ``integrator="euler"`` samples the plant as PyBullet integrates it at ``substeps``
+    (:meth:`ContactStanceModel.from_continuous`) instead of ZOH.
 
     The group's joints all take the tested gain, every other joint keeps ``nominal``
     (as the stance rig of :mod:`toolkit.sim.stance_validation` tests them); the onset is
@@ -126,7 +162,7 @@ def contact_stance_predictions(
     if group not in robot.groups:
         raise ToolkitInputError(f"unknown group {group!r}; groups: {', '.join(robot.groups)}")
     loaded = robot.with_payload(float(payload)) if payload else robot
-    model = contact_stance_model(loaded)
+    model = contact_stance_model(loaded, integrator=integrator, substeps=substeps)
     config = PIDConfig(dt=model.dt)
     idx = list(robot.groups[group])
     out: dict[str, float] = {}
@@ -142,12 +178,18 @@ def contact_stance_predictions(
 
 
 def contact_stance_model(
-    robot: Robot, q: np.ndarray | None = None, contacts: np.ndarray | None = None
+    robot: Robot,
+    q: np.ndarray | None = None,
+    contacts: np.ndarray | None = None,
+    *,
+    integrator: str = "zoh",
+    substeps: int = 1,
 ) -> ContactStanceModel:
     """The sampled plant of :class:`ContactStanceModel` at ``q`` (default: the trot's stance).
 
     ``contacts`` defaults to all feet down; ``robot`` carries the payload
-    (:meth:`toolkit.robots.Robot.with_payload`).
+    (:meth:`toolkit.robots.Robot.with_payload`); ``integrator`` and ``substeps`` as in
+    :meth:`ContactStanceModel.from_continuous`.
 
     Examples
     --------
@@ -168,7 +210,7 @@ def contact_stance_model(
     damping = np.zeros((nv, nv))
     damping[vj, vj] = [robot.actuator_of(j).viscous_friction for j in range(vj.size)]
     a, b, c = reduced_dynamics(minv_c, stiffness, damping, selection)
-    return ContactStanceModel.from_continuous(a, b, c, robot.control_period)
+    return ContactStanceModel.from_continuous(a, b, c, robot.control_period, integrator, substeps)
 
 
 def reduced_dynamics(

@@ -48,11 +48,11 @@ def stance_rescore(
     rows = stored.get("rows") if isinstance(stored, dict) else None
     if not isinstance(rows, list) or not rows:
         raise ToolkitInputError("the stored stance validation has no rows")
-    cache: dict[tuple[str, float], tuple[dict[str, float], dict[str, float]]] = {}
+    cache: dict[tuple[str, float, int], tuple[dict[str, float], dict[str, float]]] = {}
     out = []
     for r in rows:
         try:
-            key = (str(r["group"]), float(r["payload"]))
+            key = (str(r["group"]), float(r["payload"]), int(r.get("substeps", 1)))
             measured = r["measured"]
             onset = str(r["onset"])
         except (KeyError, TypeError, ValueError):
@@ -61,7 +61,7 @@ def stance_rescore(
             raise ToolkitInputError(f"stored row with unknown onset or group: {r}")
         if key not in cache:
             dead = stance_predictions(robot, key[0], key[1], cfg.nominal)
-            cache[key] = (_chosen_predictions(robot, key[0], key[1], cfg, dead), dead)
+            cache[key] = (_chosen_predictions(robot, key[0], key[1], cfg, dead, key[2]), dead)
         chosen, dead = cache[key]
         # JSON keeps no infinities: a stored null is "no onset found" (0 for kp_low).
         m = math.nan if measured is None else float(measured)

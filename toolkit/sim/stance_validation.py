@@ -174,8 +174,8 @@ def stance_predictions(
     """Predicted onsets (module docstring) of ``group``'s worst stance joint at ``payload``.
 
     ``integrator="euler"`` predicts PyBullet's own integrator at ``substeps`` instead of ZOH.
-    ``model="contact_mimo"``: the whole-body MIMO loop of :mod:`toolkit.stance_model` (ZOH
-    only) instead of the SISO dead-load plants.
+    ``model="contact_mimo"``: the whole-body MIMO loop of :mod:`toolkit.stance_model`
+    instead of the SISO dead-load plants.
 
     Examples
     --------
@@ -189,9 +189,9 @@ def stance_predictions(
     if model not in STANCE_MODELS:
         raise ToolkitInputError(f"model must be one of {', '.join(STANCE_MODELS)}, got {model!r}")
     if model == "contact_mimo":
-        if integrator != "zoh":
-            raise ToolkitInputError("the contact_mimo stance model predicts the ZOH loop only")
-        return contact_stance_predictions(robot, group, payload, nominal)
+        return contact_stance_predictions(
+            robot, group, payload, nominal, integrator=integrator, substeps=substeps
+        )
     plants = stance_plants(robot, group, payload)
     out: dict[str, float] = {}
     for name, (i, direction) in ONSETS.items():
@@ -429,7 +429,7 @@ def stance_validate(robot: Robot, config: StanceConfig | None = None) -> dict[st
         ) as rig:
             for group in groups:
                 pred = stance_predictions(robot, group, payload, cfg.nominal)
-                chosen = _chosen_predictions(robot, group, payload, cfg, pred)
+                chosen = _chosen_predictions(robot, group, payload, cfg, pred, cfg.substeps)
                 # The bisection starts from the dead-load model's guess whatever the model
                 # scored, so the measurement does not depend on the model it is compared with.
                 pred_int = stance_predictions(
@@ -502,12 +502,21 @@ def stance_plot(result: dict[str, Any], path: str | Path, provenance: dict[str, 
 
 
 def _chosen_predictions(
-    robot: Robot, group: str, payload: float, cfg: StanceConfig, dead: dict[str, float]
+    robot: Robot,
+    group: str,
+    payload: float,
+    cfg: StanceConfig,
+    dead: dict[str, float],
+    substeps: int = 1,
 ) -> dict[str, float]:
-    """The onsets of ``cfg.stance_model`` (``dead`` itself for the default)."""
+    """The onsets of ``cfg.stance_model`` (``dead`` itself for the default); other models
+    also give theirs under PyBullet's integrator at ``substeps``, keys ``<onset>_sim``."""
     if cfg.stance_model == "dead_load":
         return dead
-    return stance_predictions(robot, group, payload, cfg.nominal, model=cfg.stance_model)
+    out = stance_predictions(robot, group, payload, cfg.nominal, model=cfg.stance_model)
+    sim = stance_predictions(robot, group, payload, cfg.nominal, integrator="euler",
+                             substeps=substeps, model=cfg.stance_model)  # fmt: skip
+    return {**out, **{f"{k}_sim": v for k, v in sim.items()}}
 
 
 def _scored(
@@ -520,7 +529,13 @@ def _scored(
     rel = m / p_ - 1 if finite else math.nan
     out = dict(row)
     if cfg.stance_model != "dead_load":
-        out.update(stance_model=cfg.stance_model, predicted=p_, predicted_dead_load=dead[onset])
+        p_sim = chosen[f"{onset}_sim"]
+        out.update(
+            stance_model=cfg.stance_model, predicted=p_, predicted_dead_load=dead[onset],
+            predicted_sim_integrator_dead_load=row.get("predicted_sim_integrator"),
+            predicted_sim_integrator=p_sim,
+            rel_error_sim_integrator=m / p_sim - 1 if finite and math.isfinite(p_sim) else math.nan,
+        )  # fmt: skip
     out.update(rel_error=rel, sim_onset_found=bool(0 < m < math.inf),
                within_target=bool(abs(rel) <= cfg.target_rel_error))  # fmt: skip
     return out
