@@ -27,6 +27,11 @@ finds the onset with:
   suppresses by design; the first difference over two late windows catches it once the fast
   modes have decayed (``growth_horizon_s``).
 
+``StanceConfig(stance_model="contact_mimo")`` predicts with the whole-body model of
+:mod:`toolkit.stance_model` instead (rows then also keep ``predicted_dead_load``), and
+:func:`toolkit.sim.stance_scoring.stance_rescore` scores a stored run's measurements against
+a model without simulating.
+
 Examples
 --------
 >>> from toolkit.robots import load_robot
@@ -37,12 +42,9 @@ Examples
 
 from __future__ import annotations
 
-import io
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -54,8 +56,10 @@ from toolkit.margins import is_stable
 from toolkit.pid import HAND_TUNED_GAINS, DiscretePID, PIDConfig, PIDGains
 from toolkit.plants import JointPlant, LinearizationConfig, linearize, static_joint_torque
 from toolkit.robots import Robot
+from toolkit.sim.stance_plot import stance_plot, stance_response  # re-exported: the API
 from toolkit.sim.validation_model import _loop_parts, oscillates
 from toolkit.sim.world import SimWorld
+from toolkit.stance_model import STANCE_MODELS, contact_stance_predictions
 
 __all__ = [
     "ONSETS",
@@ -102,8 +106,14 @@ class StanceConfig:
     growth_horizon_s: float = 1.5
     bisection_rel_width: float = 0.005
     target_rel_error: float = 0.2
+    stance_model: str = "dead_load"
+    hold_settled: bool = False
 
     def __post_init__(self) -> None:
+        if self.stance_model not in STANCE_MODELS:
+            raise ToolkitInputError(
+                f"stance_model must be one of {', '.join(STANCE_MODELS)}, got {self.stance_model!r}"
+            )
         if not self.payloads or any(
             not (isinstance(f, int | float) and math.isfinite(f) and 0 <= f <= 2)
             for f in self.payloads
@@ -123,8 +133,13 @@ class StanceConfig:
             raise ToolkitInputError("bisection_rel_width must lie in (0, 1)")
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready copy."""
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        """JSON-ready copy (``stance_model`` only where not the default, so the dead-load
+        run's provenance keeps its format)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        for key, default in (("stance_model", "dead_load"), ("hold_settled", False)):
+            if out[key] == default:
+                del out[key]
+        return out
 
 
 def stance_plants(robot: Robot, group: str, payload: float) -> list[JointPlant]:
@@ -152,17 +167,29 @@ def stance_predictions(
     *,
     integrator: str = "zoh",
     substeps: int = 1,
+    model: str = "dead_load",
 ) -> dict[str, float]:
     """Predicted onsets (module docstring) of ``group``'s worst stance joint at ``payload``.
 
     ``integrator="euler"`` predicts PyBullet's own integrator at ``substeps`` instead of ZOH.
+    ``model="contact_mimo"``: the whole-body MIMO loop of :mod:`toolkit.stance_model`
+    instead of the SISO dead-load plants.
 
     Examples
     --------
     >>> from toolkit.robots import load_robot
     >>> round(stance_predictions(load_robot("solo12"), "HFE", 0.5)["kp_low"], 3)
     1.529
+    >>> round(stance_predictions(load_robot("solo12"), "HAA", 0.0, model="contact_mimo")
+    ...       ["kp_low"], 3)
+    0.389
     """
+    if model not in STANCE_MODELS:
+        raise ToolkitInputError(f"model must be one of {', '.join(STANCE_MODELS)}, got {model!r}")
+    if model == "contact_mimo":
+        return contact_stance_predictions(
+            robot, group, payload, nominal, integrator=integrator, substeps=substeps
+        )
     plants = stance_plants(robot, group, payload)
     out: dict[str, float] = {}
     for name, (i, direction) in ONSETS.items():
@@ -268,6 +295,7 @@ class StanceRig:
     substeps: int = 1
     nominal: tuple[float, float, float] = HAND_TUNED_GAINS
     settle_s: float = 0.5
+    hold_settled: bool = False
     world: SimWorld = field(init=False)
 
     def __post_init__(self) -> None:
@@ -295,6 +323,16 @@ class StanceRig:
 
         Returns the group's joint deviations from the pose, ``(n, 4)``, and whether a torque
         saturated (or the state blew up) after the switch.
+
+        The robot does not settle at the pose: the feet's forces are not the minimum-norm
+        ones the feedforward assumes, and the joints' PID holds the difference 0.014-0.03 rad
+        off it (Solo12). ``hold_settled=False`` (the stored runs) switches the gains on that
+        error, a torque step of ``(g - Kp_nominal) e`` that saturates the high-Kp runs (the
+        ``kp_high`` onsets of ``stance_validation.json`` are such steps, not instabilities).
+        ``hold_settled=True`` makes the switch bumpless: the reference becomes the settled
+        pose and the PID's static torque there joins the feedforward, so the settled state
+        is an equilibrium at every gain and only the ``step`` perturbs it; the deviations are
+        then from the settled pose.
         """
         robot, w = self.robot, self.world
         idx = list(robot.groups[group])
@@ -307,21 +345,26 @@ class StanceRig:
             q, _ = w.joint_states()
             w.apply_torques(pid.step(self.ref, q) + self.feedforward)
             w.step()
+        pose, feedforward = self.ref, self.feedforward
+        if self.hold_settled:
+            q_s, _ = w.joint_states()
+            feedforward = feedforward + kp * (self.ref - q_s)  # the nominal PID's static part
+            pose = q_s.copy()
         for arr, g in zip((kp, ki, kd), gains, strict=True):
             arr[idx] = float(g)
         pid.set_gains(PIDGains(kp, ki, kd))
-        ref = self.ref.copy()
+        ref = pose.copy()
         ref[idx[0]] += step
         ys = np.empty((int(n), len(idx)))
         limit = robot.torque_limits()
         saturated = False
         for k in range(int(n)):
             q, _ = w.joint_states()
-            ys[k] = q[idx] - self.ref[idx]
+            ys[k] = q[idx] - pose[idx]
             if not np.all(np.isfinite(q)):
                 ys[k:] = np.nan
                 return ys, True
-            tau = pid.step(ref, q) + self.feedforward
+            tau = pid.step(ref, q) + feedforward
             saturated = saturated or bool(np.any(np.abs(tau) >= limit))
             w.apply_torques(tau)
             w.step()
@@ -379,81 +422,64 @@ def stance_validate(robot: Robot, config: StanceConfig | None = None) -> dict[st
             raise ToolkitInputError(f"unknown group {g!r}; groups: {', '.join(robot.groups)}")
     rows = []
     for payload in cfg.payloads:
-        with StanceRig(robot, payload, cfg.substeps, cfg.nominal, cfg.settle_s) as rig:
+        with StanceRig(
+            robot, payload, cfg.substeps, cfg.nominal, cfg.settle_s, cfg.hold_settled
+        ) as rig:
             for group in groups:
                 pred = stance_predictions(robot, group, payload, cfg.nominal)
+                chosen = _chosen_predictions(robot, group, payload, cfg, pred, cfg.substeps)
+                # The bisection starts from the dead-load model's guess whatever the model
+                # scored, so the measurement does not depend on the model it is compared with.
                 pred_int = stance_predictions(
                     robot, group, payload, cfg.nominal, integrator="euler", substeps=cfg.substeps
                 )
                 for onset in cfg.onsets:
                     meas = rig.measured_onset(group, onset, pred_int[onset], cfg)
-                    m, p_ = meas["measured"], pred[onset]
-                    finite = math.isfinite(m) and p_ and math.isfinite(p_)
-                    rel = m / p_ - 1 if finite else math.nan
-                    rows.append({
-                        "group": group, "payload": payload, "onset": onset,
-                        "substeps": cfg.substeps, "predicted": p_,
-                        "predicted_sim_integrator": pred_int[onset], **meas, "rel_error": rel,
-                        "sim_onset_found": bool(0 < m < math.inf),
-                        "within_target": bool(abs(rel) <= cfg.target_rel_error),
-                    })  # fmt: skip
+                    row = {"group": group, "payload": payload, "onset": onset,
+                           "substeps": cfg.substeps, "predicted": pred[onset],
+                           "predicted_sim_integrator": pred_int[onset], **meas}  # fmt: skip
+                    rows.append(_scored(row, chosen, pred, cfg))
     return {"rows": rows, "all_within_target": all(r["within_target"] for r in rows)}
 
 
-def stance_response(result: dict[str, Any]) -> dict[str, Any]:
-    """Plot data of a :func:`stance_validate` result: per onset and group, by payload.
+def _chosen_predictions(
+    robot: Robot,
+    group: str,
+    payload: float,
+    cfg: StanceConfig,
+    dead: dict[str, float],
+    substeps: int = 1,
+) -> dict[str, float]:
+    """The onsets of ``cfg.stance_model`` (``dead`` itself for the default); other models
+    also give theirs under PyBullet's integrator at ``substeps``, keys ``<onset>_sim``."""
+    if cfg.stance_model == "dead_load":
+        return dead
+    out = stance_predictions(robot, group, payload, cfg.nominal, model=cfg.stance_model)
+    sim = stance_predictions(robot, group, payload, cfg.nominal, integrator="euler",
+                             substeps=substeps, model=cfg.stance_model)  # fmt: skip
+    return {**out, **{f"{k}_sim": v for k, v in sim.items()}}
 
-    Examples
-    --------
-    >>> row = {"group": "KFE", "payload": 0.0, "onset": "kd_high", "predicted": 5.8,
-    ...        "measured": 4.1}
-    >>> stance_response({"rows": [row]})["kd_high"]["KFE"]["measured"]
-    [4.1]
-    """
-    out: dict[str, Any] = {}
-    for r in result["rows"]:
-        d = out.setdefault(r["onset"], {}).setdefault(
-            r["group"], {"payload": [], "predicted": [], "measured": []}
-        )
-        for key in d:
-            d[key].append(r[key])
+
+def _scored(
+    row: dict[str, Any], chosen: dict[str, float], dead: dict[str, float], cfg: StanceConfig
+) -> dict[str, Any]:
+    """``row`` with ``predicted`` from ``chosen`` and its error; the dead-load columns kept."""
+    onset, m = row["onset"], float(row["measured"])
+    p_ = chosen[onset]
+    finite = math.isfinite(m) and p_ and math.isfinite(p_)
+    rel = m / p_ - 1 if finite else math.nan
+    out = dict(row)
+    if cfg.stance_model != "dead_load":
+        p_sim = chosen[f"{onset}_sim"]
+        out.update(
+            stance_model=cfg.stance_model, predicted=p_, predicted_dead_load=dead[onset],
+            predicted_sim_integrator_dead_load=row.get("predicted_sim_integrator"),
+            predicted_sim_integrator=p_sim,
+            rel_error_sim_integrator=m / p_sim - 1 if finite and math.isfinite(p_sim) else math.nan,
+        )  # fmt: skip
+    out.update(rel_error=rel, sim_onset_found=bool(0 < m < math.inf),
+               within_target=bool(abs(rel) <= cfg.target_rel_error))  # fmt: skip
     return out
-
-
-def stance_plot(result: dict[str, Any], path: str | Path, provenance: dict[str, Any]) -> Path:
-    """Draw :func:`stance_response` (one panel per onset) to a PNG carrying ``provenance``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from toolkit._io import atomic_write_bytes
-
-    data = stance_response(result)
-    fig, axes = plt.subplots(1, len(data), figsize=(4.2 * len(data), 3.6), squeeze=False)
-    for ax, (onset, groups) in zip(axes[0], data.items(), strict=True):
-        for k, (group, d) in enumerate(groups.items()):
-            colour = f"C{k}"
-            pay = [100 * f for f in d["payload"]]
-            ax.plot(pay, d["predicted"], "--", color=colour, label=f"{group} dead-load model")
-            ax.plot(pay, [m if m else np.nan for m in d["measured"]], "o-", color=colour,
-                    label=f"{group} PyBullet")  # fmt: skip
-        ax.set_yscale("log")
-        ax.set_xlabel("base payload, % of base mass")
-        ax.set_ylabel({"kp_low": "lowest stable Kp", "kp_high": "highest stable Kp",
-                       "kd_high": "highest stable Kd"}[onset])  # fmt: skip
-        ax.set_title(onset)
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].legend(fontsize=6)
-    footer = " | ".join(str(provenance.get(k)) for k in ("command", "toolkit_version", "date"))
-    fig.text(0.01, 0.005, footer, fontsize=6, color="0.35")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    buf = io.BytesIO()
-    meta = {"Software": f"sacpid {provenance.get('toolkit_version', '')}".strip(),
-            "Description": json.dumps(provenance, default=str)}  # fmt: skip
-    fig.savefig(buf, format="png", dpi=110, metadata=meta)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
 
 
 def _plant_onset(
