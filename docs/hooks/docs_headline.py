@@ -40,6 +40,7 @@ END = "<!-- results:end -->"
 #: Protocol keys that must agree between a policy's file and the file of its baselines.
 PROTOCOL = ("eval_seeds", "episodes_per_terrain", "terrain_levels", "episode_seconds", "setting")
 METRICS = ("avg_mech_power_w", "tracking_rmse_rad", "cot")
+GO1_FILE = "rl_eval_go1.json"  # Go1 end to end (issue 18): its SAC against its tuned schedule
 
 
 @dataclass(frozen=True)
@@ -209,6 +210,7 @@ def readme_section(root: Path) -> str:
     ]
     rows = headline_rows(root)
     lines += headline_table(rows)
+    lines += _go1_lines(root)
     base_rows = {}
     for r in rows:
         base_rows.setdefault((r["headline"].setting, r["headline"].baselines), r)
@@ -318,6 +320,39 @@ def _switching_lines(root: Path) -> list[str]:
             f"{', stance/swing' if gs.get('schedule') else ''}): " + "; ".join(parts) + "."
         )
     return out
+
+
+def _go1_lines(root: Path) -> list[str]:
+    """The Go1 evaluation (issue 18), when its file exists: SAC against the tuned schedule."""
+    path = root / "data" / "results" / GO1_FILE
+    if not path.is_file():
+        return []
+    doc = json.loads(path.read_text())
+    prov, ctrl = doc["provenance"], doc["controllers"]
+    seeds = sorted(k for k in doc.get("per_seed", {}) if k.startswith("sac/"))
+    n = max(len(seeds), 1)
+
+    def val(name: str, metric: str, digits: int) -> str:
+        s = ctrl[name][metric]
+        return f"{s['mean']:.{digits}f} [{s['ci_low']:.{digits}f}, {s['ci_high']:.{digits}f}]"
+
+    def rel(metric: str) -> str:
+        return f"{_change(ctrl['sac'][metric]['mean'], ctrl['tuned'][metric]['mean']):+.1f}%"
+
+    totals = doc["totals"]["sac"]
+    what = f"mean of {n} training seeds" if n > 1 else "one policy's own result"
+    return [
+        "",
+        f"- **Go1** (`data/results/{GO1_FILE}`, paper setting, Go1's scheduled switching set, "
+        f"SAC 50k steps, {what}; held-out seeds {_seeds(prov.get('eval_seeds'))}, "
+        f"{prov.get('episodes_per_terrain')} per terrain on flat, `rough:1`, `rough:2`, "
+        f"means [95% interval over episodes]): SAC {val('sac', 'avg_mech_power_w', 2)} W "
+        f"mechanical, {val('sac', 'tracking_rmse_rad', 4)} rad RMSE; tuned fixed schedule "
+        f"{val('tuned', 'avg_mech_power_w', 2)} W, {val('tuned', 'tracking_rmse_rad', 4)} rad; "
+        f"SAC against tuned: power {rel('avg_mech_power_w')}, tracking error "
+        f"{rel('tracking_rmse_rad')}, CoT_mech {rel('cot_mech')}; {totals['falls']} falls, "
+        f"{totals['gain_violations']} gain violations.",
+    ]
 
 
 def _load(root: Path, name: str) -> dict[str, Any]:

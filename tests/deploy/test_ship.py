@@ -37,10 +37,15 @@ def test_data_policies_ships_small_onnx_bundles_and_no_zip() -> None:
         par = m["parity"]
         assert par["observations"] >= 100 and par["max_abs_error"] <= 1e-5
         assert par["max_abs_action"] > 0.1  # a policy that acts: not a comparison of zeros
-        assert m["policy"]["source"] == f"{root.relative_to(ROOT)}.zip"
+        # Converted from the zip that lay here, or shipped from a training run's folder.
+        source = m["policy"]["source"]
+        assert source == f"{root.relative_to(ROOT)}.zip" or (
+            source.startswith("runs/") and source.endswith("/policy.zip")
+        ), source
         assert m["provenance"]["command"].startswith("sacpid export --ship --policy")
         total += sum(p.stat().st_size for p in root.iterdir())
-    assert total < 8_000_000  # was 62 MB of zips
+    # About 130 kB a policy (62 MB of zips for the first 54): no more megabytes per policy.
+    assert total < 160_000 * len(SHIPPED)
 
 
 @pytest.mark.parametrize("manifest", SHIPPED[:1] + SHIPPED[-1:], ids=lambda p: p.parent.name)
