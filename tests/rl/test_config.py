@@ -168,7 +168,7 @@ def test_shipped_policy_was_trained_by_its_config(policy, config):
     training configuration exactly (the hash ignores only the budget and checkpointing)."""
     import json
 
-    meta = json.loads((REPO / "data" / "policies" / f"{policy}.json").read_text())
+    meta = json.loads((REPO / "data" / "policies" / policy / f"{policy}.json").read_text())
     shipped = config_from_dict(meta["train_config"])
     cfg = dataclasses.replace(load_config(REPO / "configs" / config), seed=meta["seed"])
     assert config_hash(cfg) == config_hash(shipped)

@@ -161,7 +161,7 @@ def test_malformed_policy_metadata_refused_at_load(tmp_path: Path, text, fragmen
 def test_shipped_policies_pass_the_checks():
     repo = Path(__file__).resolve().parents[2]
     bundles = sorted(m.parent for m in (repo / "data" / "policies").rglob("manifest.json"))
-    assert len(bundles) == 54
+    assert len(bundles) >= 54  # the 54 converted zips, then the runs shipped since
     for p in bundles:
         meta = json.loads((p / f"{p.name}.json").read_text())
         c = load_policy(str(p), feedforward=meta["setting"]["feedforward"])
