@@ -210,7 +210,6 @@ def readme_section(root: Path) -> str:
     ]
     rows = headline_rows(root)
     lines += headline_table(rows)
-    lines += _go1_lines(root)
     base_rows = {}
     for r in rows:
         base_rows.setdefault((r["headline"].setting, r["headline"].baselines), r)
@@ -241,6 +240,7 @@ def readme_section(root: Path) -> str:
         "assumption, no driver loss); the sourced model of `toolkit/data/robots.toml` gives",
         "other electrical values and these rows have not been re-evaluated with it yet",
         "(mechanical power and tracking do not depend on it).",
+        *_go1_lines(root),
         END,
     ]
     return "\n".join(lines)
@@ -323,35 +323,51 @@ def _switching_lines(root: Path) -> list[str]:
 
 
 def _go1_lines(root: Path) -> list[str]:
-    """The Go1 evaluation (issue 18), when its file exists: SAC against the tuned schedule."""
+    """The Go1 evaluation (issue 18), when its file exists: SAC against the tuned schedule,
+    the mean over the training seeds (intervals over the seeds) and the policy picked by
+    training return (the best mean return over its last 5 training episodes; its own numbers)."""
     path = root / "data" / "results" / GO1_FILE
     if not path.is_file():
         return []
     doc = json.loads(path.read_text())
-    prov, ctrl = doc["provenance"], doc["controllers"]
-    seeds = sorted(k for k in doc.get("per_seed", {}) if k.startswith("sac/"))
-    n = max(len(seeds), 1)
+    prov, ctrl, per_seed = doc["provenance"], doc["controllers"], doc.get("per_seed", {})
+    labels = sorted(k for k in per_seed if k.startswith("sac/"))
+    over = doc.get("relative_change_over_seeds", {}).get("sac", {}).get("vs_tuned", {})
 
-    def val(name: str, metric: str, digits: int) -> str:
-        s = ctrl[name][metric]
+    def val(row: dict[str, Any], metric: str, digits: int) -> str:
+        s = row[metric]
+        if "ci_low" not in s:
+            return f"{s['mean']:.{digits}f}"
         return f"{s['mean']:.{digits}f} [{s['ci_low']:.{digits}f}, {s['ci_high']:.{digits}f}]"
 
-    def rel(metric: str) -> str:
-        return f"{_change(ctrl['sac'][metric]['mean'], ctrl['tuned'][metric]['mean']):+.1f}%"
+    def rel(row: dict[str, Any], metric: str, stat: dict[str, Any] | None = None) -> str:
+        return _pct(_change(row[metric]["mean"], ctrl["tuned"][metric]["mean"]), stat)
 
+    def training_return(label: str) -> float:
+        policy = Path(prov["policies"][label]["path"])
+        curve = (root / policy / f"{policy.name}.csv").read_text().splitlines()
+        returns = [float(line.split(",")[1]) for line in curve[1:]][-5:]
+        return sum(returns) / len(returns)
+
+    picked = max(labels, key=training_return)
+    one = per_seed[picked]
     totals = doc["totals"]["sac"]
-    what = f"mean of {n} training seeds" if n > 1 else "one policy's own result"
     return [
         "",
         f"- **Go1** (`data/results/{GO1_FILE}`, paper setting, Go1's scheduled switching set, "
-        f"SAC 50k steps, {what}; held-out seeds {_seeds(prov.get('eval_seeds'))}, "
-        f"{prov.get('episodes_per_terrain')} per terrain on flat, `rough:1`, `rough:2`, "
-        f"means [95% interval over episodes]): SAC {val('sac', 'avg_mech_power_w', 2)} W "
-        f"mechanical, {val('sac', 'tracking_rmse_rad', 4)} rad RMSE; tuned fixed schedule "
-        f"{val('tuned', 'avg_mech_power_w', 2)} W, {val('tuned', 'tracking_rmse_rad', 4)} rad; "
-        f"SAC against tuned: power {rel('avg_mech_power_w')}, tracking error "
-        f"{rel('tracking_rmse_rad')}, CoT_mech {rel('cot_mech')}; {totals['falls']} falls, "
-        f"{totals['gain_violations']} gain violations.",
+        f"SAC 50k steps x {len(labels)} training seeds; held-out seeds "
+        f"{_seeds(prov.get('eval_seeds'))}, {prov.get('episodes_per_terrain')} per terrain on "
+        f"flat, `rough:1`, `rough:2`): tuned fixed schedule "
+        f"{val(ctrl['tuned'], 'avg_mech_power_w', 2)} W mechanical, "
+        f"{val(ctrl['tuned'], 'tracking_rmse_rad', 4)} rad RMSE [95% interval over episodes]; "
+        f"SAC, mean of the training seeds, against tuned: power "
+        f"{rel(ctrl['sac'], 'avg_mech_power_w', over.get('avg_mech_power_w'))}, tracking error "
+        f"{rel(ctrl['sac'], 'tracking_rmse_rad', over.get('tracking_rmse_rad'))}, CoT_mech "
+        f"{rel(ctrl['sac'], 'cot_mech', over.get('cot_mech'))} [95% interval over the seeds]; "
+        f"the policy picked by training return (`{prov['policies'][picked]['path']}`), its own "
+        f"result: {val(one, 'avg_mech_power_w', 2)} W ({rel(one, 'avg_mech_power_w')}), "
+        f"{val(one, 'tracking_rmse_rad', 4)} rad ({rel(one, 'tracking_rmse_rad')}); "
+        f"{totals['falls']} falls, {totals['gain_violations']} gain violations.",
     ]
 
 
