@@ -101,3 +101,29 @@ def test_bang_bang_moves_by_the_bound_through_the_action_map(kind: str, swept: f
     assert applied["pid_rows_off"] == 0 and row["decisions"] == 25
     start = np.array(list(row["start_gains"].values()))
     assert start.shape == (6, 3) and row["name"] == f"{kind} 2<->5"
+
+
+def test_a_go1_set_walks_in_go1s_env_and_needs_it(tmp_path: Path) -> None:
+    """A Go1 set runs in the env of ``--env-config configs/env_go1.toml`` (its trot's commanded
+    speed, its robot's gains); in the default (Solo12) env it is refused, naming the option."""
+    go1_set = "data/gainsets/go1_scheduled_switching.json"
+    out = tmp_path / "go1.json"
+    argv = ["falsify", "--gainset", go1_set, "--env-config", "configs/env_go1.toml",
+            "--seconds", "0.4", "--pairs", "7:0", "--no-bang-bang", "--json", str(out),
+            "--quiet"]  # fmt: skip
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    assert doc["provenance"]["env_config"] == "configs/env_go1.toml"
+    nominal, vertex = doc["runs"]
+    assert vertex["name"] == "vertex s7/w0"
+    assert set(vertex["start_gains"]) == {
+        f"{phase}_{g}" for phase in ("stance", "swing") for g in ("hip", "thigh", "calf")
+    }
+    assert nominal["commanded_speed_m_s"] == 0.29  # Go1's trot, not Solo12's 0.25 m/s
+    assert vertex["applied"]["pid_rows_off"] == 0 and vertex["applied"]["off_schedule"] == 0.0
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["falsify", "--gainset", go1_set, "--seconds", "0.4"]) == 2
+    assert "robot 'go1'" in err.getvalue() and "--env-config" in err.getvalue()
+    assert len(err.getvalue().strip().splitlines()) == 1

@@ -197,6 +197,10 @@ NAME_CASES = [
     pytest.param(["falsify", "--plot", "{tmp}/x.gif"], ".png", id="falsify-plot-suffix"),
     pytest.param(["falsify", "--pairs", "none", "--no-bang-bang"], "nothing to falsify",
                  id="falsify-nothing"),
+    pytest.param(["falsify", "--env-config", "{tmp}/none.toml"], "env config file not found",
+                 id="falsify-env-config-missing"),
+    pytest.param(["falsify", "--gainset", "data/gainsets/go1_switching.json"], "--env-config",
+                 id="falsify-other-robot"),
 ]  # fmt: skip
 
 

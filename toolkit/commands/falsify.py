@@ -60,6 +60,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--gainset", default=DEFAULT_GAIN_SET,
                    help=f"switching-certified gain set (default {DEFAULT_GAIN_SET})")  # fmt: skip
+    p.add_argument("--env-config", metavar="TOML",
+                   help="EnvConfig TOML of the robot's env (e.g. configs/env_go1.toml for a Go1 "
+                   "set: its trot, fall and monitor heights); default the Solo12 env")  # fmt: skip
     p.add_argument("--seconds", type=float, default=10.0, help="gait time per run, s (10)")
     p.add_argument("--terrain", default="flat", help="flat | rough:LEVEL (default flat)")
     p.add_argument("--seed", type=int, default=0, help="env reset seed, draws the terrain (0)")
@@ -95,13 +98,14 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     schedules = falsify_schedules(pairs, bang_bang=not args.no_bang_bang)
     if len(schedules) == 1:
         raise ToolkitInputError("nothing to falsify: --pairs none with --no-bang-bang")
-    path, digest = _switching_certified(args.gainset)
+    base = _env_config(args.env_config)
+    path, digest = _switching_certified(args.gainset, base.robot)
     started, t0 = _dt.datetime.now(_dt.UTC), time.perf_counter()
     rows = []
     for s in schedules:
         row = run_schedule(s, gain_set=str(path), seconds=args.seconds,
                            terrain_level=terrain.level, seed=args.seed,
-                           max_delta=args.max_delta)  # fmt: skip
+                           max_delta=args.max_delta, env_config=base)  # fmt: skip
         rows.append(row)
         if not args.quiet:
             _print_row(row, header=len(rows) == 1)
@@ -110,6 +114,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     provenance = {
         "command": shlex.join(["sacpid", *argv]),
         "gain_set": {"path": str(args.gainset), "sha256": digest},
+        **({"env_config": str(args.env_config)} if args.env_config else {}),
         "terrain": args.terrain,
         "seed": args.seed,
         "seconds": args.seconds,
@@ -132,9 +137,17 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _switching_certified(gainset: str) -> tuple[Path, str]:
+def _env_config(path: str | None) -> Any:
+    """The env config the runs start from: the TOML file's, else the default (Solo12) env."""
+    from toolkit.envs import EnvConfig
+    from toolkit.envs.config import load_env_config
+
+    return load_env_config(path) if path else EnvConfig()
+
+
+def _switching_certified(gainset: str, robot: str) -> tuple[Path, str]:
     """The gain-set file, loaded and re-checked, with its SHA-256; refused (one line) unless it
-    is certified and carries a switching certificate."""
+    is certified, carries a switching certificate and is for the env's ``robot``."""
     from toolkit.certify.gainset import load_gain_set
 
     path = Path(gainset)
@@ -151,6 +164,12 @@ def _switching_certified(gainset: str) -> tuple[Path, str]:
         raise ToolkitInputError(
             f"{path} carries no switching certificate; sacpid falsify walks a "
             "switching-certified set (sacpid certify writes one)"
+        )
+    if claimed.robot != robot:
+        raise ToolkitInputError(
+            f"{path} is a gain set of robot {claimed.robot!r} but the env's robot is "
+            f"{robot!r}: pass --env-config with {claimed.robot}'s env (e.g. "
+            f"configs/env_{claimed.robot}.toml)"
         )
     load_gain_set(path)  # every check, as the env loads it (then cached for the env)
     return path, hashlib.sha256(path.read_bytes()).hexdigest()

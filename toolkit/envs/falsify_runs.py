@@ -201,6 +201,7 @@ def run_schedule(
     terrain_level: int = 0,
     seed: int = 0,
     max_delta: float = DEFAULT_MAX_DELTA,
+    env_config: EnvConfig | None = None,
 ) -> dict[str, Any]:
     """Walk one schedule in the env for ``seconds`` of gait; one JSON-ready row.
 
@@ -215,6 +216,10 @@ def run_schedule(
         Env terrain level (0 flat) and reset seed (which draws the terrain).
     max_delta : float
         The env's per-decision bound (``max_delta_fraction``), fraction of the box width.
+    env_config : EnvConfig, optional
+        The env the runs start from (its robot, trot, fall and monitor heights; e.g. Go1's
+        ``configs/env_go1.toml``); default the default (Solo12) env. The gain set, grouping,
+        action mode, bound, fallback and terrain level above replace its own.
 
     Returns
     -------
@@ -230,7 +235,7 @@ def run_schedule(
     >>> row["fell"], row["applied"]["off_schedule"], row["applied"]["pid_rows_off"]
     (False, 0.0, 0)
     """
-    cfg = EnvConfig(
+    cfg = (env_config or EnvConfig()).replace(
         gain_set=gain_set, grouping="stance_swing", action_mode="delta",
         max_delta_fraction=float(max_delta), fallback=False, terrain_level=int(terrain_level),
     )  # fmt: skip
