@@ -9,7 +9,9 @@ tuned baselines a result used against their own metadata).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import shlex
@@ -23,10 +25,25 @@ REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"
 #: The metadata of every shipped policy (``NAME/NAME.json`` of its bundle; the manifests are
 #: checked by tests/deploy/test_ship.py).
-POLICIES = sorted(p for p in (DATA / "policies").rglob("*.json") if p.name != "manifest.json")
+POLICIES = sorted(
+    p
+    for p in (DATA / "policies").rglob("*.json")
+    # picked_*.json: the manifests of `sacpid sweep --ship` (checked in tests/rl/test_sweep.py)
+    if p.name != "manifest.json" and not p.name.startswith("picked_")
+)
 BASELINES = sorted((DATA / "baselines").glob("*.json"))
 RESULTS = sorted((DATA / "results").glob("*.json"))
 TRAIN_CONFIGS = sorted((REPO / "configs").glob("sac_*.toml"))
+
+
+@functools.cache
+def _sweep_trial_hashes() -> list[str]:
+    """The training config hash of every trial of every sweep file of configs/."""
+    from toolkit.rl.sweep import load_sweep
+
+    with contextlib.chdir(REPO):  # a sweep names its base config relative to the repository
+        specs = [load_sweep(p) for p in sorted((REPO / "configs").glob("sweep_*.toml"))]
+    return [config_hash(t.config) for spec in specs for t in spec.trials()]
 
 
 def _rel(p: Path) -> str:
@@ -104,6 +121,9 @@ def test_policy_provenance(meta_path: Path):
             env=dataclasses.replace(cfg.env, overrides=train.env.overrides),
         )  # fmt: skip
         hashes.append(config_hash(cfg))
+    # Or it is a trial of a sweep (configs/sweep_*.toml: the base config, a grid point, a seed),
+    # shipped by `sacpid sweep --ship`.
+    hashes += _sweep_trial_hashes()
     assert config_hash(train) in hashes, "trained with hyper-parameters of no config in configs/"
     # The env overrides it trained with are in the env config it recorded.
     for key, value in train.env.overrides.items():

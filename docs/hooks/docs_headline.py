@@ -10,6 +10,11 @@ seed by the SHA-256 of the zip it was converted from (each ONNX bundle's manifes
 and the bundle's actor must match its manifest), so a re-shipped policy that is not that seed
 fails the build.
 
+The evaluation suite (issue 17) has its bullet when a suite result exists: every
+``data/results/suite_*.json`` (:data:`SUITE_PATTERN`, written by ``sacpid evaluate --suite ...
+--json data/results/suite_SETTING.json``) gets one, per policy of the file
+(:func:`suite_lines`); without such a file the section has none.
+
 Run ``python docs/hooks/docs_headline.py --write README.md`` to regenerate the section in place.
 """
 
@@ -27,12 +32,15 @@ __all__ = [
     "BEGIN",
     "END",
     "HEADLINES",
+    "SUITE_PATTERN",
     "Headline",
     "current_section",
     "headline_rows",
     "headline_table",
     "readme_section",
     "replace_section",
+    "suite_figures",
+    "suite_lines",
 ]
 
 BEGIN = "<!-- results:begin (generated from data/ by docs/hooks/docs_headline.py) -->"
@@ -41,6 +49,12 @@ END = "<!-- results:end -->"
 PROTOCOL = ("eval_seeds", "episodes_per_terrain", "terrain_levels", "episode_seconds", "setting")
 METRICS = ("avg_mech_power_w", "tracking_rmse_rad", "cot")
 GO1_FILE = "rl_eval_go1.json"  # Go1 end to end (issue 18): its SAC against its tuned schedule
+#: Suite results of ``sacpid evaluate --suite`` reported in the section (none: no bullet).
+SUITE_PATTERN = "suite_*.json"
+#: The suite's tracking condition (toolkit.rl.suite.TRACKING_TOLERANCE): at most 5% over tuned.
+SUITE_TRACKING = 0.05
+#: Controllers of a suite that are not policies.
+SUITE_FIXED = ("hand", "nominal", "tuned", "oracle")
 
 
 @dataclass(frozen=True)
@@ -241,6 +255,7 @@ def readme_section(root: Path) -> str:
         "other electrical values and these rows have not been re-evaluated with it yet",
         "(mechanical power and tracking do not depend on it).",
         *_go1_lines(root),
+        *suite_lines(root),
         END,
     ]
     return "\n".join(lines)
@@ -272,6 +287,108 @@ def headline_table(rows: list[dict[str, Any]]) -> list[str]:
             "terrain) |"
         )
     return lines
+
+
+def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
+    """The headline figures of issue 17 for the policy ``name`` of a suite document.
+
+    ``beats``: scenarios where its paired mean power change against the tuned schedule is
+    below 0 with its tracking error within +5% of the tuned's (``beats_ci``: those whose paired
+    95% interval lies below 0 too), of ``scenarios`` it ran in; ``gap_share``: the share of the
+    tuned-to-oracle power gap it closes over the scenarios that have a gap (``gap_scenarios``;
+    None without oracles); ``falls`` and ``episodes`` summed over the scenarios;
+    ``certificate_violations`` summed (None where nothing was counted: no switching
+    certificate); ``label``: the suite's own label of the row (``mean over training seeds
+    (N)``, ``shipped policy's own numbers``, ...).
+    """
+    head = (doc.get("headline") or {}).get(name)
+    beats = beats_ci = scenarios = falls = episodes = 0
+    violations: list[int] = []
+    label = ""
+    for s in doc["scenarios"]:
+        rows = s["controllers"]
+        if name not in rows:
+            continue
+        row, tuned = rows[name], rows["tuned"]
+        label = label or row["label"]
+        scenarios += 1
+        falls += int(row["falls"])
+        episodes += int(row["episodes"])
+        if row.get("certificate_violations") is not None:
+            violations.append(int(row["certificate_violations"]))
+        if head is not None and s["name"] in head["per_scenario"]:
+            tracking = bool(head["per_scenario"][s["name"]]["tracking_within_5pct"])
+        else:
+            limit = (1 + SUITE_TRACKING) * tuned["tracking_rmse_rad"]["mean"]
+            tracking = row["tracking_rmse_rad"]["mean"] <= limit
+        power = row["vs_tuned"]["avg_mech_power_w"]
+        if tracking and power["mean"] is not None and power["mean"] < 0:
+            beats += 1
+            beats_ci += bool(power["ci_high"] is not None and power["ci_high"] < 0)
+    gaps = [v for v in (head or {}).get("per_scenario", {}).values() if v["share"] is not None]
+    return {
+        "label": label,
+        "scenarios": scenarios,
+        "beats": beats,
+        "beats_ci": beats_ci,
+        "gap_share": head.get("overall_share") if head else None,
+        "gap_scenarios": len(gaps),
+        "falls": falls,
+        "episodes": episodes,
+        "certificate_violations": sum(violations) if violations else None,
+    }
+
+
+def suite_lines(root: Path) -> list[str]:
+    """One bullet per suite result file of ``root/data/results`` (:data:`SUITE_PATTERN`),
+    one sub-bullet per policy (:func:`suite_figures`); ``[]`` when there is none.
+
+    Raises ``ValueError`` for a matching file that is not a suite document.
+    """
+    out: list[str] = []
+    for path in sorted((root / "data" / "results").glob(SUITE_PATTERN)):
+        doc = json.loads(path.read_text())
+        if doc.get("format") != "sacpid-eval-suite/1":
+            raise ValueError(f"{path.name} is not a suite result (format sacpid-eval-suite/1)")
+        prov = doc["provenance"]
+        cfg = prov["config"]
+        setting = "feedforward" if cfg["feedforward"] else "paper"
+        oracle = (
+            " and each scenario's oracle (fixed gains tuned in it)" if doc.get("headline") else ""
+        )
+        out += [
+            "",
+            f"- **Evaluation suite, {setting} setting** (`data/results/{path.name}`, "
+            f"{len(doc['scenarios'])} scenarios, {cfg['episodes']} episodes x {cfg['seconds']:g} s "
+            f"each on held-out seeds {_seeds(prov.get('eval_seeds'))}, the same for every "
+            f"controller; against the tuned fixed schedule `{cfg['tuned']}`{oracle}). Targets "
+            "of issue 17: less power than tuned at equal tracking in at least 80% of the "
+            "scenarios, at least half of the tuned-to-oracle gap closed, 0 falls, 0 certificate "
+            "violations.",
+        ]
+        names = dict.fromkeys(
+            n for s in doc["scenarios"] for n in s["controllers"] if n not in SUITE_FIXED
+        )
+        for name in names:
+            f = suite_figures(doc, name)
+            n = f["scenarios"]
+            share = f["gap_share"]
+            gap = (
+                f"closes {100 * share:.0f}% of the tuned-to-oracle power gap (summed over the "
+                f"{f['gap_scenarios']} scenarios with a gap)"
+                if share is not None
+                else "no tuned-to-oracle gap to close (n/a)"
+            )
+            cv = f["certificate_violations"]
+            out.append(
+                f"  - `{name}`, {f['label']}: less power than tuned with tracking within +5% in "
+                f"{f['beats']} of {n} scenarios ({100 * f['beats'] / n:.0f}%; {f['beats_ci']} "
+                f"with the paired 95% interval below 0); {gap}; {f['falls']} falls in "
+                f"{f['episodes']} episodes; "
+                + ("certificate violations not counted (no switching certificate)."
+                   if cv is None else f"{cv} certificate violations.")
+            )  # fmt: skip
+    return out
 
 
 def replace_section(text: str, section: str) -> str:

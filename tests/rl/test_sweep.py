@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from toolkit.cli import main
+from toolkit.rl.config import config_from_dict, config_hash
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -189,3 +190,258 @@ def test_bad_sweep_configs_are_refused_before_ray_starts(edit, fragment, tmp_pat
     assert len(lines) == 1 and lines[0].startswith("sacpid: error: ")
     assert fragment in lines[0], lines[0]
     assert not ray.is_initialized() and not (tmp_path / "r").exists()
+
+
+# ------------------------------------------------------- after the sweep: pick, ship, suite
+
+#: The suite run on the shipped policies: one scenario, one 1 s episode, the tiniest oracle.
+SUITE = """\
+[suite]
+episodes = 1
+seconds = 1.0
+seed = 20000
+[oracle]
+candidates = 1
+refine = 0
+seeds = 1
+seconds = 0.2
+[[scenario]]
+name = "nominal"
+"""
+
+
+def check_ship_manifest(path: Path) -> dict:
+    """A ship manifest's claims, checked against the bundles it names: each bundle's zip hash
+    (its own manifest's, every file's hash checked), each seed's training return (from its
+    bundle's training curve), and the picked bundle the zip of the seed with the best one."""
+    from toolkit.deploy.policy import load_policy_manifest
+
+    manifest = json.loads(path.read_text())
+    assert manifest["format"] == "sacpid-sweep-ship/1" and manifest["rule_episodes"] == 5
+    assert "never looked at" in manifest["rule"] and manifest["provenance"]["command"]
+    for conf in manifest["configurations"].values():
+        rows = {r["trial"]: r for r in conf["seeds"]}
+        for row in rows.values():
+            bundle = Path(row["bundle"])
+            own = load_policy_manifest(bundle)  # every file's SHA-256 checked
+            assert own["policy"]["sha256"] == row["policy_sha256"]
+            assert row["training_return"] == pytest.approx(
+                _last_returns(bundle / f"{bundle.name}.csv")
+            )
+        pick = conf["picked"]
+        best = max(rows.values(), key=lambda r: (r["training_return"], -r["seed"]))
+        assert pick["trial"] == best["trial"] and pick["seed"] == best["seed"]
+        picked = load_policy_manifest(Path(conf["bundle"]))
+        assert picked["policy"]["sha256"] == pick["policy_sha256"] == best["policy_sha256"]
+        assert picked["parity"]["max_abs_error"] <= 1e-5
+    return manifest
+
+
+@pytest.mark.parametrize(
+    "path", sorted((REPO / "data" / "policies").glob("picked_*.json")), ids=lambda p: p.name
+)
+def test_shipped_sweep_manifests_agree_with_their_bundles(path: Path) -> None:
+    """Each committed ship manifest (none until the full sweeps are shipped)."""
+    with contextlib.chdir(REPO):
+        check_ship_manifest(path)
+
+
+def _last_returns(csv_path: Path, n: int = 5) -> float:
+    rows = csv_path.read_text().splitlines()
+    col = rows[0].split(",").index("return")
+    values = [float(r.split(",")[col]) for r in rows[1:]][-n:]
+    return sum(values) / len(values)
+
+
+@pytest.fixture(scope="module")
+def shipped(sweep_runs):
+    """The finished sweep shipped into ``<tmp>/policies`` (``sacpid sweep --ship``)."""
+    paths, *_ = sweep_runs
+    ship = paths["run"].parent / "policies"
+    argv = ["sweep", "--config", str(paths["config"]), "--out", str(paths["run"])]
+    with contextlib.chdir(REPO):
+        result = _sacpid([*argv, "--ship", str(ship), "--ship-name", "tiny"])
+    return paths, ship, argv, result
+
+
+def test_the_merged_results_pick_each_configuration_by_training_return(sweep_runs) -> None:
+    paths, (_, doc), *_ = sweep_runs
+    assert doc["pick_rule"].startswith("the trial with the highest training return")
+    assert "last 5 training episodes" in doc["pick_rule"]
+    entry = doc["configurations"]["algo=sac max_delta_fraction=0.2"]
+    want = {}
+    for tid in ("c0_seed0", "c0_seed1"):
+        csv_path = paths["run"] / "trials" / tid / "episodes.csv"
+        got = entry["training_return"][tid]
+        assert got["mean"] == pytest.approx(_last_returns(csv_path))
+        assert 1 <= got["episodes"] <= 5 and got["seed"] == int(tid[-1])
+        want[tid] = got["mean"]
+    best = max(want, key=lambda t: (want[t], -int(t[-1])))
+    pick = entry["picked"]
+    assert pick["trial"] == best and pick["seed"] == int(best[-1])
+    assert pick["training_return"] == pytest.approx(want[best])
+    assert Path(pick["policy"]) == paths["run"] / "trials" / best / "policy.zip"
+    assert pick["among"] == ["c0_seed0", "c0_seed1"]
+
+
+def test_a_finished_sweep_ships_every_seed_and_the_picked_one(sweep_runs, shipped) -> None:
+    _, (_, doc), *_ = sweep_runs
+    paths, ship, _, (status, out, err) = shipped
+    assert status == 0, err
+    manifest = check_ship_manifest(ship / "picked_tiny.json")
+    assert manifest["rule"] == doc["pick_rule"]
+    conf = manifest["configurations"]["algo=sac max_delta_fraction=0.2"]
+    pick = doc["configurations"]["algo=sac max_delta_fraction=0.2"]["picked"]
+    assert conf["name"] == "tiny" and conf["picked"]["trial"] == pick["trial"]
+    assert conf["picked"]["seed"] == pick["seed"] and conf["bundle"] == str(ship / "tiny")
+    assert sorted(p.name for p in (ship / "seeds").iterdir()) == ["tiny_s0", "tiny_s1"]
+    assert sorted(p.name for p in ship.iterdir()) == ["picked_tiny.json", "seeds", "tiny"]
+    for row in conf["seeds"]:
+        bundle = Path(row["bundle"])
+        assert bundle == ship / "seeds" / f"tiny_s{row['seed']}"
+        zip_path = paths["run"] / "trials" / row["trial"] / "policy.zip"
+        own = json.loads((bundle / "manifest.json").read_text())
+        assert own["policy"]["source"] == row["policy"] == str(zip_path)
+        # What `sacpid export --ship` of that zip writes, and says so.
+        assert own["provenance"]["command"] == (
+            f"sacpid export --ship --policy {zip_path} --out {bundle}"
+        )
+        assert (bundle / f"{bundle.name}.csv").read_text() == (
+            paths["run"] / "trials" / row["trial"] / "episodes.csv"
+        ).read_text()
+        # Its training config is its sweep trial's (what tests/test_provenance.py accepts).
+        meta = json.loads((bundle / f"{bundle.name}.json").read_text())
+        trained = config_hash(config_from_dict(meta["train_config"]))
+        assert trained == manifest["provenance"]["train_config_hashes"][row["trial"]]
+    prov = manifest["provenance"]
+    assert prov["command"] == (
+        f"sacpid sweep --config {paths['config']} --out {paths['run']} --ship {ship} "
+        "--ship-name tiny"
+    )
+    assert len(prov["sweep_sha256"]) == 64 and prov["version"] and "commit" in prov
+    assert f"picked {pick['trial']} (seed {pick['seed']})" in out and "picked_tiny.json" in out
+
+
+def test_shipping_refuses_a_missing_unfinished_or_shipped_sweep_in_one_line(
+    sweep_runs, shipped, tmp_path
+) -> None:
+    from toolkit.rl.sweep import check_run_dir, load_sweep
+
+    paths, ship, argv, _ = shipped
+    before = sorted(str(p) for p in ship.rglob("*"))
+    fresh = tmp_path / "unfinished"
+    with contextlib.chdir(REPO):
+        check_run_dir(load_sweep(paths["config"]), fresh)  # a sweep started, nothing trained
+    cases = [
+        (["--out", str(tmp_path / "nosuch")], tmp_path / "a", "no sweep run folder"),
+        (["--out", str(fresh)], tmp_path / "b", "2 of 2 trials unfinished"),
+        ([], ship, "exists; ship to a new folder"),  # shipped already: nothing overwritten
+        (["--cpus", "2"], tmp_path / "c", "drop --cpus"),
+    ]
+    for extra, dest, fragment in cases:
+        cmd = [*argv[:3], *(extra if extra[:1] == ["--out"] else [*argv[3:], *extra])]
+        with contextlib.chdir(REPO):
+            status, _, err = _sacpid([*cmd, "--ship", str(dest), "--ship-name", "tiny"])
+        lines = err.strip().splitlines()
+        assert status == 2 and len(lines) == 1 and fragment in lines[0], (extra, err)
+        assert dest == ship or not dest.exists()
+    assert sorted(str(p) for p in ship.rglob("*")) == before
+
+
+def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, tmp_path) -> None:
+    import sys
+
+    sys.path.insert(0, str(REPO / "docs" / "hooks"))
+    import docs_headline
+
+    _, ship, _, _ = shipped
+    suite = tmp_path / "suite.toml"
+    suite.write_text(SUITE)
+    result = tmp_path / "suite_paper.json"
+    argv = ["evaluate", "--suite", str(suite), "--oracle-dir", str(tmp_path / "oracles"),
+            "--policy", f"sac={ship}/seeds/tiny_s0", "--policy", f"sac={ship}/seeds/tiny_s1",
+            "--policy", f"shipped={ship}/tiny", "--json", str(result), "--quiet"]  # fmt: skip
+    with contextlib.chdir(REPO):
+        status, _, err = _sacpid(argv)
+    assert status == 0, err
+    doc = json.loads(result.read_text())
+    rows = doc["scenarios"][0]["controllers"]
+    assert rows["sac"]["label"] == "mean over training seeds (2)"
+    assert rows["shipped"]["label"] == "shipped policy's own numbers"
+
+    # The README section of a data/ holding the shipped results and this suite file: the
+    # current section with one suite bullet more, its numbers those of the file.
+    root = tmp_path / "root"
+    (root / "data" / "results").mkdir(parents=True)
+    for sub in ("gainsets", "policies", "baselines"):
+        (root / "data" / sub).symlink_to(REPO / "data" / sub)
+    for f in (REPO / "data" / "results").iterdir():
+        (root / "data" / "results" / f.name).symlink_to(f)
+    (root / "data" / "results" / "suite_paper.json").write_text(result.read_text())
+    section = docs_headline.readme_section(root)
+    lines = docs_headline.suite_lines(root)
+    current = docs_headline.readme_section(REPO)
+    assert section == current.replace(docs_headline.END, "\n".join([*lines, docs_headline.END]))
+    head, sac, own = lines[1:]
+    assert head.startswith("- **Evaluation suite, paper setting** (`data/results/suite_paper")
+    assert "1 scenarios, 1 episodes x 1 s each on held-out seeds 20000-20000" in head
+    for name, line in (("sac", sac), ("shipped", own)):
+        row, tuned = rows[name], rows["tuned"]
+        assert line.startswith(f"  - `{name}`, {row['label']}: ")
+        power = row["vs_tuned"]["avg_mech_power_w"]["mean"]
+        ok = row["tracking_rmse_rad"]["mean"] <= 1.05 * tuned["tracking_rmse_rad"]["mean"]
+        beats = int(power < 0 and ok)
+        assert f"within +5% in {beats} of 1 scenarios ({100 * beats}%" in line
+        share = doc["headline"][name]["overall_share"]
+        if share is None:
+            assert "no tuned-to-oracle gap to close" in line
+        else:
+            assert f"closes {100 * share:.0f}% of the tuned-to-oracle power gap" in line
+        assert f"{row['falls']} falls in {row['episodes']} episodes" in line
+        cv = row["certificate_violations"]
+        assert (f"{cv} certificate violations" if cv is not None else "not counted") in line
+    # The generator follows the file: the shipped policy made to beat tuned (paired interval
+    # below 0, tracking equal) and close half of a gap, one fall.
+    row = doc["scenarios"][0]["controllers"]["shipped"]
+    row["vs_tuned"]["avg_mech_power_w"] = {"mean": -4.0, "ci_low": -6.0, "ci_high": -2.0, "n": 1}
+    row["tracking_rmse_rad"]["mean"] = rows["tuned"]["tracking_rmse_rad"]["mean"]
+    row["falls"] = 1
+    doc["headline"]["shipped"].update(overall_share=0.5)
+    doc["headline"]["shipped"]["per_scenario"]["nominal"].update(
+        share=0.5, tracking_within_5pct=True
+    )
+    (root / "data" / "results" / "suite_paper.json").write_text(json.dumps(doc))
+    own = docs_headline.suite_lines(root)[3]
+    assert "within +5% in 1 of 1 scenarios (100%; 1 with the paired 95% interval below 0)" in own
+    assert "closes 50% of the tuned-to-oracle power gap (summed over the 1 scenarios" in own
+    assert "1 falls in 1 episodes" in own
+
+
+@pytest.mark.parametrize(
+    ("sweep", "suite"),
+    [
+        ("sweep_full_sac_paper.toml", "eval_suite_switching.toml"),
+        ("sweep_full_sac_ff.toml", "eval_suite_switching_ff.toml"),
+    ],
+)
+def test_the_full_sweeps_suites_are_the_shipped_suite_in_their_own_set(sweep, suite) -> None:
+    """The suite files of docs/how-to/sweeps-ray.md's steps: the scenarios, episodes, seeds and
+    oracle budget of configs/eval_suite.toml, the sweep's setting and its tuned baseline."""
+    import dataclasses
+
+    from toolkit.rl.baselines import load_tuned_gains
+    from toolkit.rl.env_factory import env_config
+    from toolkit.rl.suite import load_suite
+    from toolkit.rl.sweep import load_sweep
+
+    with contextlib.chdir(REPO):
+        shipped = load_suite("configs/eval_suite.toml")
+        s = load_suite(f"configs/{suite}")
+        spec = load_sweep(f"configs/{sweep}")
+        env = env_config(spec.trials()[0].config.env)
+        tuned_env = load_tuned_gains(s.tuned).env_config
+    same = dataclasses.replace(s, tuned=shipped.tuned, feedforward=shipped.feedforward)
+    assert dataclasses.replace(same, source=shipped.source) == shipped
+    assert [b.partition("=")[2] for b in spec.evaluation.baselines if "=" in b] == [s.tuned]
+    assert s.feedforward == (env.feedforward == "static")
+    assert tuned_env["gain_set"] == env.gain_set and tuned_env["feedforward"] == env.feedforward

@@ -7,7 +7,15 @@ after a kill resumes the sweep (finished trials are kept, a trial that was runni
 from its last checkpoint); a changed sweep against an existing run folder is refused. The
 results file holds every finished trial's evaluation and, per configuration, the mean over
 seeds of each metric with a 95% t-interval, with the provenance (command, sweep config and its
-hash, each trial's training config hash, seeds, version, commit).
+hash, each trial's training config hash, seeds, version, commit), and per configuration the
+trial picked by training return (:data:`toolkit.rl.sweep_ship.PICK_RULE`).
+
+``sacpid sweep --config configs/sweep_NAME.toml [--out RUN] --ship DIR [--ship-name BASE]``
+runs nothing: it ships the finished sweep in ``RUN`` (:func:`toolkit.rl.sweep_ship.ship_sweep`):
+every trial's policy bundle in ``DIR/seeds/BASE_sS/``, each configuration's picked one in
+``DIR/BASE/`` (a suffix of the varying grid values when there are several configurations) and
+the manifest ``DIR/picked_BASE.json``; a missing or other sweep's run folder, an unfinished
+trial or an existing bundle is refused in one line before anything is written.
 """
 
 from __future__ import annotations
@@ -55,8 +63,17 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         help="CPUs of the local Ray (default: this machine's); a trial takes one per env worker",
     )  # fmt: skip
     p.add_argument("--address", help="join the Ray cluster at this address instead")
+    p.add_argument(
+        "--ship", metavar="DIR",
+        help="run nothing: ship the finished sweep of --out as policy bundles (every seed in "
+        "DIR/seeds/BASE_sS, the one picked by training return in DIR/BASE) with a manifest",
+    )  # fmt: skip
+    p.add_argument(
+        "--ship-name", metavar="BASE",
+        help="--ship: the bundles' base name (default: the sweep's name)",
+    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no table on stdout")
-    outputs(p, out="dir", results="file")
+    outputs(p, out="dir", results="file", ship="dir")
     p.set_defaults(handler=cmd_sweep)
     return p
 
@@ -71,6 +88,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ToolkitInputError("give --config FILE (a sweep TOML, e.g. configs/sweep_*.toml)")
     if args.cpus is not None and args.address:
         raise ToolkitInputError("give --cpus (a local Ray) or --address (a cluster), not both")
+    if args.ship is not None:
+        return _ship(args)
+    if args.ship_name is not None:
+        raise ToolkitInputError("--ship-name goes with --ship DIR")
     spec = load_sweep(args.config)
     out = Path(args.out or f"runs/sweeps/{spec.name}")
     results = Path(args.results or f"data/results/sweep_{spec.name}.json")
@@ -110,6 +131,38 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _ship(args: argparse.Namespace) -> int:
+    """``sacpid sweep --ship DIR``: pick by training return and ship a finished sweep."""
+    from toolkit.rl.sweep import load_sweep
+    from toolkit.rl.sweep_ship import PICK_EPISODES, ship_sweep
+
+    for flag in ("results", "cpus", "address"):
+        if getattr(args, flag) is not None:
+            raise ToolkitInputError(f"--ship runs nothing and writes no results: drop --{flag}")
+    spec = load_sweep(args.config)
+    out = Path(args.out or f"runs/sweeps/{spec.name}")
+    command = shlex.join(["sacpid", *_argv(args)])
+    manifest = ship_sweep(spec, out, args.ship, name=args.ship_name, command=command)
+    if not args.quiet:
+        for label, conf in manifest["configurations"].items():
+            pick = conf["picked"]
+            seeds = ", ".join(
+                f"{r['seed']} {_num(r['training_return'])}" for r in conf["seeds"]
+            )  # fmt: skip
+            print(
+                f"{label}: picked {pick['trial']} (seed {pick['seed']}), training return "
+                f"{_num(pick['training_return'])} over its last {PICK_EPISODES} training "
+                f"episodes (seeds: {seeds}) -> {conf['bundle']}; every seed in "
+                f"{Path(args.ship) / 'seeds'}/{conf['name']}_s*"
+            )
+        print(f"manifest: {Path(args.ship) / ('picked_' + (args.ship_name or spec.name))}.json")
+    return 0
+
+
+def _num(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
 
 
 def _machine_cpus() -> int:
@@ -152,10 +205,10 @@ def _provenance(
 
 def _argv(args: argparse.Namespace) -> list[str]:
     out = ["sweep", "--config", args.config]
-    for flag in ("out", "results", "cpus", "address"):
-        value = getattr(args, flag)
+    for flag in ("out", "results", "cpus", "address", "ship", "ship_name"):
+        value = getattr(args, flag, None)
         if value is not None:
-            out += [f"--{flag}", str(value)]
+            out += [f"--{flag.replace('_', '-')}", str(value)]
     return out
 
 
@@ -199,6 +252,13 @@ def print_table(merged: dict[str, Any]) -> None:
         for base, row in entry.get("relative_change", {}).items():
             cells = [_change(row.get(k)) for k, _, _ in _TABLE]
             print(f"  {base:28} {'':5}  " + "   ".join(cells))
+        pick = entry.get("picked")
+        if pick:
+            print(
+                f"  picked by training return: {pick['trial']} (seed {pick['seed']}, mean "
+                f"return {_num(pick['training_return'])} of its last {pick['episodes']} "
+                "training episodes)"
+            )
     print(_NOTE)
 
 

@@ -10,13 +10,16 @@ with :func:`toolkit.rl.evaluate.evaluate`, writes ``evaluation.json`` there and 
 policy's metrics to Tune. Ray's own state lives in ``<run>/tune`` (``Tuner.restore`` skips
 finished trials); ``<run>/sweep.json`` records the sweep's hash, so that a changed sweep is
 refused against an existing run folder. :func:`merge_results` gathers the finished trials:
-per configuration, the mean over seeds of each metric with a 95% t-interval.
+per configuration, the mean over seeds of each metric with a 95% t-interval, and the trial
+picked by training return (:data:`PICK_RULE`, :func:`training_return` and :func:`pick_trial`,
+re-exported from :mod:`toolkit.rl.sweep_ship`): the policy to ship
+(:func:`toolkit.rl.sweep_ship.ship_sweep`), chosen on training data, never on the evaluation.
 
 Examples
 --------
 >>> from toolkit.rl import sweep_config
->>> load_sweep is sweep_config.load_sweep, EVALUATION_FILE
-(True, 'evaluation.json')
+>>> load_sweep is sweep_config.load_sweep, EVALUATION_FILE, PICK_EPISODES
+(True, 'evaluation.json', 5)
 """
 
 from __future__ import annotations
@@ -40,18 +43,23 @@ from toolkit.rl.sweep_config import (
     load_sweep,
     sweep_from_dict,
 )
+from toolkit.rl.sweep_ship import PICK_EPISODES, PICK_RULE, pick_trial, training_return
 
 __all__ = [
     "GRID_KEYS",
+    "PICK_EPISODES",
+    "PICK_RULE",
     "SweepEvaluation",
     "SweepSpec",
     "SweepTrial",
     "check_run_dir",
     "load_sweep",
     "merge_results",
+    "pick_trial",
     "run_sweep",
     "run_trial",
     "sweep_from_dict",
+    "training_return",
     "trial_result",
 ]
 
@@ -223,9 +231,12 @@ def merge_results(spec: SweepSpec, run_dir: str | os.PathLike[str]) -> dict[str,
     dict
         ``{"configurations": {label: {"point", "seeds", "trials", "metrics": {metric: {mean,
         ci_low, ci_high, n}}, "relative_change": {vs_B: {metric: ...}}, "baselines": {B:
-        {metric: ...}}}}, "trials": {trial_id: {...}}, "missing": [trial_id, ...]}`` (each
+        {metric: ...}}, "training_return": {trial_id: {...}}, "picked": {...}}}, "trials":
+        {trial_id: {...}}, "missing": [trial_id, ...], "pick_rule": PICK_RULE}`` (each
         metric's interval is a 95% t-interval over the seeds' means; the baselines' numbers
         are those of the configuration's first finished seed, the same held-out episodes).
+        ``training_return`` is :func:`training_return` of each finished trial and ``picked``
+        :func:`pick_trial`'s choice among them: the policy to ship, by :data:`PICK_RULE`.
     """
     from toolkit.rl.evaluate import summarize
 
@@ -243,12 +254,15 @@ def merge_results(spec: SweepSpec, run_dir: str | os.PathLike[str]) -> dict[str,
             continue
         doc = trials[t.trial_id]["summary"]
         entry = configs.setdefault(
-            t.label, {"point": t.point, "seeds": [], "trials": [], "_runs": []}
+            t.label,
+            {"point": t.point, "seeds": [], "trials": [], "_runs": [], "training_return": {}},
         )
         entry["seeds"].append(t.seed)
         entry["trials"].append(t.trial_id)
         entry["_runs"].append(doc)
+        entry["training_return"][t.trial_id] = training_return(run / "trials" / t.trial_id)
     for entry in configs.values():
+        entry["picked"] = pick_trial(entry["training_return"])
         runs = entry.pop("_runs")
         metrics = runs[0]["controllers"]["policy"].keys()
         entry["metrics"] = {
@@ -263,7 +277,7 @@ def merge_results(spec: SweepSpec, run_dir: str | os.PathLike[str]) -> dict[str,
             }
         entry["relative_change"] = rel
         entry["baselines"] = {n: m for n, m in runs[0]["controllers"].items() if n != "policy"}
-    return {"configurations": configs, "trials": trials, "missing": missing}
+    return {"configurations": configs, "trials": trials, "missing": missing, "pick_rule": PICK_RULE}
 
 
 def _trial_params(t: SweepTrial) -> dict[str, Any]:
