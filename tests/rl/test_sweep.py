@@ -265,7 +265,7 @@ def shipped(sweep_runs):
 
 
 def test_the_merged_results_pick_each_configuration_by_training_return(sweep_runs) -> None:
-    paths, (_, doc), *_ = sweep_runs
+    paths, ((_, out, _), doc), *_ = sweep_runs
     assert doc["pick_rule"].startswith("the trial with the highest training return")
     assert "last 5 training episodes" in doc["pick_rule"]
     entry = doc["configurations"]["algo=sac max_delta_fraction=0.2"]
@@ -282,6 +282,7 @@ def test_the_merged_results_pick_each_configuration_by_training_return(sweep_run
     assert pick["training_return"] == pytest.approx(want[best])
     assert Path(pick["policy"]) == paths["run"] / "trials" / best / "policy.zip"
     assert pick["among"] == ["c0_seed0", "c0_seed1"]
+    assert f"picked by training return: {best} (seed {best[-1]}, mean return " in out  # table
 
 
 def test_a_finished_sweep_ships_every_seed_and_the_picked_one(sweep_runs, shipped) -> None:
