@@ -33,6 +33,7 @@ __all__ = ["BUNDLE_FORMAT", "BUNDLE_VERSION", "SafeGainScheduler", "file_sha256"
 
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,12 @@ import onnxruntime as ort
 from toolkit.errors import ToolkitInputError
 from toolkit.gain_law import Fallback, GainLaw, GaitClock, PhaseSchedule, StabilityMonitor
 from toolkit.gain_law import select_joint_gains as _select
+
+try:  # np.clip's ufunc without np.clip's Python dispatch (about 2 us a call); the same floats
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout: the public wrapper
+    _clip = np.clip
+_sum = np.add.reduce  # the ufunc's reduction without ndarray.sum's Python layer
 
 #: The ``format`` and ``format_version`` of ``manifest.json``.
 BUNDLE_FORMAT = "sacpid-deploy-bundle"
@@ -154,10 +161,25 @@ class SafeGainScheduler:
                 f"bundle {bundle}: actor.onnx reads {inp.shape[-1]} observations, the "
                 f"manifest {self.obs_size}"
             )
-        self._in_name = inp.name
+        out = self._session.get_outputs()[0]
+        if isinstance(out.shape[-1], int) and out.shape[-1] != self.law.action_size:
+            raise ToolkitInputError(
+                f"bundle {bundle}: actor.onnx gives {out.shape[-1]} actions, the manifest "
+                f"{self.law.action_size}"
+            )
+        self._in_name, self._out_names = inp.name, [out.name]
+        # The decision's buffers, bound once: the actor reads the observation from and writes
+        # the action into memory allocated here (io_binding skips run()'s per-call feed
+        # validation and output allocation: about 5 us of a decision).
         self._obs = np.zeros((1, self.obs_size), dtype=np.float32)
+        self._action = np.zeros((1, self.law.action_size), dtype=np.float32)
+        self._binding = self._session.io_binding()
+        for bind, name, buf in (
+            (self._binding.bind_input, inp.name, self._obs),
+            (self._binding.bind_output, out.name, self._action),
+        ):
+            bind(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
         self._clip_hi, self._clip_lo = np.float32(self.obs_clip), np.float32(-self.obs_clip)
-        self._out_names = [self._session.get_outputs()[0].name]
         self._gains = self._initial
         self._decision_gains = self._gains
         self._trip: int | None = None
@@ -177,6 +199,16 @@ class SafeGainScheduler:
             act["mode"], act["max_delta_fraction"], act["project"],
         )  # fmt: skip
         self._initial = self.law.project(np.array(act["initial"], dtype=float))
+        # The gain law's constants for decide()'s fast path (_apply): the same floats as
+        # GainLaw.decide, computed into preallocated buffers.
+        law = self.law
+        self._fallback_gains = law.fallback_gains()  # constant: the projected nominal gains
+        self._fast_law = law.project_gains
+        self._delta = law.mode == "delta"
+        self._max_step = law.max_delta_fraction * law.width  # the law's per-decision step
+        self._a = np.zeros(law.shape)  # the clipped action, float64, (n_groups, 3)
+        self._a_flat = self._a.reshape(-1)  # a view: the ONNX action is flat
+        self._requested = np.zeros(law.shape)
         self._joint_group = np.array(grp["joint_group"], dtype=np.intp)
         self._leg_of_joint = np.array(grp["leg_of_joint"], dtype=np.intp)
         self._contact_dependent = bool(grp["contact_dependent"])
@@ -243,11 +275,16 @@ class SafeGainScheduler:
             raise ToolkitInputError(
                 f"observation must have {self.obs_size} values, got {got}"
             ) from None
-        # NaN to 0, then the clip (min/max keep NaN, so the order does not matter here).
-        np.copyto(x, 0.0, where=np.isnan(x))
+        # The clip, then NaN to 0: min/max keep NaN and 0 is inside the clip, so this is the
+        # env's NaN-then-clip. After the clip only a NaN makes the dot product non-finite:
+        # one cheap test instead of an isnan mask per decision.
         np.minimum(x, self._clip_hi, out=x)
         np.maximum(x, self._clip_lo, out=x)
-        return self._session.run(self._out_names, {self._in_name: x})[0][0]
+        row = x[0]
+        if not math.isfinite(row.dot(row)):
+            np.copyto(x, 0.0, where=np.isnan(x))
+        self._session.run_with_iobinding(self._binding)
+        return self._action[0].copy()  # a new array per call: callers keep actions
 
     def decide(self, obs: np.ndarray, t: float | None = None) -> np.ndarray:
         """One decision: the action groups' gains ``(n_groups, 3)`` to apply from now on.
@@ -264,7 +301,10 @@ class SafeGainScheduler:
         if t is not None:
             self._t = float(t)
         action = self.last_action = self.act(obs)
-        _, applied = self.law.decide(self._gains, action, fallback_active=self.fallback.active)
+        if self.fallback.remaining:  # held: the nominal gains, projected (action ignored)
+            applied = self._fallback_gains.copy()
+        else:
+            applied = self._apply(action)
         self._gains = self._decision_gains = applied
         self._trip = None
         self._watching = self._fallback_on and not self.fallback.active
@@ -297,7 +337,7 @@ class SafeGainScheduler:
         self._watching = False
         self._trip = int(sample) + 1
         self.fallback.trigger()
-        self._gains = self.law.fallback_gains()
+        self._gains = self._fallback_gains.copy()
         return True
 
     def end_decision(
@@ -320,7 +360,7 @@ class SafeGainScheduler:
         ):
             tripped = True
             self.fallback.trigger()
-            self._gains = self.law.fallback_gains()
+            self._gains = self._fallback_gains.copy()
         if not tripped:
             self.fallback.tick()
         t, dt = self._t, self.dt
@@ -329,6 +369,30 @@ class SafeGainScheduler:
         self._t = t
 
     # ------------------------------------------------------------------ internals
+    def _apply(self, action: np.ndarray) -> np.ndarray:
+        """The applied gains of ``GainLaw.apply(self._gains, action)``, bit for bit, with
+        fewer temporaries (the float operations and their order are the law's)."""
+        # The law's fast case: projection on and a finite action (the actor's output is
+        # bounded; a NaN or an infinity makes the sum non-finite, as would an overflow of
+        # it). Otherwise the law itself, which maps non-finite entries to 0.
+        if not (self._fast_law and math.isfinite(_sum(action))):
+            return self.law.apply(self._gains, action)[1]
+        law, a, req = self.law, self._a, self._requested
+        self._a_flat[:] = action  # float32 to float64, as np.asarray(action, dtype=float)
+        np.maximum(a, -1.0, out=a)
+        np.minimum(a, 1.0, out=a)
+        if self._delta:
+            np.multiply(a, self._max_step, out=a)
+            np.add(self._gains, a, out=req)
+        else:
+            np.add(a, 1.0, out=a)
+            np.multiply(0.5, a, out=a)
+            np.multiply(a, law.width, out=a)
+            np.add(law.lower, a, out=req)
+        # The current gains are in the box and a step is at most a box width, so requested
+        # is finite: the law's isfinite repair is the identity here; its clip is the ufunc.
+        return _clip(req, law.lower, law.upper)
+
     def _joint(self, gains: np.ndarray, contacts: np.ndarray) -> np.ndarray:
         return _select(gains, self._joint_group, self._leg_of_joint, contacts,
                        self._contact_dependent)  # fmt: skip
