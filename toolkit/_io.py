@@ -2,7 +2,8 @@
 
 A file is first written to a temporary sibling in the same directory, flushed and fsynced,
 then moved over the target with :func:`os.replace`, so a reader (or a crash) never sees a
-half-written file.
+half-written file. A folder is written the same way: whole into a temporary sibling, then
+renamed into place (:func:`atomic_replace_dir`), or file by file (:func:`atomic_output_dir`).
 
 Examples
 --------
@@ -28,6 +29,7 @@ import numpy as np
 
 __all__ = [
     "atomic_output_dir",
+    "atomic_replace_dir",
     "atomic_write_bytes",
     "atomic_write_text",
     "check_output_path",
@@ -145,6 +147,67 @@ def atomic_output_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
         target.mkdir(exist_ok=True)
         for item in sorted(tmp.iterdir()):
             os.replace(item, target / item.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_replace_dir(path: str | os.PathLike[str], mode: int = 0o755) -> Iterator[Path]:
+    """A folder written whole: it appears complete in place of ``path``, or not at all.
+
+    Yields an empty temporary sibling folder to fill; when the block ends without an error
+    the folder is renamed to ``path`` (:func:`os.replace`; an existing folder there is
+    replaced), on any error it is removed and ``path`` is left as it was.
+
+    Parameters
+    ----------
+    path : path-like
+        The folder to write (its parents are created).
+    mode : int
+        Permissions of the folder (default ``0o755``: :func:`tempfile.mkdtemp` makes it
+        private, the result is an ordinary folder).
+
+    Raises
+    ------
+    FileExistsError
+        When ``path`` is a file (before anything is written).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> root = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_replace_dir(root / "bundle") as tmp:
+    ...     _ = (tmp / "a.json").write_text("{}")
+    >>> with atomic_replace_dir(root / "bundle") as tmp:  # replaces the folder
+    ...     _ = (tmp / "b.json").write_text("{}")
+    >>> sorted(p.name for p in root.iterdir()), sorted(p.name for p in (root / "bundle").iterdir())
+    (['bundle'], ['b.json'])
+    """
+    import shutil
+
+    target = Path(path)
+    if target.is_file() or (target.is_symlink() and not target.is_dir()):
+        raise FileExistsError(f"{target} is a file, not a folder")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        tmp.chmod(mode)
+        yield tmp
+        if not target.is_dir():
+            os.replace(tmp, target)
+            return
+        # os.replace moves a folder only over an empty one (POSIX) or none (Windows): the
+        # old folder is moved aside first (to a fresh name), back should the second rename
+        # fail, and removed once the new one is in place.
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+        old.rmdir()
+        os.replace(target, old)
+        try:
+            os.replace(tmp, target)
+        except BaseException:
+            os.replace(old, target)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

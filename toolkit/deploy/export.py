@@ -31,11 +31,10 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from toolkit._io import plain_json
+from toolkit._io import atomic_replace_dir, plain_json
 from toolkit._provenance import __version__, code_commit
 from toolkit.deploy.actor import actor_onnx, check_backend, read_actor
 from toolkit.deploy.runtime import BUNDLE_FORMAT, BUNDLE_VERSION, file_sha256
@@ -139,19 +138,12 @@ def export_bundle(
         **manifest_body,
     }
     text = json.dumps(plain_json(manifest), indent=2, allow_nan=False) + "\n"
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    tmp.chmod(0o755)  # mkdtemp makes it private; the bundle is an ordinary folder
-    try:
+    with atomic_replace_dir(target) as tmp:  # the empty target (checked) gets the bundle
         (tmp / "actor.onnx").write_bytes(onnx_bytes)
         shutil.copyfile(gs_path, tmp / "gainset.json")
         if file_sha256(tmp / "gainset.json") != gs_sha:  # changed while being copied
             raise ToolkitInputError(f"gain set {gs_path} changed while it was copied")
         (tmp / "manifest.json").write_text(text)
-        if target.is_dir():
-            target.rmdir()  # empty (checked): replaced by the finished folder
-        os.replace(tmp, target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return manifest
 
 

@@ -31,15 +31,13 @@ __all__ = ["PARITY_DECISIONS", "PARITY_SEED", "PARITY_TOLERANCE", "ship_policy"]
 import datetime as _dt
 import hashlib
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from toolkit._io import plain_json
+from toolkit._io import atomic_replace_dir, plain_json
 from toolkit._provenance import __version__, code_commit
 from toolkit.deploy.actor import actor_onnx, check_backend, read_actor
 from toolkit.deploy.policy import POLICY_BUNDLE_FORMAT, POLICY_BUNDLE_VERSION, OnnxPolicy
@@ -95,9 +93,7 @@ def ship_policy(
     name = target.name
     weights = read_actor(pol, meta)
     onnx_bytes = actor_onnx(weights)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=target.parent))
-    tmp.chmod(0o755)  # mkdtemp makes it private; the bundle is an ordinary folder
-    try:
+    with atomic_replace_dir(target) as tmp:  # the empty target (checked) gets the bundle
         (tmp / "actor.onnx").write_bytes(onnx_bytes)
         parity = _parity(pol, meta, tmp / "actor.onnx", decisions)
         if not parity["max_abs_error"] <= PARITY_TOLERANCE:
@@ -150,11 +146,6 @@ def ship_policy(
         }
         text = json.dumps(plain_json(manifest), indent=2, allow_nan=False) + "\n"
         (tmp / "manifest.json").write_text(text)
-        if target.is_dir():
-            target.rmdir()  # empty (checked): replaced by the finished folder
-        os.replace(tmp, target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return manifest
 
 
