@@ -56,7 +56,6 @@ __all__ = ["EPISODE_METRIC_KEYS", "Solo12GainTuningEnv"]
 import dataclasses
 import functools
 import math
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -67,7 +66,14 @@ from toolkit._pybullet import p
 from toolkit.envs.actions import GainActionMap, GainGrouping, resolve_gain_set
 from toolkit.envs.certificate import CertificateGuard, PhaseSchedule, planned_contacts
 from toolkit.envs.config import EnvConfig
-from toolkit.envs.episode_setup import ConditionHook, draw_episode
+from toolkit.envs.episode_setup import (
+    ConditionHook,
+    WorldKey,
+    draw_episode,
+    episode_simulation,
+    needs_fresh_world,
+    world_key,
+)
 from toolkit.envs.metrics import EPISODE_METRIC_KEYS, DecisionStats, EpisodeStats
 from toolkit.envs.monitor import Fallback, StabilityIndex, StabilityMonitor
 from toolkit.envs.observation import ObservationBuilder, render_frame
@@ -79,12 +85,8 @@ from toolkit.gait import TrotConfig, TrotGait
 from toolkit.pid import PIDConfig, PIDGains
 from toolkit.robots import load_robot
 from toolkit.sim.feedforward import id_floor_power
-from toolkit.sim.runner import TrotSimulation, trot_gait
+from toolkit.sim.runner import TorqueHook, TrotSimulation, trot_gait  # TorqueHook re-exported
 from toolkit.sim.steplog import StepLog
-from toolkit.sim.terrain import TerrainConfig
-
-#: ``hook(t, tau) -> tau`` run after the PID on every physics step (faults, disturbances).
-TorqueHook = Callable[[float, np.ndarray], np.ndarray]
 
 
 @functools.lru_cache(maxsize=16)
@@ -194,7 +196,7 @@ class Solo12GainTuningEnv(gym.Env):
         self._log = StepLog(n)
         self._watching = False
         self.sim: TrotSimulation | None = None
-        self._sim_key: tuple[int, int | None, float] | None = None
+        self._sim_key: WorldKey | None = None
         self._ref_height: float | None = None
         self._gains = self.action_map.initial(cfg.initial_gains)
         self._contacts = self.phase_schedule.contacts
@@ -279,22 +281,12 @@ class Solo12GainTuningEnv(gym.Env):
         self._contacts, self._trip_sample = self.phase_schedule.contacts, None
         joint = self.grouping.joint_gains(self._gains, self._contacts)
         pid_gains = PIDGains(joint[:, 0], joint[:, 1], joint[:, 2])
-        key = (level, terrain_seed if level > 0 else None, self.trot.speed)
-        # Another speed on the same flat ground keeps the world (set_trot below).
-        sim_key = self._sim_key
-        fresh = sim_key is None or key[:2] != sim_key[:2] or key[1] is not None
-        if fresh or self.stats.blowup:
-            # A fresh world for every new ground (PyBullet reuses a flat world exactly; a
-            # heightfield world only approximately, so rough episodes always rebuild), and
-            # after a blow-up (the solver's caches may hold NaN).
+        key = world_key(level, terrain_seed, self.trot.speed)
+        if needs_fresh_world(self._sim_key, key, self.stats.blowup):
             self._close_sim()
-            terrain = TerrainConfig(level=level, max_level=cfg.max_terrain_level)
-            self.sim = TrotSimulation(
-                self.robot, pid_gains, terrain, seed=terrain_seed,
-                feedforward=cfg.feedforward, trot=self.trot, settle_s=cfg.settle_s,
-                fall_height=cfg.fall_height, fall_angle=cfg.fall_angle,
-                physics_substeps=cfg.physics_substeps,
-            )  # fmt: skip
+            self.sim = episode_simulation(
+                self.robot, pid_gains, cfg, level, terrain_seed, self.trot
+            )
             self._sim_key = key
             self._physics = ScenarioPhysics(self.sim.world, self.robot.foot_frames)
         else:
@@ -415,11 +407,8 @@ class Solo12GainTuningEnv(gym.Env):
     def _install_hook(self) -> None:
         """The condition's hook (:class:`~toolkit.envs.episode_setup.ConditionHook`), with
         this episode's pushes, torque constant and the user's hook, where one is needed."""
-        sim, s, h = self.sim, self.scenario, self._hook
-        assert sim is not None
-        h.kt, h.pushes, h.world, h.user = s.kt_scale, self._pushes, sim.world, self.torque_hook
-        needed = s.push_force_n > 0 or s.kt_scale != 1.0 or self.torque_hook is not None
-        sim.torque_hook = h if needed else None
+        assert self.sim is not None
+        self._hook.install(self.sim, self.scenario, self._pushes, self.torque_hook)
 
     def _set_speed(self, speed: float) -> None:
         """The episode's commanded forward speed: the trot reference (and its inverse-dynamics
