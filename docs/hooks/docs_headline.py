@@ -23,10 +23,20 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from headline_bullets import (
+    SUITE_PATTERN,
+    _change,
+    _pct,
+    _seeds,
+    battery_lines,
+    go1_lines,
+    suite_figures,
+    suite_lines,
+)
 
 __all__ = [
     "BEGIN",
@@ -48,13 +58,6 @@ END = "<!-- results:end -->"
 #: Protocol keys that must agree between a policy's file and the file of its baselines.
 PROTOCOL = ("eval_seeds", "episodes_per_terrain", "terrain_levels", "episode_seconds", "setting")
 METRICS = ("avg_mech_power_w", "tracking_rmse_rad", "cot")
-GO1_FILE = "rl_eval_go1.json"  # Go1 end to end (issue 18): its SAC against its tuned schedule
-#: Suite results of ``sacpid evaluate --suite`` reported in the section (none: no bullet).
-SUITE_PATTERN = "suite_*.json"
-#: The suite's tracking condition (toolkit.rl.suite.TRACKING_TOLERANCE): at most 5% over tuned.
-SUITE_TRACKING = 0.05
-#: Controllers of a suite that are not policies.
-SUITE_FIXED = ("hand", "nominal", "tuned", "oracle")
 
 
 @dataclass(frozen=True)
@@ -254,7 +257,8 @@ def readme_section(root: Path) -> str:
         "assumption, no driver loss); the sourced model of `toolkit/data/robots.toml` gives",
         "other electrical values and these rows have not been re-evaluated with it yet",
         "(mechanical power and tracking do not depend on it).",
-        *_go1_lines(root),
+        *go1_lines(root),
+        *battery_lines(root),
         *suite_lines(root),
         END,
     ]
@@ -287,108 +291,6 @@ def headline_table(rows: list[dict[str, Any]]) -> list[str]:
             "terrain) |"
         )
     return lines
-
-
-def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
-    """The headline figures of issue 17 for the policy ``name`` of a suite document.
-
-    ``beats``: scenarios where its paired mean power change against the tuned schedule is
-    below 0 with its tracking error within +5% of the tuned's (``beats_ci``: those whose paired
-    95% interval lies below 0 too), of ``scenarios`` it ran in; ``gap_share``: the share of the
-    tuned-to-oracle power gap it closes over the scenarios that have a gap (``gap_scenarios``;
-    None without oracles); ``falls`` and ``episodes`` summed over the scenarios;
-    ``certificate_violations`` summed (None where nothing was counted: no switching
-    certificate); ``label``: the suite's own label of the row (``mean over training seeds
-    (N)``, ``shipped policy's own numbers``, ...).
-    """
-    head = (doc.get("headline") or {}).get(name)
-    beats = beats_ci = scenarios = falls = episodes = 0
-    violations: list[int] = []
-    label = ""
-    for s in doc["scenarios"]:
-        rows = s["controllers"]
-        if name not in rows:
-            continue
-        row, tuned = rows[name], rows["tuned"]
-        label = label or row["label"]
-        scenarios += 1
-        falls += int(row["falls"])
-        episodes += int(row["episodes"])
-        if row.get("certificate_violations") is not None:
-            violations.append(int(row["certificate_violations"]))
-        if head is not None and s["name"] in head["per_scenario"]:
-            tracking = bool(head["per_scenario"][s["name"]]["tracking_within_5pct"])
-        else:
-            limit = (1 + SUITE_TRACKING) * tuned["tracking_rmse_rad"]["mean"]
-            tracking = row["tracking_rmse_rad"]["mean"] <= limit
-        power = row["vs_tuned"]["avg_mech_power_w"]
-        if tracking and power["mean"] is not None and power["mean"] < 0:
-            beats += 1
-            beats_ci += bool(power["ci_high"] is not None and power["ci_high"] < 0)
-    gaps = [v for v in (head or {}).get("per_scenario", {}).values() if v["share"] is not None]
-    return {
-        "label": label,
-        "scenarios": scenarios,
-        "beats": beats,
-        "beats_ci": beats_ci,
-        "gap_share": head.get("overall_share") if head else None,
-        "gap_scenarios": len(gaps),
-        "falls": falls,
-        "episodes": episodes,
-        "certificate_violations": sum(violations) if violations else None,
-    }
-
-
-def suite_lines(root: Path) -> list[str]:
-    """One bullet per suite result file of ``root/data/results`` (:data:`SUITE_PATTERN`),
-    one sub-bullet per policy (:func:`suite_figures`); ``[]`` when there is none.
-
-    Raises ``ValueError`` for a matching file that is not a suite document.
-    """
-    out: list[str] = []
-    for path in sorted((root / "data" / "results").glob(SUITE_PATTERN)):
-        doc = json.loads(path.read_text())
-        if doc.get("format") != "sacpid-eval-suite/1":
-            raise ValueError(f"{path.name} is not a suite result (format sacpid-eval-suite/1)")
-        prov = doc["provenance"]
-        cfg = prov["config"]
-        setting = "feedforward" if cfg["feedforward"] else "paper"
-        oracle = (
-            " and each scenario's oracle (fixed gains tuned in it)" if doc.get("headline") else ""
-        )
-        out += [
-            "",
-            f"- **Evaluation suite, {setting} setting** (`data/results/{path.name}`, "
-            f"{len(doc['scenarios'])} scenarios, {cfg['episodes']} episodes x {cfg['seconds']:g} s "
-            f"each on held-out seeds {_seeds(prov.get('eval_seeds'))}, the same for every "
-            f"controller; against the tuned fixed schedule `{cfg['tuned']}`{oracle}). Targets "
-            "of issue 17: less power than tuned at equal tracking in at least 80% of the "
-            "scenarios, at least half of the tuned-to-oracle gap closed, 0 falls, 0 certificate "
-            "violations.",
-        ]
-        names = dict.fromkeys(
-            n for s in doc["scenarios"] for n in s["controllers"] if n not in SUITE_FIXED
-        )
-        for name in names:
-            f = suite_figures(doc, name)
-            n = f["scenarios"]
-            share = f["gap_share"]
-            gap = (
-                f"closes {100 * share:.0f}% of the tuned-to-oracle power gap (summed over the "
-                f"{f['gap_scenarios']} scenarios with a gap)"
-                if share is not None
-                else "no tuned-to-oracle gap to close (n/a)"
-            )
-            cv = f["certificate_violations"]
-            out.append(
-                f"  - `{name}`, {f['label']}: less power than tuned with tracking within +5% in "
-                f"{f['beats']} of {n} scenarios ({100 * f['beats'] / n:.0f}%; {f['beats_ci']} "
-                f"with the paired 95% interval below 0); {gap}; {f['falls']} falls in "
-                f"{f['episodes']} episodes; "
-                + ("certificate violations not counted (no switching certificate)."
-                   if cv is None else f"{cv} certificate violations.")
-            )  # fmt: skip
-    return out
 
 
 def replace_section(text: str, section: str) -> str:
@@ -439,55 +341,6 @@ def _switching_lines(root: Path) -> list[str]:
     return out
 
 
-def _go1_lines(root: Path) -> list[str]:
-    """The Go1 evaluation (issue 18), when its file exists: SAC against the tuned schedule,
-    the mean over the training seeds (intervals over the seeds) and the policy picked by
-    training return (the best mean return over its last 5 training episodes; its own numbers)."""
-    path = root / "data" / "results" / GO1_FILE
-    if not path.is_file():
-        return []
-    doc = json.loads(path.read_text())
-    prov, ctrl, per_seed = doc["provenance"], doc["controllers"], doc.get("per_seed", {})
-    labels = sorted(k for k in per_seed if k.startswith("sac/"))
-    over = doc.get("relative_change_over_seeds", {}).get("sac", {}).get("vs_tuned", {})
-
-    def val(row: dict[str, Any], metric: str, digits: int) -> str:
-        s = row[metric]
-        if "ci_low" not in s:
-            return f"{s['mean']:.{digits}f}"
-        return f"{s['mean']:.{digits}f} [{s['ci_low']:.{digits}f}, {s['ci_high']:.{digits}f}]"
-
-    def rel(row: dict[str, Any], metric: str, stat: dict[str, Any] | None = None) -> str:
-        return _pct(_change(row[metric]["mean"], ctrl["tuned"][metric]["mean"]), stat)
-
-    def training_return(label: str) -> float:
-        policy = Path(prov["policies"][label]["path"])
-        curve = (root / policy / f"{policy.name}.csv").read_text().splitlines()
-        returns = [float(line.split(",")[1]) for line in curve[1:]][-5:]
-        return sum(returns) / len(returns)
-
-    picked = max(labels, key=training_return)
-    one = per_seed[picked]
-    totals = doc["totals"]["sac"]
-    return [
-        "",
-        f"- **Go1** (`data/results/{GO1_FILE}`, paper setting, Go1's scheduled switching set, "
-        f"SAC 50k steps x {len(labels)} training seeds; held-out seeds "
-        f"{_seeds(prov.get('eval_seeds'))}, {prov.get('episodes_per_terrain')} per terrain on "
-        f"flat, `rough:1`, `rough:2`): tuned fixed schedule "
-        f"{val(ctrl['tuned'], 'avg_mech_power_w', 2)} W mechanical, "
-        f"{val(ctrl['tuned'], 'tracking_rmse_rad', 4)} rad RMSE [95% interval over episodes]; "
-        f"SAC, mean of the training seeds, against tuned: power "
-        f"{rel(ctrl['sac'], 'avg_mech_power_w', over.get('avg_mech_power_w'))}, tracking error "
-        f"{rel(ctrl['sac'], 'tracking_rmse_rad', over.get('tracking_rmse_rad'))}, CoT_mech "
-        f"{rel(ctrl['sac'], 'cot_mech', over.get('cot_mech'))} [95% interval over the seeds]; "
-        f"the policy picked by training return (`{prov['policies'][picked]['path']}`), its own "
-        f"result: {val(one, 'avg_mech_power_w', 2)} W ({rel(one, 'avg_mech_power_w')}), "
-        f"{val(one, 'tracking_rmse_rad', 4)} rad ({rel(one, 'tracking_rmse_rad')}); "
-        f"{totals['falls']} falls, {totals['gain_violations']} gain violations.",
-    ]
-
-
 def _load(root: Path, name: str) -> dict[str, Any]:
     return json.loads((root / "data" / "results" / name).resolve().read_text())
 
@@ -510,26 +363,11 @@ def _policy_sha(path: Path) -> str:
     return str(manifest["policy"]["sha256"])
 
 
-def _change(value: float, base: float) -> float:
-    return 100.0 * (value - base) / abs(base) if base else math.nan
-
-
-def _pct(change: float, stat: dict[str, Any] | None) -> str:
-    text = f"{change:+.1f}%"
-    if stat is not None and stat.get("ci_low") is not None:
-        text += f" [{stat['ci_low']:+.1f}, {stat['ci_high']:+.1f}]"
-    return text
-
-
 def _stat(s: dict[str, Any], digits: int) -> str:
     text = f"{s['mean']:.{digits}f}"
     if s.get("n", 0) and s.get("n") < 10 and s.get("ci_low") is not None:
         text += f" [{s['ci_low']:.{digits}f}, {s['ci_high']:.{digits}f}]"
     return text
-
-
-def _seeds(seeds: Any) -> str:
-    return f"{seeds[0]}-{seeds[1]}" if isinstance(seeds, list) and len(seeds) == 2 else str(seeds)
 
 
 def _main() -> int:
