@@ -13,7 +13,9 @@ limits at each ``--substeps`` count against the ZOH analysis (:mod:`toolkit.sim.
 ``--stance-model contact_mimo`` scores the stance onsets against the whole-body model of
 :mod:`toolkit.stance_model` instead of the dead-load plants, and ``--measured FILE`` takes the
 measurements of a stored ``--stance`` run instead of simulating
-(:func:`toolkit.sim.stance_scoring.stance_rescore`).
+(:func:`toolkit.sim.stance_scoring.stance_rescore`). ``--contact-certificate --gainset FILE``
+checks a gain set's stance boxes on that whole-body model, fixed gains and switching
+(:mod:`toolkit.certify.contact_certificate`; JSON and a plot, exit 0 when both hold, else 1).
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ __all__ = ["cmd_validate", "register", "summary_rows"]
 #: Default output of each mode.
 DEFAULT_OUT = {"swing": "data/results/sim_vs_model.json",
                "stance": "data/results/stance_validation.json",
-               "substeps": "data/results/substep_limits.json"}  # fmt: skip
+               "substeps": "data/results/substep_limits.json",
+               "contact": "data/results/contact_certificate.json"}  # fmt: skip
 
 
 def register(subparsers) -> argparse.ArgumentParser:
@@ -75,13 +78,30 @@ def register(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="swing and stance limits against the ZOH analysis per --substeps",
     )
+    mode.add_argument(
+        "--contact-certificate",
+        action="store_true",
+        help="check --gainset's stance boxes on the whole-body contact stance model: every "
+        "vertex's spectral radius and a switching LMI per group, per --payload",
+    )
+    p.add_argument(
+        "--gainset",
+        default=None,
+        help="--contact-certificate: the gain set whose stance boxes are checked",
+    )
+    p.add_argument(
+        "--solver",
+        choices=("CLARABEL", "SCS"),
+        default=None,
+        help="--contact-certificate: cvxpy solver of the LMI (default CLARABEL)",
+    )
     p.add_argument(
         "--payload",
         dest="stance_payloads",  # a list: not the scalar --payload rule of evaluate/simulate
         type=float,
         nargs="+",
         default=None,
-        help="--stance: base payload fractions (default 0 0.25 0.5)",
+        help="--stance, --contact-certificate: base payload fractions (default 0 0.25 0.5)",
     )
     p.add_argument(
         "--onset",
@@ -110,7 +130,9 @@ def register(subparsers) -> argparse.ArgumentParser:
         "simulating (its rows' groups, payloads and onsets)",
     )
     p.add_argument(
-        "--plot", default=None, help="--stance: PNG of the comparison (default: --out with .png)"
+        "--plot",
+        default=None,
+        help="--stance, --contact-certificate: PNG of the result (default: --out with .png)",
     )
     p.add_argument("--rotor-inertia", choices=("gear", "links"), default="gear",
                    help="PyBullet's rotor model (toolkit.sim.world; default gear)")  # fmt: skip
@@ -181,9 +203,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from toolkit.robots import load_robot
 
     mode = "stance" if args.stance else "substeps" if args.substep_table else "swing"
-    if args.stance_payloads is not None and mode != "stance":
+    if getattr(args, "contact_certificate", False):
+        mode = "contact"
+    for flag, value in (("--gainset", getattr(args, "gainset", None)),
+                        ("--solver", getattr(args, "solver", None))):  # fmt: skip
+        if value is not None and mode != "contact":
+            raise ToolkitInputError(f"{flag} needs --contact-certificate")
+    if args.stance_payloads is not None and mode not in ("stance", "contact"):
         raise ToolkitInputError("--payload needs --stance")
-    if args.plot is not None and mode != "stance":
+    if args.plot is not None and mode not in ("stance", "contact"):
         raise ToolkitInputError("--plot needs --stance")
     if args.onset is not None and mode != "stance":
         raise ToolkitInputError("--onset needs --stance")
@@ -195,6 +223,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
         raise ToolkitInputError("--leg and --rotor-inertia apply to the swing-leg validation only")
     if args.substeps is not None and any(not 1 <= n <= 64 for n in args.substeps):
         raise ToolkitInputError(f"--substeps must be integers in 1..64, got {args.substeps}")
+    if mode == "contact":
+        _check_contact(args)
     if mode == "stance" and args.substeps is not None and len(args.substeps) != 1:
         raise ToolkitInputError("--stance takes one --substeps count (use --substep-table)")
     args.out = args.out or DEFAULT_OUT[mode]
@@ -202,11 +232,32 @@ def cmd_validate(args: argparse.Namespace) -> int:
     for g in args.group or ():
         if g not in robot.groups:
             raise ToolkitInputError(f"unknown group {g!r}; groups: {', '.join(robot.groups)}")
+    if mode == "contact":
+        from toolkit.commands.validate_contact import cmd_contact
+
+        return cmd_contact(args, robot)
     if mode == "stance":
         return _cmd_stance(args, robot)
     if mode == "substeps":
         return _cmd_substep_table(args, robot)
     return _cmd_swing(args, robot)
+
+
+def _check_contact(args: argparse.Namespace) -> None:
+    """Refuse what ``--contact-certificate`` cannot use, before any work."""
+    from pathlib import Path
+
+    from toolkit.errors import ToolkitInputError
+
+    if args.gainset is None:
+        raise ToolkitInputError("--contact-certificate needs --gainset FILE")
+    if not Path(args.gainset).is_file():
+        raise ToolkitInputError(f"--gainset {args.gainset}: no such file")
+    if args.substeps is not None:
+        raise ToolkitInputError("--substeps does not apply to --contact-certificate (ZOH model)")
+    for p in args.stance_payloads or ():
+        if not (math.isfinite(p) and 0.0 <= p <= 2.0):
+            raise ToolkitInputError(f"--payload fractions must lie in [0, 2], got {p:g}")
 
 
 def _provenance(args: argparse.Namespace, robot: Any, config: dict[str, Any], started) -> dict:
