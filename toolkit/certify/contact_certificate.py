@@ -104,7 +104,8 @@ class ContactCertificate:
     """The result of :func:`contact_certificate`.
 
     ``fixed`` holds one row per payload (worst vertex radius, where, the centre's radius);
-    ``radii`` the radius at every vertex (payload, vertex), vertex order of ``vertices``;
+    ``radii`` the radius at every vertex (payload, vertex), in the order of ``vertices``
+    (``(V, groups, 3)``), the box centres last;
     ``lmi`` the switching verdicts; ``affine_error`` the largest relative gap
     ``|A(mid) - (A(lo) + A(hi)) / 2|`` over the gains, the premise of the vertex argument.
     """
@@ -146,6 +147,7 @@ class ContactCertificate:
                 ),
                 "verdicts": [v.as_dict() for v in self.lmi],
             },
+            "vertices": self.vertices.tolist(),
             "vertex_radii": self.radii.tolist(),
         }
 
