@@ -13,6 +13,8 @@ Modules, in flow order:
 - :mod:`~toolkit.certify.lmi` (with :mod:`~toolkit.certify.sdp`): the switched-system LMI
   certificate of a group's phase boxes, through cvxpy (not imported here: cvxpy loads on use);
 - :mod:`~toolkit.certify.falsify`: adversarial switching sequences beside the proof;
+- :mod:`~toolkit.certify.contact_certificate`: a set's stance boxes re-checked on the
+  whole-body contact stance model (not imported here: its name is its main function's);
 - :mod:`~toolkit.certify.gainset`: the :class:`GainSet` artefact and its JSON I/O (imports the
   checker, never the design).
 

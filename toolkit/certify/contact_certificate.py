@@ -382,7 +382,9 @@ def _motion_basis(model: ContactStanceModel, size: int, integral: bool) -> tuple
     return (s, s @ keep, s @ drop), info
 
 
-def _affine_error(model: ContactStanceModel, robot: Robot, groups: tuple, lo, hi) -> float:
+def _affine_error(
+    model: ContactStanceModel, robot: Robot, groups: tuple, lo: np.ndarray, hi: np.ndarray
+) -> float:
     """Largest ``|A(mid) - (A(lo) + A(hi)) / 2| / |A|`` over each gain of each group."""
     centre = 0.5 * (lo + hi)
     worst = 0.0
@@ -404,7 +406,9 @@ def _centre_scaling(a_centre: np.ndarray) -> np.ndarray:
     return np.linalg.cholesky(0.5 * (pc + pc.T)).T
 
 
-def _lmi(scale: np.ndarray, mats: np.ndarray, payload: float, varying: tuple, solver: str):
+def _lmi(
+    scale: np.ndarray, mats: np.ndarray, payload: float, varying: tuple, solver: str
+) -> tuple[LmiVerdict, np.ndarray | None]:
     """The verdict of one switching check and its ``P`` (scaled coordinates) or None."""
     t0 = time.perf_counter()
     scaled = scale @ mats @ np.linalg.inv(scale)
@@ -432,7 +436,9 @@ def _lmi(scale: np.ndarray, mats: np.ndarray, payload: float, varying: tuple, so
     return verdict, p if ok else None
 
 
-def _all_at_once(scale, mats, found: list, payload: float, groups: tuple) -> LmiVerdict:
+def _all_at_once(
+    scale: np.ndarray, mats: np.ndarray, found: list, payload: float, groups: tuple
+) -> LmiVerdict:
     """All groups switching: the one-group ``P`` (and their mean) re-checked at every vertex."""
     t0 = time.perf_counter()
     scaled = scale @ mats @ np.linalg.inv(scale)
