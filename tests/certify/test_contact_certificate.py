@@ -81,12 +81,15 @@ def test_a_kd_box_beyond_the_contact_onset_is_not_certified(solo) -> None:
     box = (np.array([3.0, 0.0, 0.3]), np.array([3.0, 0.0, 3.0 * kd_high]))
     gs = GainSet(**{**gs.__dict__, "bounds": {**gs.bounds, "KFE": box}})
     res = contact_certificate(gs, robot, payloads=(0.0,), lmi_groups=("KFE",))
+    assert res.vertices.shape == (2, 3, 3)  # only KFE's Kd spans a range
     assert not res.fixed_certified and res.fixed[0]["worst_radius"] > 1.0
     assert res.fixed[0]["worst_vertex"]["KFE"][2] == pytest.approx(3.0 * kd_high)
     assert res.fixed[0]["centre_radius"] > 1.0  # 1.5 kd_high at the centre: unstable too
     one = [v for v in res.lmi if v.varying == ("KFE",)]
     assert len(one) == 1 and not one[0].certified and one[0].bound is None
     assert not res.as_dict()["switching"]["certified_all_at_once"]
+    everything = [v for v in res.lmi if v.varying == GROUPS]
+    assert len(everything) == 1 and everything[0].vertices == 2 and not everything[0].certified
     assert res.affine_error < 1e-9
 
 

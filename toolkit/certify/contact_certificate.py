@@ -450,6 +450,8 @@ def _all_at_once(
     method = (
         "one-group Lyapunov matrices and their mean, re-checked at every vertex "
         "(the full SDP over all vertices is not solved)"
+        if cands
+        else "no one-group Lyapunov matrix to re-check (the full SDP is not solved)"
     )
     return LmiVerdict(
         payload, groups, len(mats), radius, None, best, ok, method, time.perf_counter() - t0
