@@ -20,6 +20,7 @@ from toolkit.certify.contact_certificate import (
     ASSUMPTIONS,
     common_lyapunov,
     contact_certificate,
+    cutting_plane_lyapunov,
     lyapunov_bound,
     motion_loops,
 )
@@ -120,6 +121,25 @@ def test_common_lyapunov_certifies_a_small_box_and_refuses_a_large_one() -> None
     assert p_big is None or lyapunov_bound(p_big, big) >= 1.0
 
 
+def test_cutting_planes_prove_every_vertex_from_a_subset() -> None:
+    # A KFE-like swing joint on an 8 x 8 grid of (Kp, Kd): 64 loops, a few of them in the SDP;
+    # the state scaled by the centre loop's Lyapunov matrix, as contact_certificate does.
+    import scipy.linalg as sl
+
+    cfg = PIDConfig(dt=0.001)
+    grid = [[kp, 0.0, kd] for kp in np.linspace(4.4, 4.8, 8) for kd in np.linspace(0.2, 0.24, 8)]
+    mats = joint_closed_loops(7.7e-4, 2e-3, 0.02, np.array(grid), cfg, integral=False)
+    centre = joint_closed_loops(
+        7.7e-4, 2e-3, 0.02, np.array([[4.6, 0, 0.22]]), cfg, integral=False
+    )[0]
+    lt = np.linalg.cholesky(sl.solve_discrete_lyapunov(centre.T, np.eye(5))).T
+    scaled = lt @ mats @ np.linalg.inv(lt)
+    radius = np.abs(np.linalg.eigvals(scaled)).max()
+    p, bound, used = cutting_plane_lyapunov(scaled, 1 - 0.1 * (1 - radius), add=2)
+    assert p is not None and bound < 1.0 and used < len(mats)
+    assert lyapunov_bound(p, scaled) == pytest.approx(bound, abs=1e-12)  # holds at all 64
+
+
 def _run(argv: list[str]) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -137,6 +157,7 @@ def _run(argv: list[str]) -> tuple[int, str, str]:
         (["--contact-certificate", "--gainset", "{tmp}/none.json"], "no such file"),
         (["--gainset", "data/gainsets/solo12_switching.json"], "needs --contact-certificate"),
         (["--solver", "SCS"], "needs --contact-certificate"),
+        (["--all-groups-sdp"], "needs --contact-certificate"),
         (["--contact-certificate", "--stance", "--gainset", "x"], "not allowed with"),
         (
             [

@@ -54,6 +54,7 @@ __all__ = [
     "LmiVerdict",
     "common_lyapunov",
     "contact_certificate",
+    "cutting_plane_lyapunov",
     "lyapunov_bound",
     "motion_loops",
 ]
@@ -159,6 +160,7 @@ def contact_certificate(
     payloads: Sequence[float] = (0.0, 0.25, 0.5),
     lmi_groups: Sequence[str] | None = None,
     all_groups: bool = True,
+    all_groups_sdp: bool = False,
     solver: str = "CLARABEL",
 ) -> ContactCertificate:
     """Check a gain set's stance boxes on the contact stance model, fixed and switching.
@@ -179,6 +181,9 @@ def contact_certificate(
         Also check all groups switching at once (``8^G`` vertices) with the Lyapunov matrices
         found one group at a time and their mean, re-checked at every vertex (the full SDP
         over all vertices is not solved: too large for a 2-core machine).
+    all_groups_sdp : bool
+        Where those fail, search all groups at once by :func:`cutting_plane_lyapunov` (about
+        10 min per payload for Solo12 on 2 cores).
     solver : str
         cvxpy solver (``"CLARABEL"`` or ``"SCS"``).
 
@@ -240,7 +245,10 @@ def contact_certificate(
             if p is not None:
                 found.append(p)
         if all_groups and len(groups) > 1:
-            verdicts.append(_all_at_once(scale, a_all[:-1], found, payload, groups))
+            verdict = _all_at_once(
+                scale, a_all[:-1], found, payload, groups, all_groups_sdp, solver
+            )
+            verdicts.append(verdict)
     return ContactCertificate(
         robot=robot.name,
         groups=groups,
@@ -323,6 +331,39 @@ def common_lyapunov(mats: np.ndarray, rho: float, solver: str = "CLARABEL") -> n
         return None
     out = 0.5 * (p.value + p.value.T)
     return out if np.all(np.isfinite(out)) else None
+
+
+def cutting_plane_lyapunov(
+    mats: np.ndarray, rho: float, solver: str = "CLARABEL", *, add: int = 8, rounds: int = 25
+) -> tuple[np.ndarray | None, float | None, int]:
+    """:func:`common_lyapunov` on a growing subset of ``mats``: the ``add`` vertices of largest
+    ``||A_v||_P`` join the subset until ``P`` holds at every vertex (:func:`lyapunov_bound`).
+
+    ``mats`` should be conditioned (scaled as :func:`contact_certificate` does): a small subset's
+    SDP is otherwise easily beyond the solver. Returns ``(P, bound, vertices used)``; ``P`` is
+    None where the subset's SDP fails or
+    ``rounds`` pass without a ``P`` that holds everywhere (``bound`` is then the last one's).
+
+    >>> a = np.array([[[0.5, 0.4], [0.0, 0.5]], [[0.5, 0.0], [0.4, 0.5]], [[0.6, 0.0], [0.0, 0.6]]])
+    >>> p, bound, used = cutting_plane_lyapunov(a, 0.95, add=1)
+    >>> bool(bound < 1), used <= 3
+    (True, True)
+    """
+    radius = np.abs(np.linalg.eigvals(mats)).max(axis=-1)
+    active = list(np.argsort(-radius)[:add])
+    bound = None
+    for _ in range(int(rounds)):
+        p = common_lyapunov(mats[active], rho, solver)
+        if p is None:
+            return None, bound, len(active)
+        low = np.linalg.cholesky(p)
+        norms = np.linalg.norm(low.T @ mats @ np.linalg.inv(low.T), 2, axis=(1, 2))
+        bound = float(norms.max())
+        if bound < 1.0 - BOUND_TOL:
+            return p, bound, len(active)
+        worst = [int(i) for i in np.argsort(-norms) if i not in active]
+        active += [i for i in worst[:add] if norms[i] >= 1.0 - BOUND_TOL] or worst[:1]
+    return None, bound, len(active)
 
 
 def lyapunov_bound(p: np.ndarray, mats: np.ndarray) -> float:
@@ -437,7 +478,13 @@ def _lmi(
 
 
 def _all_at_once(
-    scale: np.ndarray, mats: np.ndarray, found: list, payload: float, groups: tuple
+    scale: np.ndarray,
+    mats: np.ndarray,
+    found: list,
+    payload: float,
+    groups: tuple,
+    sdp: bool,
+    solver: str,
 ) -> LmiVerdict:
     """All groups switching: the one-group ``P`` (and their mean) re-checked at every vertex."""
     t0 = time.perf_counter()
@@ -453,6 +500,12 @@ def _all_at_once(
         if cands
         else "no one-group Lyapunov matrix to re-check (the full SDP is not solved)"
     )
+    rho = None
+    if sdp and not ok and radius < 1.0:
+        rho = 1.0 - DECAY_FRACTION * (1.0 - radius)
+        p, best, used = cutting_plane_lyapunov(scaled, rho, solver)
+        ok = p is not None
+        method = f"sdp on {used} of the vertices (cutting planes), re-checked at every vertex"
     return LmiVerdict(
-        payload, groups, len(mats), radius, None, best, ok, method, time.perf_counter() - t0
+        payload, groups, len(mats), radius, rho, best, ok, method, time.perf_counter() - t0
     )

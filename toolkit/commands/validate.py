@@ -90,6 +90,12 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="--contact-certificate: the gain set whose stance boxes are checked",
     )
     p.add_argument(
+        "--all-groups-sdp",
+        action="store_true",
+        help="--contact-certificate: also solve the LMI of all groups switching at once "
+        "(cutting planes over every vertex; about 10 min per payload)",
+    )
+    p.add_argument(
         "--solver",
         choices=("CLARABEL", "SCS"),
         default=None,
@@ -205,8 +211,11 @@ def cmd_validate(args: argparse.Namespace) -> int:
     mode = "stance" if args.stance else "substeps" if args.substep_table else "swing"
     if getattr(args, "contact_certificate", False):
         mode = "contact"
-    for flag, value in (("--gainset", getattr(args, "gainset", None)),
-                        ("--solver", getattr(args, "solver", None))):  # fmt: skip
+    sdp = getattr(args, "all_groups_sdp", False) or None
+    solver = getattr(args, "solver", None)
+    contact_only = (("--gainset", getattr(args, "gainset", None)), ("--solver", solver),
+                    ("--all-groups-sdp", sdp))  # fmt: skip
+    for flag, value in contact_only:
         if value is not None and mode != "contact":
             raise ToolkitInputError(f"{flag} needs --contact-certificate")
     if args.stance_payloads is not None and mode not in ("stance", "contact"):

@@ -40,8 +40,9 @@ def cmd_contact(args: argparse.Namespace, robot: Any) -> int:
     payloads = tuple(args.stance_payloads) if args.stance_payloads else (0.0, 0.25, 0.5)
     solver = args.solver or "CLARABEL"
     groups = tuple(dict.fromkeys(args.group)) if args.group else None
+    sdp = bool(getattr(args, "all_groups_sdp", False))
     result = contact_certificate(
-        gain_set, robot, payloads=payloads, lmi_groups=groups, solver=solver
+        gain_set, robot, payloads=payloads, lmi_groups=groups, all_groups_sdp=sdp, solver=solver
     )
     plot = Path(args.plot) if args.plot else Path(args.out).with_suffix(".png")
     argv = sys.argv[1:] if sys.argv[1:] and sys.argv[1] == "validate" else None
@@ -61,6 +62,7 @@ def cmd_contact(args: argparse.Namespace, robot: Any) -> int:
             "solver": solver,
             "lmi_groups": groups,
             "decay_fraction": DECAY_FRACTION,
+            "all_groups_sdp": sdp,
             "stance_model": "contact_mimo",
         },
         "seed": 0,
@@ -116,4 +118,6 @@ def _command_of(args: argparse.Namespace) -> str:
         words += ["--payload", *map(str, args.stance_payloads)]
     if args.solver:
         words += ["--solver", args.solver]
+    if getattr(args, "all_groups_sdp", False):
+        words += ["--all-groups-sdp"]
     return shlex.join([*words, "--out", str(args.out)])
