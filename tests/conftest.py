@@ -1,4 +1,5 @@
-"""Fixtures shared by test modules: the docs site, built once per test session.
+"""Fixtures shared by test modules: the docs site, built once per test session, and the CLI
+run in-process (``run_cli``).
 
 ``tests/test_docs.py`` checks the site and ``tests/test_browser.py`` opens it in Chromium; both
 use this one strict build (3-10 minutes on the loaded 2-core machine), never two.
@@ -6,10 +7,13 @@ use this one strict build (3-10 minutes on the loaded 2-core machine), never two
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -60,3 +64,21 @@ def docs_site(tmp_path_factory) -> DocsSite:
     assert proc.returncode == 0, f"mkdocs build --strict failed:\n{tail}"
     print(f"docs built in {seconds:.1f} s")
     return DocsSite(out, modules, commands)
+
+
+@pytest.fixture
+def run_cli() -> Callable[[list[str]], tuple[int, str, str]]:
+    """``run(argv) -> (status, stdout, stderr)``: ``sacpid`` run in-process, argparse's usage
+    errors (``SystemExit``) turned into their status."""
+    from toolkit.cli import main
+
+    def run(argv: list[str]) -> tuple[int, str, str]:
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main(argv)
+            except SystemExit as exc:
+                status = exc.code if isinstance(exc.code, int) else 1
+        return status, out.getvalue(), err.getvalue()
+
+    return run

@@ -103,7 +103,8 @@ def suite_lines(root: Path) -> list[str]:
         out += [
             "",
             f"- **Evaluation suite, {setting} setting** (`data/results/{path.name}`, "
-            f"{len(doc['scenarios'])} scenarios, {cfg['episodes']} episodes x {cfg['seconds']:g} s "
+            f"{_count(len(doc['scenarios']), 'scenario')}, {_count(cfg['episodes'], 'episode')} x "
+            f"{cfg['seconds']:g} s "
             f"each on held-out seeds {_seeds(prov.get('eval_seeds'))}, the same for every "
             f"controller; against the tuned fixed schedule `{cfg['tuned']}`{oracle}). Targets "
             "of issue 17: less power than tuned at equal tracking in at least 80% of the "
@@ -119,16 +120,17 @@ def suite_lines(root: Path) -> list[str]:
             share = f["gap_share"]
             gap = (
                 f"closes {100 * share:.0f}% of the tuned-to-oracle power gap (summed over the "
-                f"{f['gap_scenarios']} scenarios with a gap)"
+                f"{_count(f['gap_scenarios'], 'scenario')} with a gap)"
                 if share is not None
                 else "no tuned-to-oracle gap to close (n/a)"
             )
             cv = f["certificate_violations"]
             out.append(
                 f"  - `{name}`, {f['label']}: less power than tuned with tracking within +5% in "
-                f"{f['beats']} of {n} scenarios ({100 * f['beats'] / n:.0f}%; {f['beats_ci']} "
-                f"with the paired 95% interval below 0); {gap}; {f['falls']} falls in "
-                f"{f['episodes']} episodes; "
+                f"{f['beats']} of {_count(n, 'scenario')} ({100 * f['beats'] / n:.0f}%; "
+                f"{f['beats_ci']} "
+                f"with the paired 95% interval below 0); {gap}; {_count(f['falls'], 'fall')} in "
+                f"{_count(f['episodes'], 'episode')}; "
                 + ("certificate violations not counted (no switching certificate)."
                    if cv is None else f"{cv} certificate violations.")
             )  # fmt: skip
@@ -245,6 +247,10 @@ def _pct(change: float, stat: dict[str, Any] | None) -> str:
     if stat is not None and stat.get("ci_low") is not None:
         text += f" [{stat['ci_low']:+.1f}, {stat['ci_high']:+.1f}]"
     return text
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def _seeds(seeds: Any) -> str:

@@ -7,9 +7,7 @@ The real Solo12 contact model and real cvxpy; the runs are the cheapest that tes
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import io
 import json
 from pathlib import Path
 
@@ -27,7 +25,6 @@ from toolkit.certify.contact_certificate import (
 from toolkit.certify.gainset import GainSet
 from toolkit.certify.sdp import box_vertices
 from toolkit.certify.switching import joint_closed_loops
-from toolkit.cli import main
 from toolkit.pid import PIDConfig
 from toolkit.pid_ss import pid_closed_loop
 from toolkit.robots import load_robot
@@ -140,16 +137,6 @@ def test_cutting_planes_prove_every_vertex_from_a_subset() -> None:
     assert lyapunov_bound(p, scaled) == pytest.approx(bound, abs=1e-12)  # holds at all 64
 
 
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            status = main(argv)
-        except SystemExit as exc:
-            status = exc.code if isinstance(exc.code, int) else 1
-    return status, out.getvalue(), err.getvalue()
-
-
 @pytest.mark.parametrize(
     ("argv", "fragment"),
     [
@@ -201,9 +188,9 @@ def _run(argv: list[str]) -> tuple[int, str, str]:
         ),
     ],
 )
-def test_bad_contact_options_exit_2_in_one_line(argv, fragment, tmp_path: Path) -> None:
+def test_bad_contact_options_exit_2_in_one_line(argv, fragment, tmp_path: Path, run_cli) -> None:
     argv = [a.format(tmp=tmp_path) for a in argv]
-    status, _, err = _run(["validate", *argv, "--out", str(tmp_path / "c.json")])
+    status, _, err = run_cli(["validate", *argv, "--out", str(tmp_path / "c.json")])
     lines = err.strip().splitlines()
     assert status == 2 and len(lines) == 1, err
     assert "Traceback" not in err and fragment.lower() in lines[0].lower(), lines[0]

@@ -6,25 +6,11 @@ the cheapest onsets); the measured values themselves are checked in tests/sim/.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 from pathlib import Path
 
 import pytest
-
-from toolkit.cli import main
-
-
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            status = main(argv)
-        except SystemExit as exc:  # argparse's usage errors
-            status = exc.code if isinstance(exc.code, int) else 1
-    return status, out.getvalue(), err.getvalue()
 
 
 @pytest.mark.parametrize(
@@ -46,20 +32,20 @@ def _run(argv: list[str]) -> tuple[int, str, str]:
         (["--onset", "kd_high"], "--onset needs --stance"),
     ],
 )
-def test_bad_options_exit_2_in_one_line(argv, fragment, tmp_path: Path) -> None:
+def test_bad_options_exit_2_in_one_line(argv, fragment, tmp_path: Path, run_cli) -> None:
     (tmp_path / "afile").write_text("a file\n")
     argv = [a.format(tmp=tmp_path) for a in argv]
-    status, _, err = _run(["validate", *argv, "--out", str(tmp_path / "v.json")])
+    status, _, err = run_cli(["validate", *argv, "--out", str(tmp_path / "v.json")])
     lines = err.strip().splitlines()
     assert status == 2 and len(lines) == 1, err
     assert "Traceback" not in err and fragment.lower() in lines[0].lower(), lines[0]
     assert not (tmp_path / "v.json").exists()
 
 
-def test_stance_writes_json_and_plot_with_provenance(tmp_path: Path) -> None:
+def test_stance_writes_json_and_plot_with_provenance(tmp_path: Path, run_cli) -> None:
     # The cheapest onset: kd_high of KFE (0.4 s runs), no payload.
     out, plot = tmp_path / "s.json", tmp_path / "s.png"
-    status, printed, _ = _run(["validate", "--stance", "--group", "KFE", "--payload", "0",
+    status, printed, _ = run_cli(["validate", "--stance", "--group", "KFE", "--payload", "0",
                                "--onset", "kd_high", "--out", str(out), "--plot", str(plot),
                                "--json"])  # fmt: skip
     assert status == 0

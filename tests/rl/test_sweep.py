@@ -385,20 +385,25 @@ def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, 
     assert section == current.replace(docs_headline.END, "\n".join([*lines, docs_headline.END]))
     head, sac, own = lines[1:]
     assert head.startswith("- **Evaluation suite, paper setting** (`data/results/suite_paper")
-    assert "1 scenarios, 1 episodes x 1 s each on held-out seeds 20000-20000" in head
+    assert "1 scenario, 1 episode x 1 s each on held-out seeds 20000-20000" in head
     for name, line in (("sac", sac), ("shipped", own)):
         row, tuned = rows[name], rows["tuned"]
         assert line.startswith(f"  - `{name}`, {row['label']}: ")
         power = row["vs_tuned"]["avg_mech_power_w"]["mean"]
         ok = row["tracking_rmse_rad"]["mean"] <= 1.05 * tuned["tracking_rmse_rad"]["mean"]
         beats = int(power < 0 and ok)
-        assert f"within +5% in {beats} of 1 scenarios ({100 * beats}%" in line
+        assert f"within +5% in {beats} of 1 scenario ({100 * beats}%" in line
         share = doc["headline"][name]["overall_share"]
         if share is None:
             assert "no tuned-to-oracle gap to close" in line
         else:
             assert f"closes {100 * share:.0f}% of the tuned-to-oracle power gap" in line
-        assert f"{row['falls']} falls in {row['episodes']} episodes" in line
+        falls, episodes = row["falls"], row["episodes"]
+        fall_word, episode_word = (
+            ("fall" if falls == 1 else "falls"),
+            ("episode" if episodes == 1 else "episodes"),
+        )
+        assert f"{falls} {fall_word} in {episodes} {episode_word}" in line
         cv = row["certificate_violations"]
         assert (f"{cv} certificate violations" if cv is not None else "not counted") in line
     # The generator follows the file: the shipped policy made to beat tuned (paired interval
@@ -413,9 +418,9 @@ def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, 
     )
     (root / "data" / "results" / "suite_paper.json").write_text(json.dumps(doc))
     own = docs_headline.suite_lines(root)[3]
-    assert "within +5% in 1 of 1 scenarios (100%; 1 with the paired 95% interval below 0)" in own
-    assert "closes 50% of the tuned-to-oracle power gap (summed over the 1 scenarios" in own
-    assert "1 falls in 1 episodes" in own
+    assert "within +5% in 1 of 1 scenario (100%; 1 with the paired 95% interval below 0)" in own
+    assert "closes 50% of the tuned-to-oracle power gap (summed over the 1 scenario" in own
+    assert "1 fall in 1 episode;" in own
 
 
 @pytest.mark.parametrize(

@@ -8,8 +8,6 @@ comparison with the measurements' provenance.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 from pathlib import Path
@@ -17,7 +15,6 @@ from pathlib import Path
 import pytest
 from numpy.testing import assert_allclose
 
-from toolkit.cli import main
 from toolkit.errors import ToolkitInputError
 from toolkit.sim.stance_scoring import stance_rescore
 from toolkit.sim.stance_validation import StanceConfig
@@ -69,21 +66,11 @@ def test_rescore_refuses_rows_it_cannot_score(solo12) -> None:
     assert StanceConfig(stance_model="contact_mimo").as_dict()["stance_model"] == "contact_mimo"
 
 
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            status = main(argv)
-        except SystemExit as exc:
-            status = exc.code if isinstance(exc.code, int) else 1
-    return status, out.getvalue(), err.getvalue()
-
-
-def test_cli_measured_writes_the_contact_comparison(stored, tmp_path: Path) -> None:
+def test_cli_measured_writes_the_contact_comparison(stored, tmp_path: Path, run_cli) -> None:
     # HAA's three rows with no payload (one model build, not nine): the file keeps its format.
     src, out = tmp_path / "m.json", tmp_path / "c.json"
     src.write_text(json.dumps({**stored, "rows": stored["rows"][:3]}))
-    status, text, err = _run(["validate", "--stance", "--stance-model", "contact_mimo",
+    status, text, err = run_cli(["validate", "--stance", "--stance-model", "contact_mimo",
                               "--measured", str(src), "--out", str(out), "--json"])  # fmt: skip
     assert status == 0, err
     doc = json.loads(out.read_text())
@@ -107,19 +94,19 @@ def test_cli_measured_writes_the_contact_comparison(stored, tmp_path: Path) -> N
         (["--stance", "--stance-model", "springs"], "invalid choice"),
     ],
 )
-def test_cli_bad_options_exit_2_in_one_line(argv, fragment, tmp_path: Path) -> None:
+def test_cli_bad_options_exit_2_in_one_line(argv, fragment, tmp_path: Path, run_cli) -> None:
     (tmp_path / "bad.json").write_text('{"rows": 3}\n')
     argv = [a.format(tmp=tmp_path, stored=STORED) for a in argv]
-    status, _, err = _run(["validate", *argv, "--out", str(tmp_path / "v.json")])
+    status, _, err = run_cli(["validate", *argv, "--out", str(tmp_path / "v.json")])
     lines = err.strip().splitlines()
     assert status == 2 and len(lines) == 1, err
     assert fragment.lower() in lines[0].lower(), lines[0]
     assert not (tmp_path / "v.json").exists()
 
 
-def test_cli_refuses_to_overwrite_the_measurements(tmp_path: Path) -> None:
+def test_cli_refuses_to_overwrite_the_measurements(tmp_path: Path, run_cli) -> None:
     src = tmp_path / "m.json"
     src.write_text(STORED.read_text())
-    status, _, err = _run(["validate", "--stance", "--measured", str(src), "--out", str(src)])
+    status, _, err = run_cli(["validate", "--stance", "--measured", str(src), "--out", str(src)])
     assert status == 2 and "--out must differ" in err
     assert src.read_text() == STORED.read_text()
