@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 __all__ = [
     "BATTERY_FILE",
@@ -141,17 +141,10 @@ def go1_lines(root: Path) -> list[str]:
     """The Go1 evaluation (issue 18), when its file exists: SAC against the tuned schedule,
     the mean over the training seeds (intervals over the seeds) and the policy picked by
     training return (the best mean return over its last 5 training episodes; its own numbers)."""
-    path = root / "data" / "results" / GO1_FILE
-    if not path.is_file():
+    run = _seeded_run(root, GO1_FILE, "tuned")
+    if run is None:
         return []
-    doc = json.loads(path.read_text())
-    prov, ctrl, per_seed = doc["provenance"], doc["controllers"], doc.get("per_seed", {})
-    labels = sorted(k for k in per_seed if k.startswith("sac/"))
-    over = doc.get("relative_change_over_seeds", {}).get("sac", {}).get("vs_tuned", {})
-    tuned = ctrl["tuned"]
-    picked = _picked(root, prov, labels)
-    one = per_seed[picked]
-    totals = doc["totals"]["sac"]
+    prov, sac, tuned, over, labels, picked, one, totals = run
     return [
         "",
         f"- **Go1** (`data/results/{GO1_FILE}`, paper setting, Go1's scheduled switching set, "
@@ -161,10 +154,10 @@ def go1_lines(root: Path) -> list[str]:
         f"{_val(tuned, 'avg_mech_power_w', 2)} W mechanical, "
         f"{_val(tuned, 'tracking_rmse_rad', 4)} rad RMSE [95% interval over episodes]; "
         f"SAC, mean of the training seeds, against tuned: power "
-        f"{_rel(ctrl['sac'], tuned, 'avg_mech_power_w', over.get('avg_mech_power_w'))}, "
+        f"{_rel(sac, tuned, 'avg_mech_power_w', over.get('avg_mech_power_w'))}, "
         f"tracking error "
-        f"{_rel(ctrl['sac'], tuned, 'tracking_rmse_rad', over.get('tracking_rmse_rad'))}, "
-        f"CoT_mech {_rel(ctrl['sac'], tuned, 'cot_mech', over.get('cot_mech'))} "
+        f"{_rel(sac, tuned, 'tracking_rmse_rad', over.get('tracking_rmse_rad'))}, "
+        f"CoT_mech {_rel(sac, tuned, 'cot_mech', over.get('cot_mech'))} "
         f"[95% interval over the seeds]; "
         f"the policy picked by training return (`{prov['policies'][picked]['path']}`), its own "
         f"result: {_val(one, 'avg_mech_power_w', 2)} W ({_rel(one, tuned, 'avg_mech_power_w')}), "
@@ -177,17 +170,10 @@ def battery_lines(root: Path) -> list[str]:
     """The battery objective (issue 16 item 3), when its file exists: SAC charged for battery
     power against the fixed schedule tuned on the same objective (``tuned_battery``), battery
     energy per metre and tracking; the mean over the training seeds and the picked policy."""
-    path = root / "data" / "results" / BATTERY_FILE
-    if not path.is_file():
+    run = _seeded_run(root, BATTERY_FILE, "tuned_battery")
+    if run is None:
         return []
-    doc = json.loads(path.read_text())
-    prov, ctrl, per_seed = doc["provenance"], doc["controllers"], doc.get("per_seed", {})
-    labels = sorted(k for k in per_seed if k.startswith("sac/"))
-    over = doc["relative_change_over_seeds"]["sac"]["vs_tuned_battery"]
-    tuned = ctrl["tuned_battery"]
-    picked = _picked(root, prov, labels)
-    one = per_seed[picked]
-    totals = doc["totals"]["sac"]
+    prov, sac, tuned, over, labels, picked, one, totals = run
     return [
         "",
         f"- **Battery objective** (`data/results/{BATTERY_FILE}`, paper setting, Solo12's "
@@ -199,10 +185,10 @@ def battery_lines(root: Path) -> list[str]:
         f"({_val(tuned, 'avg_elec_power_w', 2)} W) at "
         f"{_val(tuned, 'tracking_rmse_rad', 4)} rad RMSE [95% interval over episodes]; SAC, "
         f"mean of the training seeds, against it: battery energy per metre "
-        f"{_rel(ctrl['sac'], tuned, 'battery_j_per_m', over.get('battery_j_per_m'))}, battery "
-        f"power {_rel(ctrl['sac'], tuned, 'avg_elec_power_w', over.get('avg_elec_power_w'))}, "
+        f"{_rel(sac, tuned, 'battery_j_per_m', over.get('battery_j_per_m'))}, battery "
+        f"power {_rel(sac, tuned, 'avg_elec_power_w', over.get('avg_elec_power_w'))}, "
         f"tracking error "
-        f"{_rel(ctrl['sac'], tuned, 'tracking_rmse_rad', over.get('tracking_rmse_rad'))} "
+        f"{_rel(sac, tuned, 'tracking_rmse_rad', over.get('tracking_rmse_rad'))} "
         f"[95% interval over the seeds] (target of issue 16: at least 5% less battery energy "
         f"per metre); the policy picked by training return "
         f"(`{prov['policies'][picked]['path']}`), its own result: "
@@ -210,6 +196,37 @@ def battery_lines(root: Path) -> list[str]:
         f"{_val(one, 'tracking_rmse_rad', 4)} rad ({_rel(one, tuned, 'tracking_rmse_rad')}); "
         f"{totals['falls']} falls, {totals['gain_violations']} gain violations.",
     ]
+
+
+class _SeededRun(NamedTuple):
+    prov: dict[str, Any]
+    sac: dict[str, Any]
+    tuned: dict[str, Any]
+    over: dict[str, Any]
+    labels: list[str]
+    picked: str
+    one: dict[str, Any]
+    totals: dict[str, Any]
+
+
+def _seeded_run(root: Path, name: str, baseline: str) -> _SeededRun | None:
+    """The parts of a multi-seed ``sacpid evaluate`` file (``data/results/name``) that a
+    bullet reports against ``baseline``: the provenance, the ``sac`` row (mean over the
+    training seeds), the baseline's row, the changes over the seeds against it, the policy
+    picked by training return (:func:`_picked`: its label and its own row) and the totals;
+    None when the file does not exist."""
+    path = root / "data" / "results" / name
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    prov, ctrl, per_seed = doc["provenance"], doc["controllers"], doc.get("per_seed", {})
+    labels = sorted(k for k in per_seed if k.startswith("sac/"))
+    picked = _picked(root, prov, labels)
+    over = doc.get("relative_change_over_seeds", {}).get("sac", {}).get(f"vs_{baseline}", {})
+    return _SeededRun(
+        prov, ctrl["sac"], ctrl[baseline], over, labels, picked, per_seed[picked],
+        doc["totals"]["sac"],
+    )  # fmt: skip
 
 
 def _val(row: dict[str, Any], metric: str, digits: int) -> str:
