@@ -219,9 +219,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
         if value is not None and mode != "contact":
             raise ToolkitInputError(f"{flag} needs --contact-certificate")
     if args.stance_payloads is not None and mode not in ("stance", "contact"):
-        raise ToolkitInputError("--payload needs --stance")
+        raise ToolkitInputError("--payload needs --stance or --contact-certificate")
     if args.plot is not None and mode not in ("stance", "contact"):
-        raise ToolkitInputError("--plot needs --stance")
+        raise ToolkitInputError("--plot needs --stance or --contact-certificate")
     if args.onset is not None and mode != "stance":
         raise ToolkitInputError("--onset needs --stance")
     for flag, value in (("--stance-model", args.stance_model), ("--measured", args.measured),
