@@ -503,6 +503,33 @@ def test_readme_results_follow_a_changed_number(tmp_path: Path):
         docs_headline.current_section("no markers here")
 
 
+def test_headline_bullets_pick_the_shipped_policy_by_the_sweep_rule(tmp_path: Path):
+    """The Go1 and battery bullets' picked policy is ``sacpid sweep --ship``'s pick: the mean
+    of the last 5 training returns of each bundle's curve, a tie to the lowest seed."""
+    import headline_bullets
+
+    def bundle(name: str, seed: int, returns: list[float]) -> dict:
+        folder = tmp_path / "data" / "policies" / name
+        folder.mkdir(parents=True)
+        rows = [f"{250 * i},{r},250" for i, r in enumerate(returns, 1)]
+        (folder / f"{name}.csv").write_text("step,return,length\n" + "\n".join(rows) + "\n")
+        (folder / f"{name}.json").write_text(json.dumps({"seed": seed}))
+        return {"path": f"data/policies/{name}"}
+
+    # The first return of a (a very good one) lies outside the window of 5: b is better.
+    prov = {"policies": {"sac/seed0": bundle("a", 0, [100, -5, -5, -5, -5, -5]),
+                         "sac/seed1": bundle("b", 1, [-9, -4, -4, -4, -4, -4])}}  # fmt: skip
+    assert headline_bullets._picked(tmp_path, prov, ["sac/seed0", "sac/seed1"]) == "sac/seed1"
+    # Equal means: the lowest training seed, whatever the labels' order.
+    prov["policies"]["sac/x"] = bundle("c", 2, [-4] * 5)
+    prov["policies"]["sac/seed9"] = bundle("d", 0, [-1, -4, -4, -4, -4, -4])
+    assert headline_bullets._picked(tmp_path, prov, ["sac/x", "sac/seed9"]) == "sac/seed9"
+    # A bundle without its curve is refused, not silently left out of the pick.
+    (tmp_path / "data" / "policies" / "b" / "b.csv").unlink()
+    with pytest.raises(ValueError, match="no training return for sac/seed1"):
+        headline_bullets._picked(tmp_path, prov, ["sac/seed0", "sac/seed1"])
+
+
 def test_shipped_policies_are_labelled_apart_from_multi_seed_means():
     """A shipped policy's own numbers are never presented as a multi-seed mean."""
     rows = [line for line in docs_headline.readme_section(ROOT).splitlines() if "| " in line]

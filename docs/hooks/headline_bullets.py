@@ -243,16 +243,22 @@ def _rel(
 
 
 def _picked(root: Path, prov: dict[str, Any], labels: list[str]) -> str:
-    """The label of the policy with the best mean return over its last 5 training episodes
-    (the shipping rule: training data only, never the evaluation)."""
+    """The label of the policy that the shipping rule picks (training data only, never the
+    evaluation): :func:`toolkit.rl.sweep_ship.pick_trial` over each policy bundle's
+    :func:`~toolkit.rl.sweep_ship.training_return`, the one rule of ``sacpid sweep --ship``.
 
-    def training_return(label: str) -> float:
-        policy = Path(prov["policies"][label]["path"])
-        curve = (root / policy / f"{policy.name}.csv").read_text().splitlines()
-        returns = [float(line.split(",")[1]) for line in curve[1:]][-5:]
-        return sum(returns) / len(returns)
+    Raises ``ValueError`` when a policy's bundle has no training return (no curve, or a
+    return that is not a number): the bullet would report a pick made among fewer seeds.
+    """
+    # Imported here: the rest of the section needs no toolkit import (docs_headline --help).
+    from toolkit.rl.sweep_ship import pick_trial, training_return
 
-    return max(labels, key=training_return)
+    returns = {label: training_return(root / prov["policies"][label]["path"]) for label in labels}
+    missing = [label for label, r in returns.items() if r["mean"] is None]
+    picked = pick_trial(returns)
+    if missing or picked is None:
+        raise ValueError(f"no training return for {', '.join(missing or labels)} (its curve)")
+    return str(picked["trial"])
 
 
 def _change(value: float, base: float) -> float:

@@ -76,18 +76,24 @@ SHIP_FORMAT = "sacpid-sweep-ship/1"
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,60}$")
 
 
-def training_return(folder: str | os.PathLike[str]) -> dict[str, Any]:
-    """A trial's training return: the mean return of its run's last :data:`PICK_EPISODES`
-    training episodes (``folder/episodes.csv``, in the order they finished).
+def training_return(source: str | os.PathLike[str]) -> dict[str, Any]:
+    """A trial's training return: the mean return of the last :data:`PICK_EPISODES` training
+    episodes of its training curve (in the order they finished).
+
+    ``source`` is a run folder (its ``episodes.csv``, ``policy.json`` and ``policy.zip``), a
+    shipped policy bundle ``NAME/`` (its ``NAME.csv``, byte for byte the run's
+    ``episodes.csv``, and ``NAME.json``; :mod:`toolkit.deploy.policy`) or a training curve
+    ``X.csv`` itself (``X.json`` and ``X.zip`` beside it, or the bundle it lies in): the one
+    rule for a sweep's trials and for the shipped policies the README reports.
 
     Returns
     -------
     dict
         ``{"seed", "mean", "episodes", "last_step", "curve", "policy"}``: the training seed
-        (from ``policy.json``; None without it), the mean (None when the run has no finished
+        (from the metadata; None without it), the mean (None when the curve has no finished
         episode or one of those returns is not a number), how many episodes it averages (fewer
         than :data:`PICK_EPISODES` in a short run), the agent step of the last one, and the
-        paths of the CSV and of the run's ``policy.zip``.
+        paths of the CSV and of the policy (the run's ``policy.zip``, or the bundle).
 
     Examples
     --------
@@ -98,9 +104,11 @@ def training_return(folder: str | os.PathLike[str]) -> dict[str, Any]:
     >>> r = training_return(d)
     >>> r["mean"], r["episodes"], r["last_step"], r["seed"]
     (-3.0, 5, 1500, None)
+    >>> r = training_return("data/policies/sac_paper")  # a shipped bundle
+    >>> r["curve"], r["episodes"], r["seed"] is not None
+    ('data/policies/sac_paper/sac_paper.csv', 5, True)
     """
-    run = Path(folder)
-    curve = run / "episodes.csv"
+    curve, meta, policy = _curve_files(Path(source))
     rows: list[tuple[float, float]] = []
     if curve.is_file():
         with curve.open(newline="") as fh:
@@ -110,7 +118,7 @@ def training_return(folder: str | os.PathLike[str]) -> dict[str, Any]:
     ok = bool(last) and all(math.isfinite(r) for _, r in last)
     seed = None
     with contextlib.suppress(OSError, ValueError, AttributeError):
-        seed = json.loads((run / "policy.json").read_text()).get("seed")
+        seed = json.loads(meta.read_text()).get("seed")
     step = last[-1][0] if last else math.nan
     return {
         "seed": seed,
@@ -118,7 +126,7 @@ def training_return(folder: str | os.PathLike[str]) -> dict[str, Any]:
         "episodes": len(last),
         "last_step": int(step) if math.isfinite(step) else None,
         "curve": str(curve),
-        "policy": str(run / "policy.zip"),
+        "policy": str(policy),
     }
 
 
@@ -348,6 +356,20 @@ def _export(row: dict[str, Any], bundle: Path) -> str:
     return shlex.join(
         ["sacpid", "export", "--ship", "--policy", row["policy"], "--out", str(bundle)]
     )
+
+
+def _curve_files(source: Path) -> tuple[Path, Path, Path]:
+    """``(curve, metadata, policy)`` of a run folder, a policy bundle or a curve CSV."""
+    if source.suffix == ".csv" and not source.is_dir():
+        if source.name == "episodes.csv":  # a run's own curve: the run folder's files
+            return _curve_files(source.parent)
+        bundle = source.parent
+        policy = bundle if bundle.name == source.stem else source.with_suffix(".zip")
+        return source, source.with_suffix(".json"), policy
+    bundle_curve = source / f"{source.name}.csv"
+    if not (source / "episodes.csv").is_file() and bundle_curve.is_file():
+        return bundle_curve, source / f"{source.name}.json", source
+    return source / "episodes.csv", source / "policy.json", source / "policy.zip"
 
 
 def _number(text: str | None) -> float:
