@@ -1,4 +1,5 @@
-"""Shared fixtures of the RL tests: a tiny real training run on the Solo12 env (once)."""
+"""Shared fixtures of the RL tests: a tiny real training run on the Solo12 env (once), and the
+tiny evaluation suite file of test_suite.py and test_sweep.py (:data:`TINY_SUITE`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,31 @@ from toolkit.rl.config import (
     EnvSection,
     LearningConfig,
 )
+
+#: The tiniest evaluation suite (``sacpid evaluate --suite``): one scenario (the nominal), one
+#: 1 s episode on held-out seed 20000, the smallest oracle search. Imported by the tests
+#: (``from tests.rl.conftest import TINY_SUITE``); test_suite.py adds :data:`HEAVY_SCENARIO`.
+TINY_SUITE = """\
+[suite]
+episodes = 1
+seconds = 1.0
+seed = 20000
+[oracle]
+candidates = 1
+refine = 0
+seeds = 1
+seconds = 0.2
+[[scenario]]
+name = "nominal"
+"""
+
+#: A second scenario for :data:`TINY_SUITE`: half the payload, faster.
+HEAVY_SCENARIO = """\
+[[scenario]]
+name = "heavy"
+payload_fraction = 0.5
+speed_mps = 0.35
+"""
 
 
 def _tiny_config(**changes) -> AgentConfig:

@@ -8,28 +8,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.rl.conftest import HEAVY_SCENARIO, TINY_SUITE
 from toolkit.cli import main
 from toolkit.rl.suite import gap_closed, load_suite, oracle_file, paired_change
 
 ROOT = Path(__file__).resolve().parents[2]
 
-_TINY = """
-[suite]
-episodes = 1
-seconds = 1.0
-seed = 20000
-[oracle]
-candidates = 1
-refine = 0
-seeds = 1
-seconds = 0.2
-[[scenario]]
-name = "nominal"
-[[scenario]]
-name = "heavy"
-payload_fraction = 0.5
-speed_mps = 0.35
-"""
+#: Two scenarios: the nominal one and a heavier, faster one.
+_TINY = TINY_SUITE + HEAVY_SCENARIO
 
 
 def test_the_shipped_suite_is_one_factor_at_a_time_on_held_out_seeds() -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.rl.conftest import TINY_SUITE
 from toolkit.cli import main
 from toolkit.rl.config import config_from_dict, config_hash
 
@@ -194,21 +195,6 @@ def test_bad_sweep_configs_are_refused_before_ray_starts(edit, fragment, tmp_pat
 
 # ------------------------------------------------------- after the sweep: pick, ship, suite
 
-#: The suite run on the shipped policies: one scenario, one 1 s episode, the tiniest oracle.
-SUITE = """\
-[suite]
-episodes = 1
-seconds = 1.0
-seed = 20000
-[oracle]
-candidates = 1
-refine = 0
-seeds = 1
-seconds = 0.2
-[[scenario]]
-name = "nominal"
-"""
-
 
 def check_ship_manifest(path: Path) -> dict:
     """A ship manifest's claims, checked against the bundles it names: each bundle's zip hash
@@ -357,7 +343,7 @@ def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, 
 
     _, ship, _, _ = shipped
     suite = tmp_path / "suite.toml"
-    suite.write_text(SUITE)
+    suite.write_text(TINY_SUITE)  # one scenario, one 1 s episode, the tiniest oracle
     result = tmp_path / "suite_paper.json"
     argv = ["evaluate", "--suite", str(suite), "--oracle-dir", str(tmp_path / "oracles"),
             "--policy", f"sac={ship}/seeds/tiny_s0", "--policy", f"sac={ship}/seeds/tiny_s1",
