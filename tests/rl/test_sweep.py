@@ -275,6 +275,7 @@ def test_a_finished_sweep_ships_every_seed_and_the_picked_one(sweep_runs, shippe
     _, (_, doc), *_ = sweep_runs
     paths, ship, _, (status, out, err) = shipped
     assert status == 0, err
+    assert "staging folder" not in err  # into a new folder: nothing to clean
     manifest = check_ship_manifest(ship / "picked_tiny.json")
     assert manifest["rule"] == doc["pick_rule"]
     conf = manifest["configurations"]["algo=sac max_delta_fraction=0.2"]
@@ -333,6 +334,65 @@ def test_shipping_refuses_a_missing_unfinished_or_shipped_sweep_in_one_line(
         assert status == 2 and len(lines) == 1 and fragment in lines[0], (extra, err)
         assert dest == ship or not dest.exists()
     assert sorted(str(p) for p in ship.rglob("*")) == before
+
+
+def test_a_ship_that_fails_half_way_leaves_nothing_in_its_folder(sweep_runs, tmp_path) -> None:
+    """The second seed's policy refused by the exporter after the first one's bundle was
+    built: the ship exits 2 in one line, and its folder holds no bundle and no staging folder."""
+    import shutil
+
+    paths, *_ = sweep_runs
+    run = tmp_path / "run"
+    shutil.copytree(paths["run"], run)
+    meta = run / "trials" / "c0_seed1" / "policy.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "backend": "nosuch"}))
+    dest = tmp_path / "policies"
+    argv = ["sweep", "--config", str(paths["config"]), "--out", str(run)]
+    with contextlib.chdir(REPO):
+        status, _, err = _sacpid([*argv, "--ship", str(dest), "--ship-name", "tiny"])
+    lines = err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and "unknown backend 'nosuch'" in lines[0]
+    assert list(dest.iterdir()) == []
+
+
+def test_a_killed_ships_staging_folder_is_removed_by_the_next_ship(shipped, tmp_path) -> None:
+    """A ship killed half way (SIGKILL: no cleanup ran) leaves ``DIR/.sweep-ship.*.tmp``; the
+    next ship into DIR removes it, says so in one line, leaves a running ship's (its lock
+    held) and anything else alone, and ships what a ship into an empty folder ships."""
+    import fcntl
+
+    _, first, argv, _ = shipped
+    dest = tmp_path / "policies"
+    killed = dest / ".sweep-ship.k1ll3d.tmp"  # half a bundle; its lock went with its process
+    (killed / "seeds" / "tiny_s0").mkdir(parents=True)
+    (killed / "seeds" / "tiny_s0" / "actor.onnx").write_bytes(b"half an actor")
+    (killed / ".lock").touch()
+    early = dest / ".sweep-ship.early.tmp"  # killed before it took its lock
+    early.mkdir()
+    running = dest / ".sweep-ship.running.tmp"
+    running.mkdir()
+    kept = [dest / ".sweep-ship.keep", dest / ".other.tmp", dest / "notes.tmp"]  # not a stage
+    for p in kept:
+        p.mkdir()
+    with (running / ".lock").open("w") as lock, contextlib.chdir(REPO):
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as the running ship holds it
+        status, _, err = _sacpid([*argv, "--ship", str(dest), "--ship-name", "tiny"])
+    assert status == 0, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "removed 2 staging folder(s) of an interrupted --ship" in lines[0]
+    assert killed.name in lines[0] and early.name in lines[0] and running.name not in lines[0]
+    names = {".sweep-ship.running.tmp", *(p.name for p in kept)}
+    assert sorted(p.name for p in dest.iterdir()) == sorted(
+        [*names, "picked_tiny.json", "seeds", "tiny"]
+    )
+    check_ship_manifest(dest / "picked_tiny.json")
+    # Nothing of the killed ship in the bundles: each holds the files of the first ship's.
+    for bundle in ("tiny", "seeds/tiny_s0", "seeds/tiny_s1"):
+        files = sorted(p.name for p in (dest / bundle).iterdir())
+        assert files == sorted(p.name for p in (first / bundle).iterdir())
+        assert (dest / bundle / "actor.onnx").read_bytes() == (
+            first / bundle / "actor.onnx"
+        ).read_bytes()
 
 
 def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, tmp_path) -> None:

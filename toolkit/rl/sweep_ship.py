@@ -20,8 +20,11 @@ BUNDLE`` writes, and its manifest records that command.
 else ``BASE`` followed by the values of the grid keys that vary (:func:`ship_names`). A run
 folder that is missing, holds another sweep, or has an unfinished trial (no policy at the full
 budget, or no evaluation), and a bundle that exists already, are refused in one line before
-anything is written; the bundles are built in a temporary folder inside ``DIR`` and moved into
-place at the end, so a failed parity check leaves nothing behind.
+anything is written; the bundles are built in a temporary folder inside ``DIR``
+(``DIR/.sweep-ship.*.tmp``, locked while its ship runs) and moved into place at the end, so a
+failed parity check leaves nothing behind. A staging folder left by a killed ship (SIGKILL,
+power loss: no ``finally`` ran) is removed by the next ship into ``DIR``, which says so in one
+line on stderr; one whose ship still runs (its lock held) is left alone.
 
 Examples
 --------
@@ -49,9 +52,10 @@ import math
 import os
 import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.curves import CURVE_WINDOW
@@ -74,6 +78,8 @@ PICK_RULE = (
 SHIP_FORMAT = "sacpid-sweep-ship/1"
 
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,60}$")
+#: A ship's staging folder ``DIR/.sweep-ship.XXXX.tmp`` and the lock file it holds there.
+_STAGE_PREFIX, _STAGE_SUFFIX, _STAGE_LOCK = ".sweep-ship.", ".tmp", ".lock"
 
 
 def training_return(source: str | os.PathLike[str]) -> dict[str, Any]:
@@ -236,8 +242,17 @@ def ship_sweep(
                 f"--ship {target}: {path} exists; ship to a new folder or give another --ship-name"
             )
     target.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".sweep-ship.", suffix=".tmp", dir=target))
+    stale = _remove_stale_stages(target)
+    if stale:
+        print(
+            f"sacpid sweep: removed {len(stale)} staging folder(s) of an interrupted --ship "
+            f"in {target}: {', '.join(stale)}",
+            file=sys.stderr,
+        )
+    stage = Path(tempfile.mkdtemp(prefix=_STAGE_PREFIX, suffix=_STAGE_SUFFIX, dir=target))
+    lock: IO[str] | None = None
     try:
+        lock = _hold_lock(stage / _STAGE_LOCK)  # held to the end: the stage is in use
         (stage / "seeds").mkdir()
         moves: list[tuple[Path, Path]] = []
         for conf in plan.values():
@@ -283,6 +298,8 @@ def ship_sweep(
         os.replace(stage / manifest_path.name, manifest_path)  # last: it names the bundles
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+        if lock is not None:
+            lock.close()
     return manifest
 
 
@@ -370,6 +387,49 @@ def _curve_files(source: Path) -> tuple[Path, Path, Path]:
     if not (source / "episodes.csv").is_file() and bundle_curve.is_file():
         return bundle_curve, source / f"{source.name}.json", source
     return source / "episodes.csv", source / "policy.json", source / "policy.zip"
+
+
+def _remove_stale_stages(target: Path) -> list[str]:
+    """Remove the staging folders in ``target`` of ships that no longer run; their names.
+
+    Only ``.sweep-ship.*.tmp`` folders (this module's own) are touched, and only when no
+    process holds their lock: the lock goes with its process, however it ended, so a folder
+    whose lock can be taken is a killed ship's (or one killed before it locked it).
+    """
+    removed = []
+    for path in sorted(target.glob(f"{_STAGE_PREFIX}*{_STAGE_SUFFIX}")):
+        if path.is_symlink() or not path.is_dir() or _locked(path / _STAGE_LOCK):
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        if not path.exists():
+            removed.append(path.name)
+    return removed
+
+
+def _hold_lock(path: Path) -> IO[str]:
+    """``path`` opened and exclusively locked (:func:`fcntl.flock`) until it is closed."""
+    fh = path.open("w")
+    if sys.platform != "win32":  # no flock there; an open file cannot be removed anyway
+        import fcntl
+
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fh
+
+
+def _locked(path: Path) -> bool:
+    """Whether a running process holds the lock file ``path`` (False when there is none)."""
+    if sys.platform == "win32":
+        return False  # the folder's open lock file makes its removal fail: it stays
+    import fcntl
+
+    try:
+        with path.open() as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)  # released when fh closes
+    except FileNotFoundError:
+        return False
+    except OSError:  # BlockingIOError: held; another error: not ours to judge, leave it
+        return True
+    return False
 
 
 def _number(text: str | None) -> float:
