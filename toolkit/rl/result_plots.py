@@ -8,6 +8,10 @@
 - ``paper_claims.png``: our relative changes against the hand-tuned PID beside the paper's;
 - ``learning_curves.png``: training return and power per policy seed (``<policy>.csv``).
 
+Each PNG carries the evaluation's provenance (``summary["provenance"]``: command, seeds,
+policies, version, commit, date) as JSON in its ``Description`` text chunk, as the plots of
+:mod:`toolkit.rl.suite_report` and :mod:`toolkit.sim.stance_plot` do; the pixels are the same.
+
 Examples
 --------
 >>> curve_path("data/policies/sac_paper").as_posix()
@@ -17,6 +21,7 @@ Examples
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -86,14 +91,19 @@ def _fig(nrows: int = 1, ncols: int = 1, **kw: Any):
     return plt, *plt.subplots(nrows, ncols, **kw)
 
 
-def _save(plt, fig, path: Path) -> Path:
+def _save(plt, fig, path: Path, provenance: dict[str, Any] | None = None) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    # PNG text chunks only: a plot found on its own still says which run drew it.
+    meta = {} if not provenance else {
+        "Software": f"sacpid {provenance.get('version', '')}".strip(),
+        "Description": json.dumps(provenance, default=str),
+    }  # fmt: skip
+    fig.savefig(path, dpi=110, metadata=meta)
     plt.close(fig)
     return path
 
 
-def _power_traces(results, out: Path) -> Path:
+def _power_traces(results, out: Path, prov: dict[str, Any]) -> Path:
     plt, fig, ax = _fig(figsize=(8, 4))
     seen = set()
     for r in results:
@@ -105,10 +115,10 @@ def _power_traces(results, out: Path) -> Path:
     ax.set_ylabel("mechanical power W (per decision)")
     ax.set_title("Power over the first held-out episode")
     ax.legend(fontsize=8)
-    return _save(plt, fig, out / "power_traces.png")
+    return _save(plt, fig, out / "power_traces.png", prov)
 
 
-def _gain_schedule(results, controllers, out: Path) -> Path:
+def _gain_schedule(results, controllers, out: Path, prov: dict[str, Any]) -> Path:
     pol = [c for c in controllers if c.is_policy]
     first = {}
     for r in results:
@@ -133,7 +143,7 @@ def _gain_schedule(results, controllers, out: Path) -> Path:
             ax.legend(fontsize=6, markerscale=2)
     if not pol:
         axes[0, 0].text(0.5, 0.5, "no policy evaluated", ha="center")
-    return _save(plt, fig, out / "gain_schedule.png")
+    return _save(plt, fig, out / "gain_schedule.png", prov)
 
 
 def _bars(ax, names: Sequence[str], stats: Sequence[dict[str, Any]]) -> None:
@@ -144,17 +154,17 @@ def _bars(ax, names: Sequence[str], stats: Sequence[dict[str, Any]]) -> None:
     ax.tick_params(axis="x", labelsize=8)
 
 
-def _torque_variance(summary, out: Path) -> Path:
+def _torque_variance(summary, out: Path, prov: dict[str, Any]) -> Path:
     plt, fig, ax = _fig(figsize=(6, 3.5))
     ctrl = summary["controllers"]
     names = [n for n in ctrl if "torque_var" in ctrl[n]]
     _bars(ax, names, [ctrl[n]["torque_var"] for n in names])
     ax.set_ylabel("joint torque variance (N m)^2")
     ax.set_title("Torque variance (mean, 95% CI)")
-    return _save(plt, fig, out / "torque_variance.png")
+    return _save(plt, fig, out / "torque_variance.png", prov)
 
 
-def _paper_claims(summary, out: Path) -> Path:
+def _paper_claims(summary, out: Path, prov: dict[str, Any]) -> Path:
     from toolkit.rl.evaluate import PAPER_CLAIMS
 
     rel = summary.get("relative_change", {})
@@ -175,10 +185,10 @@ def _paper_claims(summary, out: Path) -> Path:
     ax.set_ylabel("relative change %  (negative = better)")
     ax.set_title("Our measured changes beside the paper's claims")
     ax.legend(fontsize=8)
-    return _save(plt, fig, out / "paper_claims.png")
+    return _save(plt, fig, out / "paper_claims.png", prov)
 
 
-def _learning_curves(controllers, out: Path) -> Path:
+def _learning_curves(controllers, out: Path, prov: dict[str, Any]) -> Path:
     plt, fig, axes = _fig(1, 2, figsize=(10, 3.5), squeeze=False)
     any_curve = False
     for c in controllers:
@@ -198,17 +208,22 @@ def _learning_curves(controllers, out: Path) -> Path:
             ax.legend(fontsize=7)
     if not any_curve:
         axes[0, 0].text(0.5, 0.5, "no training curve found", ha="center")
-    return _save(plt, fig, out / "learning_curves.png")
+    return _save(plt, fig, out / "learning_curves.png", prov)
 
 
 def write_plots(summary, results, controllers, out_dir: str | Path) -> list[Path]:
-    """Write all evaluation plots into ``out_dir``; returns their paths."""
+    """Write all evaluation plots into ``out_dir``; returns their paths.
+
+    Each PNG's ``Description`` text chunk holds ``summary["provenance"]`` as JSON (none
+    when the summary has no provenance).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    prov = summary.get("provenance") or {}
     return [
-        _power_traces(results, out),
-        _gain_schedule(results, controllers, out),
-        _torque_variance(summary, out),
-        _paper_claims(summary, out),
-        _learning_curves(controllers, out),
+        _power_traces(results, out, prov),
+        _gain_schedule(results, controllers, out, prov),
+        _torque_variance(summary, out, prov),
+        _paper_claims(summary, out, prov),
+        _learning_curves(controllers, out, prov),
     ]
