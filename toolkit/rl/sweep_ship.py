@@ -394,7 +394,9 @@ def _remove_stale_stages(target: Path) -> list[str]:
 
     Only ``.sweep-ship.*.tmp`` folders (this module's own) are touched, and only when no
     process holds their lock: the lock goes with its process, however it ended, so a folder
-    whose lock can be taken is a killed ship's (or one killed before it locked it).
+    whose lock can be taken is a killed ship's (or one killed before it locked it; a ship
+    between its ``mkdtemp`` and its lock would lose its folder and fail, before any move).
+    On Windows (no :func:`fcntl.flock`) none is removed.
     """
     removed = []
     for path in sorted(target.glob(f"{_STAGE_PREFIX}*{_STAGE_SUFFIX}")):
@@ -419,7 +421,7 @@ def _hold_lock(path: Path) -> IO[str]:
 def _locked(path: Path) -> bool:
     """Whether a running process holds the lock file ``path`` (False when there is none)."""
     if sys.platform == "win32":
-        return False  # the folder's open lock file makes its removal fail: it stays
+        return True  # no flock: a running ship's folder cannot be told apart, so it stays
     import fcntl
 
     try:
