@@ -48,6 +48,13 @@ import numpy as np
 
 from toolkit.errors import ToolkitInputError
 
+try:  # np.clip's ufunc without np.clip's Python dispatch (about 2 us a call); the same floats
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - another numpy layout: the public wrapper
+    _clip = np.clip
+_isfinite = np.isfinite
+_F64 = np.dtype(np.float64)
+
 
 def select_joint_gains(
     gains: np.ndarray,
@@ -124,8 +131,9 @@ class GainLaw:
     nominal : ndarray, shape (n_groups, 3)
         The nominal gains (the fallback and the replacement of non-finite gains).
     mode : {"delta", "absolute"}
-        ``"delta"``: ``g <- g + a * max_delta_fraction * (upper - lower)``; ``"absolute"``:
-        ``g = lower + (a + 1) / 2 * (upper - lower)``.
+        ``"delta"``: ``g <- g + a * (max_delta_fraction * (upper - lower))`` (the step per
+        decision is one constant per box: in this grouping, for the same floats);
+        ``"absolute"``: ``g = lower + (a + 1) / 2 * (upper - lower)``.
     max_delta_fraction : float
         Largest change per decision in delta mode, fraction of the box width, in ``(0, 1]``.
     project : bool
@@ -167,6 +175,8 @@ class GainLaw:
         )
         self._has_width = self.width > 0
         self._max_step = self.max_delta_fraction * self.width  # per decision, delta mode
+        self._shape, self._n = self.lower.shape, self.lower.size
+        self._all_finite = np.ones(self._shape, dtype=bool).tobytes()  # _finite's reference
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -181,11 +191,7 @@ class GainLaw:
     def project(self, gains: np.ndarray) -> np.ndarray:
         """Gains ``(n_groups, 3)`` inside the boxes (non-finite ones read as nominal); with
         projection off only negatives and non-finite values are repaired."""
-        g = np.asarray(gains, dtype=float)
-        if not self.project_gains:
-            g = np.where(np.isfinite(g), g, self.nominal)
-            return np.maximum(g, 0.0)
-        return np.clip(np.where(np.isfinite(g), g, self.nominal), self.lower, self.upper)
+        return self._project_into(np.asarray(gains, dtype=float), None)
 
     def fallback_gains(self) -> np.ndarray:
         """The gains the safe fallback applies: the nominal gains, projected."""
@@ -195,31 +201,89 @@ class GainLaw:
         """``(requested, applied)`` gains for ``action`` from the ``current`` gains.
 
         The action is clipped to ``[-1, 1]`` (non-finite entries count as 0); ``current`` is
-        only read in delta mode.
+        only read in delta mode. The arithmetic is :meth:`apply_into`'s, into new arrays.
 
         Raises
         ------
         ToolkitInputError
             When the action does not hold one value per gain (its shape named).
+
+        Examples
+        --------
+        >>> law = GainLaw(np.zeros((1, 3)), np.ones((1, 3)), np.full((1, 3), 0.5), "delta", 0.5)
+        >>> requested, applied = law.apply(np.full((1, 3), 0.75), [1.0, float("nan"), -9.0])
+        >>> requested.tolist(), applied.tolist()
+        ([[1.25, 0.75, 0.25]], [[1.0, 0.75, 0.25]])
         """
-        try:
-            a = np.asarray(action, dtype=float)
-        except (TypeError, ValueError):
-            a = None
-        n = self.action_size
-        if a is None or a.size != n:
-            got = "a ragged or non-numeric action" if a is None else f"shape {a.shape}"
+        requested, applied = np.empty(self._shape), np.empty(self._shape)
+        self.apply_into(current, self._action(action), requested, applied)
+        return requested, applied
+
+    def apply_into(
+        self,
+        current: np.ndarray | None,
+        action: object,
+        requested: np.ndarray,
+        applied: np.ndarray,
+    ) -> np.ndarray:
+        """:meth:`apply` into preallocated arrays, the same floats (the law's one body);
+        returns ``applied``.
+
+        Parameters
+        ----------
+        current : ndarray, shape (n_groups, 3), or None
+            Read in delta mode only, before ``applied`` is written (it may be ``applied``'s
+            memory, not ``requested``'s).
+        action : array_like
+            ``action_size`` values, any shape (a real-dtype array is cast straight into
+            ``requested``, as ``np.asarray(action, dtype=float)`` would).
+        requested, applied : ndarray of float64, shape (n_groups, 3)
+            Two distinct buffers: the requested gains, and the applied (projected) gains.
+
+        Raises
+        ------
+        ToolkitInputError
+            A wrong-size action (as :meth:`apply`), or buffers that are not two float64 arrays
+            of shape ``(n_groups, 3)``.
+
+        Examples
+        --------
+        >>> law = GainLaw(np.zeros((1, 3)), np.ones((1, 3)), np.full((1, 3), 0.5), "absolute")
+        >>> req, out = np.empty((1, 3)), np.empty((1, 3))
+        >>> law.apply_into(None, np.array([0.0, 3.0, np.inf], np.float32), req, out).tolist()
+        [[0.5, 1.0, 0.5]]
+        """
+        a = action if isinstance(action, np.ndarray) and action.dtype.kind in "biuf" else None
+        if a is None or a.size != self._n:
+            a = self._action(action)  # converted as apply does, or refused
+        if not (
+            isinstance(requested, np.ndarray)
+            and isinstance(applied, np.ndarray)
+            and requested.shape == applied.shape == self._shape
+            and requested.dtype == applied.dtype == _F64
+            and requested is not applied
+            and current is not requested
+        ):
             raise ToolkitInputError(
-                f"action must have {n} values (shape ({n},) or {self.shape}), got {got}"
+                f"apply_into needs two distinct float64 arrays of shape {self._shape} "
+                "(requested, applied), requested not the current gains"
             )
-        a = a.reshape(self.shape)
+        r = requested  # the action, clipped, then the step: every operation in place
+        r[...] = a.reshape(self._shape)  # the cast of np.asarray(action, dtype=float)
+        if not self._finite(r):  # np.where(np.isfinite(a), a, 0.0), in place
+            np.copyto(r, 0.0, where=~_isfinite(r))
         # minimum/maximum: np.clip's result here (no NaN left, nonzero bounds), less overhead.
-        a = np.minimum(np.maximum(np.where(np.isfinite(a), a, 0.0), -1.0), 1.0)
-        if self.mode == "delta":
-            requested = current + a * self._max_step
-        else:
-            requested = self.lower + 0.5 * (a + 1.0) * self.width
-        return requested, self.project(requested)
+        np.maximum(r, -1.0, out=r)
+        np.minimum(r, 1.0, out=r)
+        if self.mode == "delta":  # current + a * max_step
+            np.multiply(r, self._max_step, out=r)
+            np.add(current, r, out=r)  # type: ignore[arg-type]
+        else:  # lower + 0.5 * (a + 1.0) * width, in Python's order of the operations
+            np.add(r, 1.0, out=r)
+            np.multiply(0.5, r, out=r)
+            np.multiply(r, self.width, out=r)
+            np.add(self.lower, r, out=r)
+        return self._project_into(r, applied)
 
     def decide(
         self, current: np.ndarray, action: object, *, fallback_active: bool
@@ -238,6 +302,35 @@ class GainLaw:
         """Mean absolute change per gain (Kp, Ki, Kd) over groups, in box widths."""
         # np.mean's arithmetic (sum over axis 0, then divide) without its Python wrapper.
         return np.add.reduce(np.abs(new - old) * self._inv_width, axis=0) / len(new)
+
+    def _finite(self, x: np.ndarray) -> bool:
+        """Whether every entry of ``x`` (of the law's shape) is finite; exact and silent (a
+        sum or a dot product would warn on an overflow or on ``inf - inf``) and cheaper than
+        ``.all()``'s reduction (the bytes of a bool array are 0 and 1)."""
+        return _isfinite(x).tobytes() == self._all_finite
+
+    def _project_into(self, g: np.ndarray, out: np.ndarray | None) -> np.ndarray:
+        """:meth:`project` of float64 ``g`` into ``out`` (``None``: a new array)."""
+        if g.shape != self._shape or not self._finite(g):
+            # The repair; another shape (projection off) broadcasts against the nominal gains.
+            g = np.where(_isfinite(g), g, self.nominal)
+        if not self.project_gains:
+            return np.maximum(g, 0.0, out=out)
+        return _clip(g, self.lower, self.upper, out=out)
+
+    def _action(self, action: object) -> np.ndarray:
+        """``action`` as a float array of ``action_size`` values, or its one-line error."""
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        n = self._n
+        if a is None or a.size != n:
+            got = "a ragged or non-numeric action" if a is None else f"shape {a.shape}"
+            raise ToolkitInputError(
+                f"action must have {n} values (shape ({n},) or {self.shape}), got {got}"
+            )
+        return a
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ import onnxruntime as ort
 import pytest
 
 from toolkit.deploy import SafeGainScheduler
+from toolkit.deploy.runtime import file_sha256
 from toolkit.gain_law import PhaseSchedule
 
 
@@ -94,21 +96,69 @@ def test_decide_matches_the_reference_bit_for_bit(paper_bundle: Path, tmp_path, 
     assert free >= 150 and moved >= 0.9 * free
 
 
-def test_apply_matches_the_law_on_any_action(paper_bundle: Path) -> None:
-    """The law step alone on actions the actor cannot give (beyond [-1, 1], NaN, infinite,
-    exactly zero and negative zero): the law's own result, bit for bit."""
-    sched = SafeGainScheduler(paper_bundle)
-    sched.reset()
+def _hostile_bundle(bundle: Path, dest: Path, mode: str, project: bool) -> Path:
+    """A copy of ``bundle`` whose ``actor.onnx`` gives actions the trained actor cannot: per
+    entry, by column ``j % 6``, the observation ``x`` itself, ``3 x``, ``1e38 x`` (huge, or
+    infinite beyond 3.4), ``sqrt(x)`` (NaN for a negative ``x``), ``0.5 x`` and ``0 x``
+    (``-0.0`` for a negative ``x``); its gain law in ``mode``, projection on or off."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    shutil.copytree(bundle, dest)
+    m = json.loads((dest / "manifest.json").read_text())
+    n_obs, n_act = int(m["observation"]["size"]), 3 * len(m["action"]["lower"])
+    w = np.zeros((n_obs, n_act), np.float32)
+    w[np.arange(n_act) % n_obs, np.arange(n_act)] = 1.0  # action j reads observation j
+    kind = np.arange(n_act) % 6
+    scale = np.array([1.0, 3.0, 1e38, 1.0, 0.5, 0.0], np.float32)[kind]
+    init = [numpy_helper.from_array(v, name) for v, name in
+            ((w, "W"), (scale, "scale"), (kind == 3, "use_sqrt"))]  # fmt: skip
+    nodes = [
+        helper.make_node("MatMul", ["obs", "W"], ["x"]),
+        helper.make_node("Mul", ["x", "scale"], ["lin"]),
+        helper.make_node("Sqrt", ["x"], ["root"]),
+        helper.make_node("Where", ["use_sqrt", "root", "lin"], ["action"]),
+    ]
+    graph = helper.make_graph(
+        nodes, "hostile", [helper.make_tensor_value_info("obs", TensorProto.FLOAT,
+                                                         ["batch", n_obs])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", n_act])], init,
+    )  # fmt: skip
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    (dest / "actor.onnx").write_bytes(model.SerializeToString())
+    m["files"]["actor.onnx"]["sha256"] = file_sha256(dest / "actor.onnx")
+    m["action"]["mode"], m["action"]["project"] = mode, project
+    (dest / "manifest.json").write_text(json.dumps(m))
+    return dest
+
+
+@pytest.mark.parametrize(
+    ("mode", "project"),
+    [("delta", True), ("delta", False), ("absolute", True), ("absolute", False)],
+)
+def test_decide_on_hostile_actions_is_the_law(paper_bundle: Path, tmp_path, mode, project) -> None:
+    """The runtime's law step on actions beyond [-1, 1], huge, NaN, infinite and -0.0, from a
+    real ONNX actor: GainLaw.apply's applied gains on the same action, bit for bit."""
+    bundle = _hostile_bundle(paper_bundle, tmp_path / "b", mode, project)
+    sched = SafeGainScheduler(bundle)
     law = sched.law
-    rng = np.random.default_rng(3)
-    current = sched.gains
-    special = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0, 1e30, 3e38], np.float32)
-    for k in range(300):
-        action = rng.uniform(-3.0, 3.0, law.action_size).astype(np.float32)
-        if k % 3 == 0:
-            action[rng.integers(0, law.action_size, 4)] = rng.choice(special, 4)
-        sched._gains = current
-        with np.errstate(over="ignore", invalid="ignore"):  # the sum checked: inf, NaN
-            got = sched._apply(action)
+    assert (law.mode, law.project_gains) == (mode, project)
+    obs = _observations(200, sched.obs_size, float(sched.manifest["observation"]["clip"]), 11)
+    sched.reset()
+    actions = []
+    for o in obs:
+        current = sched.gains
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # silent on any action (no overflow in a check)
+            got = sched.decide(o)
+        action = sched.last_action
         assert _same(got, law.apply(current, action)[1])
-        current = got
+        sched.end_decision(0.0)  # no trip: every decision reads its action
+        actions.append(action)
+    a = np.array(actions)
+    assert np.isnan(a).any() and np.isposinf(a).any() and np.isneginf(a).any()
+    assert (np.abs(a[np.isfinite(a)]) > 1e30).any() and (np.signbit(a) & (a == 0)).any()
+    assert ((np.abs(a) > 1) & np.isfinite(a) & (np.abs(a) < 10)).any()
+    assert not sched.fallback_active

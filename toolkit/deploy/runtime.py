@@ -44,12 +44,6 @@ from toolkit.errors import ToolkitInputError
 from toolkit.gain_law import Fallback, GainLaw, GaitClock, PhaseSchedule, StabilityMonitor
 from toolkit.gain_law import select_joint_gains as _select
 
-try:  # np.clip's ufunc without np.clip's Python dispatch (about 2 us a call); the same floats
-    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - another numpy layout: the public wrapper
-    _clip = np.clip
-_sum = np.add.reduce  # the ufunc's reduction without ndarray.sum's Python layer
-
 #: The ``format`` and ``format_version`` of ``manifest.json``.
 BUNDLE_FORMAT = "sacpid-deploy-bundle"
 BUNDLE_VERSION = 1
@@ -199,16 +193,10 @@ class SafeGainScheduler:
             act["mode"], act["max_delta_fraction"], act["project"],
         )  # fmt: skip
         self._initial = self.law.project(np.array(act["initial"], dtype=float))
-        # The gain law's constants for decide()'s fast path (_apply): the same floats as
-        # GainLaw.decide, computed into preallocated buffers.
-        law = self.law
-        self._fallback_gains = law.fallback_gains()  # constant: the projected nominal gains
-        self._fast_law = law.project_gains
-        self._delta = law.mode == "delta"
-        self._max_step = law.max_delta_fraction * law.width  # the law's per-decision step
-        self._a = np.zeros(law.shape)  # the clipped action, float64, (n_groups, 3)
-        self._a_flat = self._a.reshape(-1)  # a view: the ONNX action is flat
-        self._requested = np.zeros(law.shape)
+        self._fallback_gains = self.law.fallback_gains()  # constant: the projected nominal gains
+        # GainLaw.apply_into's workspace: the requested gains (never handed out); the applied
+        # gains are a new array per decision, as decide() returns them.
+        self._requested = np.zeros(self.law.shape)
         self._joint_group = np.array(grp["joint_group"], dtype=np.intp)
         self._leg_of_joint = np.array(grp["leg_of_joint"], dtype=np.intp)
         self._contact_dependent = bool(grp["contact_dependent"])
@@ -303,8 +291,10 @@ class SafeGainScheduler:
         action = self.last_action = self.act(obs)
         if self.fallback.remaining:  # held: the nominal gains, projected (action ignored)
             applied = self._fallback_gains.copy()
-        else:
-            applied = self._apply(action)
+        else:  # GainLaw.decide's floats: the law itself, into the preallocated workspace
+            applied = self.law.apply_into(
+                self._gains, action, self._requested, np.empty(self.law.shape)
+            )
         self._gains = self._decision_gains = applied
         self._trip = None
         self._watching = self._fallback_on and not self.fallback.active
@@ -369,30 +359,6 @@ class SafeGainScheduler:
         self._t = t
 
     # ------------------------------------------------------------------ internals
-    def _apply(self, action: np.ndarray) -> np.ndarray:
-        """The applied gains of ``GainLaw.apply(self._gains, action)``, bit for bit, with
-        fewer temporaries (the float operations and their order are the law's)."""
-        # The law's fast case: projection on and a finite action (the actor's output is
-        # bounded; a NaN or an infinity makes the sum non-finite, as would an overflow of
-        # it). Otherwise the law itself, which maps non-finite entries to 0.
-        if not (self._fast_law and math.isfinite(_sum(action))):
-            return self.law.apply(self._gains, action)[1]
-        law, a, req = self.law, self._a, self._requested
-        self._a_flat[:] = action  # float32 to float64, as np.asarray(action, dtype=float)
-        np.maximum(a, -1.0, out=a)
-        np.minimum(a, 1.0, out=a)
-        if self._delta:
-            np.multiply(a, self._max_step, out=a)
-            np.add(self._gains, a, out=req)
-        else:
-            np.add(a, 1.0, out=a)
-            np.multiply(0.5, a, out=a)
-            np.multiply(a, law.width, out=a)
-            np.add(law.lower, a, out=req)
-        # The current gains are in the box and a step is at most a box width, so requested
-        # is finite: the law's isfinite repair is the identity here; its clip is the ufunc.
-        return _clip(req, law.lower, law.upper)
-
     def _joint(self, gains: np.ndarray, contacts: np.ndarray) -> np.ndarray:
         return _select(gains, self._joint_group, self._leg_of_joint, contacts,
                        self._contact_dependent)  # fmt: skip
