@@ -75,8 +75,8 @@ def _actions(law: GainLaw, n: int, seed: int) -> list[np.ndarray]:
 @pytest.mark.parametrize(("mode", "project"), MODES)
 def test_the_law_matches_the_reference_bit_for_bit(mode: str, project: bool) -> None:
     """300 decisions chained (each from the last applied gains, or from a gain outside the
-    box, NaN or infinite): apply_into, apply and the reference give the same bytes, without a
-    warning."""
+    box, NaN or infinite): apply_into (with and without an applied buffer), apply and the
+    reference give the same bytes, without a warning."""
     law = _law(mode, project)
     rng = np.random.default_rng(1)
     requested, applied = np.empty(law.shape), np.empty(law.shape)
@@ -90,10 +90,14 @@ def test_the_law_matches_the_reference_bit_for_bit(mode: str, project: bool) -> 
                 current = current.copy()
                 current.flat[rng.integers(0, current.size)] = rng.choice([np.nan, np.inf, -7.0])
             want_req, want = _reference(law, current, action)
-            got = law.apply_into(current, action, requested, applied)
-            assert got is applied
+            if k % 2:  # into the caller's applied gains, or a new array
+                assert law.apply_into(current, action, requested, applied) is applied
+                got = applied
+            else:
+                got = law.apply_into(current, action, requested)
+                assert got is not applied and got is not current
             _same(requested, want_req)
-            _same(applied, want)
+            _same(got, want)
             req2, applied2 = law.apply(current, action)
             _same(req2, want_req)
             _same(applied2, want)
@@ -199,7 +203,7 @@ def test_bad_actions_and_buffers_are_refused() -> None:
         (req, req),
         (req, [[0.0] * 3] * 2),
     ]:
-        with pytest.raises(ToolkitInputError, match=r"apply_into needs two distinct float64"):
+        with pytest.raises(ToolkitInputError, match=r"needs float64 arrays of shape \(2, 3\)"):
             law.apply_into(None, zeros, r, o)  # type: ignore[arg-type]
-    with pytest.raises(ToolkitInputError, match="requested not the current gains"):
-        law.apply_into(req, zeros, req, out)
+    with pytest.raises(ToolkitInputError, match=r"requested \(not the current gains\)"):
+        law.apply_into(req, zeros, req)

@@ -175,7 +175,7 @@ class GainLaw:
         )
         self._has_width = self.width > 0
         self._max_step = self.max_delta_fraction * self.width  # per decision, delta mode
-        self._shape, self._n = self.lower.shape, self.lower.size
+        self._shape, self._n, self._delta = self.lower.shape, self.lower.size, mode == "delta"
         self._all_finite = np.ones(self._shape, dtype=bool).tobytes()  # _finite's reference
 
     @property
@@ -224,10 +224,10 @@ class GainLaw:
         current: np.ndarray | None,
         action: object,
         requested: np.ndarray,
-        applied: np.ndarray,
+        applied: np.ndarray | None = None,
     ) -> np.ndarray:
-        """:meth:`apply` into preallocated arrays, the same floats (the law's one body);
-        returns ``applied``.
+        """:meth:`apply` into a preallocated ``requested`` (and ``applied``), the same floats
+        (the law's one body); returns the applied gains.
 
         Parameters
         ----------
@@ -237,45 +237,59 @@ class GainLaw:
         action : array_like
             ``action_size`` values, any shape (a real-dtype array is cast straight into
             ``requested``, as ``np.asarray(action, dtype=float)`` would).
-        requested, applied : ndarray of float64, shape (n_groups, 3)
-            Two distinct buffers: the requested gains, and the applied (projected) gains.
+        requested : ndarray of float64, shape (n_groups, 3)
+            Receives the requested gains.
+        applied : ndarray of float64, shape (n_groups, 3), or None
+            Receives the applied (projected) gains; ``None``: a new array.
 
         Raises
         ------
         ToolkitInputError
-            A wrong-size action (as :meth:`apply`), or buffers that are not two float64 arrays
-            of shape ``(n_groups, 3)``.
+            A wrong-size action (as :meth:`apply`), or buffers that are not float64 arrays of
+            shape ``(n_groups, 3)`` (or are the same array).
 
         Examples
         --------
         >>> law = GainLaw(np.zeros((1, 3)), np.ones((1, 3)), np.full((1, 3), 0.5), "absolute")
-        >>> req, out = np.empty((1, 3)), np.empty((1, 3))
-        >>> law.apply_into(None, np.array([0.0, 3.0, np.inf], np.float32), req, out).tolist()
+        >>> req = np.empty((1, 3))
+        >>> law.apply_into(None, np.array([0.0, 3.0, np.inf], np.float32), req).tolist()
         [[0.5, 1.0, 0.5]]
         """
-        a = action if isinstance(action, np.ndarray) and action.dtype.kind in "biuf" else None
-        if a is None or a.size != self._n:
-            a = self._action(action)  # converted as apply does, or refused
-        if not (
-            isinstance(requested, np.ndarray)
-            and isinstance(applied, np.ndarray)
-            and requested.shape == applied.shape == self._shape
-            and requested.dtype == applied.dtype == _F64
-            and requested is not applied
-            and current is not requested
-        ):
+        shape = self._shape
+        try:  # attribute checks (a non-array fails them too): cheaper than isinstance
+            fits = (
+                requested.shape == shape
+                and requested.dtype == _F64
+                and requested is not current
+                and (
+                    applied is None
+                    or (
+                        applied.shape == shape
+                        and applied.dtype == _F64
+                        and applied is not requested
+                    )
+                )
+            )
+        except AttributeError:
+            fits = False
+        if not fits:
             raise ToolkitInputError(
-                f"apply_into needs two distinct float64 arrays of shape {self._shape} "
-                "(requested, applied), requested not the current gains"
+                f"apply_into needs float64 arrays of shape {shape}: requested (not the current "
+                "gains) and applied (or None), two distinct arrays"
             )
         r = requested  # the action, clipped, then the step: every operation in place
-        r[...] = a.reshape(self._shape)  # the cast of np.asarray(action, dtype=float)
+        try:  # an array of the size: cast into r as np.asarray(action, dtype=float) casts
+            if action.size != self._n:  # type: ignore[attr-defined]
+                raise ValueError
+            r[...] = action.reshape(shape)  # type: ignore[attr-defined]
+        except (AttributeError, TypeError, ValueError):  # else converted as apply does, or refused
+            r[...] = self._action(action).reshape(shape)
         if not self._finite(r):  # np.where(np.isfinite(a), a, 0.0), in place
             np.copyto(r, 0.0, where=~_isfinite(r))
         # minimum/maximum: np.clip's result here (no NaN left, nonzero bounds), less overhead.
         np.maximum(r, -1.0, out=r)
         np.minimum(r, 1.0, out=r)
-        if self.mode == "delta":  # current + a * max_step
+        if self._delta:  # current + a * max_step
             np.multiply(r, self._max_step, out=r)
             np.add(current, r, out=r)  # type: ignore[arg-type]
         else:  # lower + 0.5 * (a + 1.0) * width, in Python's order of the operations

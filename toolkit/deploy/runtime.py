@@ -195,7 +195,7 @@ class SafeGainScheduler:
         self._initial = self.law.project(np.array(act["initial"], dtype=float))
         self._fallback_gains = self.law.fallback_gains()  # constant: the projected nominal gains
         # GainLaw.apply_into's workspace: the requested gains (never handed out); the applied
-        # gains are a new array per decision, as decide() returns them.
+        # gains are a new array per decision (decide() returns them: a caller may keep them).
         self._requested = np.zeros(self.law.shape)
         self._joint_group = np.array(grp["joint_group"], dtype=np.intp)
         self._leg_of_joint = np.array(grp["leg_of_joint"], dtype=np.intp)
@@ -292,9 +292,7 @@ class SafeGainScheduler:
         if self.fallback.remaining:  # held: the nominal gains, projected (action ignored)
             applied = self._fallback_gains.copy()
         else:  # GainLaw.decide's floats: the law itself, into the preallocated workspace
-            applied = self.law.apply_into(
-                self._gains, action, self._requested, np.empty(self.law.shape)
-            )
+            applied = self.law.apply_into(self._gains, action, self._requested)
         self._gains = self._decision_gains = applied
         self._trip = None
         self._watching = self._fallback_on and not self.fallback.active
