@@ -1,12 +1,16 @@
 """The runtime's decision against a straightforward reference computation, bit for bit.
 
 :meth:`toolkit.deploy.SafeGainScheduler.decide` runs the actor through a bound onnxruntime
-buffer and the gain law through preallocated arrays (the latency target of issue 18). The
-reference here is the plain path: ``InferenceSession.run`` on the observation with NaN read as
-0 and clipped, then :meth:`toolkit.gain_law.GainLaw.decide` and
+buffer and the gain law through its preallocated-buffer method
+(:meth:`toolkit.gain_law.GainLaw.apply_into`; the latency target of issue 18). The reference
+here is the plain path: ``InferenceSession.run`` on the observation with NaN read as 0 and
+clipped, then :meth:`toolkit.gain_law.GainLaw.decide` and
 :meth:`toolkit.gain_law.PhaseSchedule.begin`. Every action, applied gain set and phase block
 must have the same bytes, over a few hundred random observations (NaN, infinite and
-out-of-clip entries among them) with fallbacks tripped on the way.
+out-of-clip entries among them) with fallbacks tripped on the way; and, with an ONNX actor
+that gives hostile actions (NaN, infinities, huge values, -0.0), every applied gain set must be
+:meth:`toolkit.gain_law.GainLaw.apply`'s. The law against its documented formulas:
+``tests/test_gain_law.py``.
 """
 
 from __future__ import annotations
