@@ -5,7 +5,7 @@ buffer and the gain law through its preallocated-buffer method
 (:meth:`toolkit.gain_law.GainLaw.apply_into`; the latency target of issue 18). The reference
 here is the plain path: ``InferenceSession.run`` on the observation with NaN read as 0 and
 clipped, then :meth:`toolkit.gain_law.GainLaw.decide` and
-:meth:`toolkit.gain_law.PhaseSchedule.begin`. Every action, applied gain set and phase block
+:meth:`toolkit.gait_phase.PhaseSchedule.begin`. Every action, applied gain set and phase block
 must have the same bytes, over a few hundred random observations (NaN, infinite and
 out-of-clip entries among them) with fallbacks tripped on the way; and, with an ONNX actor
 that gives hostile actions (NaN, infinities, huge values, -0.0), every applied gain set must be
@@ -26,7 +26,7 @@ import pytest
 
 from toolkit.deploy import SafeGainScheduler
 from toolkit.deploy.runtime import file_sha256
-from toolkit.gain_law import PhaseSchedule
+from toolkit.gait_phase import PhaseSchedule
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

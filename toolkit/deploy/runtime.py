@@ -41,8 +41,9 @@ import numpy as np
 import onnxruntime as ort
 
 from toolkit.errors import ToolkitInputError
-from toolkit.gain_law import Fallback, GainLaw, GaitClock, PhaseSchedule, StabilityMonitor
+from toolkit.gain_law import Fallback, GainLaw, StabilityMonitor
 from toolkit.gain_law import select_joint_gains as _select
+from toolkit.gait_phase import GaitClock, PhaseSchedule
 
 #: The ``format`` and ``format_version`` of ``manifest.json``.
 BUNDLE_FORMAT = "sacpid-deploy-bundle"
@@ -128,7 +129,7 @@ class SafeGainScheduler:
     dt : float
         PID period, s.
     law : toolkit.gain_law.GainLaw
-    schedule : toolkit.gain_law.PhaseSchedule
+    schedule : toolkit.gait_phase.PhaseSchedule
     fallback : toolkit.gain_law.Fallback
     monitor : toolkit.gain_law.StabilityMonitor
     """

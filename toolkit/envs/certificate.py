@@ -54,9 +54,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-import toolkit.gain_law as _law
-from toolkit.gain_law import GaitClock
+import toolkit.gait_phase as _phase
 from toolkit.gait import TrotConfig, TrotGait
+from toolkit.gait_phase import GaitClock
 from toolkit.pid import PIDConfig
 from toolkit.plants import PHASES
 
@@ -81,7 +81,7 @@ def planned_contacts(gait: TrotGait, times: Sequence[float] | np.ndarray) -> np.
 
 
 def gait_clock(gait: TrotGait) -> GaitClock:
-    """The numbers of a trot's planned contacts (:class:`toolkit.gain_law.GaitClock`): its
+    """The numbers of a trot's planned contacts (:class:`toolkit.gait_phase.GaitClock`): its
     period, duty and each leg's phase offset (0, or 0.5 for the second trot pair).
 
     >>> from toolkit.robots import load_robot
@@ -95,9 +95,9 @@ def gait_clock(gait: TrotGait) -> GaitClock:
     return GaitClock(float(cfg.period), float(cfg.duty), offsets)
 
 
-class PhaseSchedule(_law.PhaseSchedule):
+class PhaseSchedule(_phase.PhaseSchedule):
     """Per-leg stance/swing phase of the env's gain schedule, one block of samples at a time
-    (:class:`toolkit.gain_law.PhaseSchedule` over the gait's clock, :func:`gait_clock`).
+    (:class:`toolkit.gait_phase.PhaseSchedule` over the gait's clock, :func:`gait_clock`).
 
     Parameters
     ----------
