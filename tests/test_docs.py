@@ -489,14 +489,14 @@ def test_readme_results_follow_a_changed_number(tmp_path: Path):
     base.mkdir()
     for f in (ROOT / "data" / "results").glob("*.json"):
         (base / f.name).write_text(f.read_text())
-    path = base / "rl_eval_paper_scheduled.json"
+    # The paper rows' hand baseline runs in the same evaluation as their policies.
+    path = base / "rl_eval_paper_scheduled_delta20.json"
     doc = json.loads(path.read_text())
     doc["controllers"]["hand"]["avg_mech_power_w"]["mean"] = 5.0
     path.write_text(json.dumps(doc))
     text = docs_headline.readme_section(tmp_path)
     row = next(line for line in text.splitlines() if "shipped `sac_paper`" in line)
-    sac = json.loads((ROOT / "data/results/rl_eval_paper_scheduled_delta20.json").read_text())
-    own = sac["per_seed"]["sac_delta20/seed1"]["avg_mech_power_w"]["mean"]
+    own = doc["per_seed"]["sac_delta20/seed1"]["avg_mech_power_w"]["mean"]
     assert f"| {100 * (own - 5.0) / 5.0:+.1f}% |" in row
     assert "hand 5.000 W" in text
     with pytest.raises(ValueError, match="no generated results section"):
