@@ -132,9 +132,27 @@ def test_cutting_planes_prove_every_vertex_from_a_subset() -> None:
     lt = np.linalg.cholesky(sl.solve_discrete_lyapunov(centre.T, np.eye(5))).T
     scaled = lt @ mats @ np.linalg.inv(lt)
     radius = np.abs(np.linalg.eigvals(scaled)).max()
-    p, bound, used = cutting_plane_lyapunov(scaled, 1 - 0.1 * (1 - radius), add=2)
+    rounds: list[tuple[int, float]] = []
+    p, bound, used = cutting_plane_lyapunov(
+        scaled, 1 - 0.1 * (1 - radius), add=2, on_round=lambda n, b: rounds.append((n, b))
+    )
     assert p is not None and bound < 1.0 and used < len(mats)
     assert lyapunov_bound(p, scaled) == pytest.approx(bound, abs=1e-12)  # holds at all 64
+    # Progress: one report per round, the subset growing, the last one the answer.
+    assert rounds and rounds[-1] == (used, bound)
+    assert [n for n, _ in rounds] == sorted({n for n, _ in rounds})
+
+
+def test_progress_reports_each_check_as_it_runs(solo) -> None:
+    robot, _ = solo
+    gs = GainSet.provisional("solo12", GROUPS, lower=(3, 0, 0.3), upper=(3, 0, 0.3))
+    said: list[str] = []
+    contact_certificate(
+        gs, robot, payloads=(0.0, 0.25), lmi_groups=(), all_groups=False, progress=said.append
+    )
+    assert len(said) == 2
+    assert said[0].startswith("payload 0.00: fixed gains, worst vertex radius 0.")
+    assert said[1].startswith("payload 0.25: fixed gains")
 
 
 @pytest.mark.parametrize(

@@ -34,14 +34,19 @@ from __future__ import annotations
 
 import itertools
 import time
-import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.linalg as sl
 
+from toolkit.certify.sdp import (
+    LYAPUNOV_BOUND_TOL,
+    common_lyapunov,
+    cutting_plane_lyapunov,
+    lyapunov_bound,
+)
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
 from toolkit.pid_ss import pid_closed_loop
@@ -76,9 +81,6 @@ ASSUMPTIONS = (
 
 #: Decay factor the LMI is asked for: this fraction of the way from 1 to the vertex radius.
 DECAY_FRACTION = 0.1
-
-#: ``||A_v||_P`` below ``1 - BOUND_TOL`` certifies (numpy re-check of the solver's ``P``).
-BOUND_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,7 @@ def contact_certificate(
     all_groups: bool = True,
     all_groups_sdp: bool = False,
     solver: str = "CLARABEL",
+    progress: Callable[[str], None] | None = None,
 ) -> ContactCertificate:
     """Check a gain set's stance boxes on the contact stance model, fixed and switching.
 
@@ -183,9 +186,12 @@ def contact_certificate(
         over all vertices is not solved: too large for a 2-core machine).
     all_groups_sdp : bool
         Where those fail, search all groups at once by :func:`cutting_plane_lyapunov` (about
-        10 min per payload for Solo12 on 2 cores).
+        10-25 min per payload for Solo12 on 2 cores).
     solver : str
         cvxpy solver (``"CLARABEL"`` or ``"SCS"``).
+    progress : callable, optional
+        Called with a one-line message as each check starts or ends (the fixed gains of a
+        payload, each LMI, each cutting-plane round): a run takes minutes to an hour.
 
     Returns
     -------
@@ -214,6 +220,7 @@ def contact_certificate(
     if solver not in ("CLARABEL", "SCS"):
         raise ToolkitInputError(f"solver must be CLARABEL or SCS, got {solver!r}")
     centre = 0.5 * (lo + hi)
+    say = progress or (lambda message: None)
     verts = _product_vertices(lo, hi, range(len(groups)), centre)
     fixed, radii, verdicts, affine = [], [], [], 0.0
     reduction: dict[str, Any] = {}
@@ -234,19 +241,22 @@ def contact_certificate(
                 "all_below_1": bool(np.all(rad < 1)),
             }
         )
+        say(f"payload {payload:.2f}: fixed gains, worst vertex radius {rad[worst]:.8f}")
         affine = max(affine, _affine_error(model, robot, groups, lo, hi))
         scale = _centre_scaling(a_all[-1])
         found = []
         for g in lmi_groups:
             k = groups.index(g)
+            say(f"payload {payload:.2f}: switching LMI of {g} (8 vertices)")
             mats = motion_loops(model, robot, groups, _product_vertices(lo, hi, [k], centre))[0]
             verdict, p = _lmi(scale, mats, payload, (g,), solver)
             verdicts.append(verdict)
             if p is not None:
                 found.append(p)
         if all_groups and len(groups) > 1:
+            say(f"payload {payload:.2f}: all groups switching at once ({len(verts)} vertices)")
             verdict = _all_at_once(
-                scale, a_all[:-1], found, payload, groups, all_groups_sdp, solver
+                scale, a_all[:-1], found, payload, groups, all_groups_sdp, solver, say
             )
             verdicts.append(verdict)
     return ContactCertificate(
@@ -300,85 +310,6 @@ def motion_loops(
     )
     info["internal_force_residual"] = float(np.abs(basis[1].T @ a @ basis[2]).max())
     return basis[1].T @ a @ basis[1], info
-
-
-def common_lyapunov(mats: np.ndarray, rho: float, solver: str = "CLARABEL") -> np.ndarray | None:
-    """``P >= I`` of least trace with ``rho^2 P - A_v' P A_v >= 0`` for every ``A_v``, or None.
-
-    A proposal only: check it with :func:`lyapunov_bound`.
-
-    >>> a = np.array([[[0.5, 0.4], [0.0, 0.5]], [[0.5, 0.0], [0.4, 0.5]]])
-    >>> p = common_lyapunov(a, 0.95)
-    >>> bool(lyapunov_bound(p, a) < 0.95 + 1e-6)
-    True
-    """
-    import cvxpy as cp
-
-    n = mats.shape[-1]
-    p = cp.Variable((n, n), symmetric=True)
-    cons = [p >> np.eye(n)]
-    for av in mats:
-        gap = rho**2 * p - av.T @ p @ av
-        cons.append(0.5 * (gap + gap.T) >> 0)
-    prob = cp.Problem(cp.Minimize(cp.trace(p)), cons)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "inaccurate" answers are re-checked anyway
-            prob.solve(solver=solver)
-    except cp.error.SolverError:
-        return None
-    if prob.status not in ("optimal", "optimal_inaccurate") or p.value is None:
-        return None
-    out = 0.5 * (p.value + p.value.T)
-    return out if np.all(np.isfinite(out)) else None
-
-
-def cutting_plane_lyapunov(
-    mats: np.ndarray, rho: float, solver: str = "CLARABEL", *, add: int = 8, rounds: int = 25
-) -> tuple[np.ndarray | None, float | None, int]:
-    """:func:`common_lyapunov` on a growing subset of ``mats``: the ``add`` vertices of largest
-    ``||A_v||_P`` join the subset until ``P`` holds at every vertex (:func:`lyapunov_bound`).
-
-    ``mats`` should be conditioned (scaled as :func:`contact_certificate` does): a small subset's
-    SDP is otherwise easily beyond the solver. Returns ``(P, bound, vertices used)``; ``P`` is
-    None where the subset's SDP fails or
-    ``rounds`` pass without a ``P`` that holds everywhere (``bound`` is then the last one's).
-
-    >>> a = np.array([[[0.5, 0.4], [0.0, 0.5]], [[0.5, 0.0], [0.4, 0.5]], [[0.6, 0.0], [0.0, 0.6]]])
-    >>> p, bound, used = cutting_plane_lyapunov(a, 0.95, add=1)
-    >>> bool(bound < 1), used <= 3
-    (True, True)
-    """
-    radius = np.abs(np.linalg.eigvals(mats)).max(axis=-1)
-    active = list(np.argsort(-radius)[:add])
-    bound = None
-    for _ in range(int(rounds)):
-        p = common_lyapunov(mats[active], rho, solver)
-        if p is None:
-            return None, bound, len(active)
-        low = np.linalg.cholesky(p)
-        norms = np.linalg.norm(low.T @ mats @ np.linalg.inv(low.T), 2, axis=(1, 2))
-        bound = float(norms.max())
-        if bound < 1.0 - BOUND_TOL:
-            return p, bound, len(active)
-        worst = [int(i) for i in np.argsort(-norms) if i not in active]
-        active += [i for i in worst[:add] if norms[i] >= 1.0 - BOUND_TOL] or worst[:1]
-    return None, bound, len(active)
-
-
-def lyapunov_bound(p: np.ndarray, mats: np.ndarray) -> float:
-    """``max_v ||A_v||_P`` (numpy; ``||A||_P = ||L' A L^-T||_2``, ``P = L L'``); inf if ``P``
-    is not positive definite.
-
-    >>> lyapunov_bound(np.eye(2), np.array([np.diag([0.5, 0.2])]))
-    0.5
-    """
-    try:
-        low = np.linalg.cholesky(0.5 * (p + p.T))
-    except np.linalg.LinAlgError:
-        return float("inf")
-    b = low.T @ mats @ np.linalg.inv(low.T)
-    return float(np.linalg.norm(b, 2, axis=(-2, -1)).max())
 
 
 def _product_vertices(lo: np.ndarray, hi: np.ndarray, vary: Any, centre: np.ndarray) -> np.ndarray:
@@ -469,7 +400,7 @@ def _lmi(
     rho = 1.0 - DECAY_FRACTION * (1.0 - radius)
     p = common_lyapunov(scaled, rho, solver)
     bound = lyapunov_bound(p, scaled) if p is not None else None
-    ok = bound is not None and bound < 1.0 - BOUND_TOL
+    ok = bound is not None and bound < 1.0 - LYAPUNOV_BOUND_TOL
     method = f"sdp ({solver}), re-checked with numpy" if p is not None else "solver found no P"
     verdict = LmiVerdict(
         payload, varying, len(mats), radius, rho, bound, ok, method, time.perf_counter() - t0
@@ -485,6 +416,7 @@ def _all_at_once(
     groups: tuple,
     sdp: bool,
     solver: str,
+    say: Callable[[str], None],
 ) -> LmiVerdict:
     """All groups switching: the one-group ``P`` (and their mean) re-checked at every vertex."""
     t0 = time.perf_counter()
@@ -493,7 +425,7 @@ def _all_at_once(
     cands = [*found, np.mean(found, axis=0)] if found else []
     bounds = [lyapunov_bound(p, scaled) for p in cands]
     best = min(bounds) if bounds else None
-    ok = best is not None and radius < 1.0 and best < 1.0 - BOUND_TOL
+    ok = best is not None and radius < 1.0 and best < 1.0 - LYAPUNOV_BOUND_TOL
     method = (
         "one-group Lyapunov matrices and their mean, re-checked at every vertex "
         "(the full SDP over all vertices is not solved)"
@@ -503,7 +435,12 @@ def _all_at_once(
     rho = None
     if sdp and not ok and radius < 1.0:
         rho = 1.0 - DECAY_FRACTION * (1.0 - radius)
-        p, best, used = cutting_plane_lyapunov(scaled, rho, solver)
+        p, best, used = cutting_plane_lyapunov(
+            scaled,
+            rho,
+            solver,
+            on_round=lambda n, b: say(f"  cutting planes: SDP on {n} vertices, bound {b:.8f}"),
+        )
         ok = p is not None
         method = f"sdp on {used} of the vertices (cutting planes), re-checked at every vertex"
     return LmiVerdict(

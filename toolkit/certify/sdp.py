@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import itertools
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import cvxpy as cp
 import numpy as np
@@ -30,14 +30,22 @@ from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
 
 __all__ = [
+    "LYAPUNOV_BOUND_TOL",
     "LyapunovProgram",
     "box_vertices",
+    "common_lyapunov",
+    "cutting_plane_lyapunov",
     "cycle_bound",
     "cycle_terms",
+    "lyapunov_bound",
     "p_norms",
     "search_lyapunov",
     "vertex_closed_loops",
 ]
+
+#: ``||A_v||_P`` below ``1 - LYAPUNOV_BOUND_TOL`` certifies: the numpy re-check of a common
+#: Lyapunov matrix (:func:`lyapunov_bound`, :func:`cutting_plane_lyapunov`).
+LYAPUNOV_BOUND_TOL = 1e-9
 
 #: Phase contraction factors tried, as fractions of the distance from 1 to the vertex radius.
 _RHO_FRACTIONS = (0.5, 0.2, 0.8)
@@ -162,6 +170,93 @@ class LyapunovProgram:
                 return None
             out[ph] = 0.5 * (p + p.transpose(0, 2, 1))
         return out
+
+
+def common_lyapunov(mats: np.ndarray, rho: float, solver: str = "CLARABEL") -> np.ndarray | None:
+    """``P >= I`` of least trace with ``rho^2 P - A_v' P A_v >= 0`` for every ``A_v``, or None.
+
+    A proposal only: check it with :func:`lyapunov_bound`.
+
+    >>> a = np.array([[[0.5, 0.4], [0.0, 0.5]], [[0.5, 0.0], [0.4, 0.5]]])
+    >>> p = common_lyapunov(a, 0.95)
+    >>> bool(lyapunov_bound(p, a) < 0.95 + 1e-6)
+    True
+    """
+    n = mats.shape[-1]
+    p = cp.Variable((n, n), symmetric=True)
+    cons = [p >> np.eye(n)]
+    for av in mats:
+        gap = rho**2 * p - av.T @ p @ av
+        cons.append(0.5 * (gap + gap.T) >> 0)
+    prob = cp.Problem(cp.Minimize(cp.trace(p)), cons)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "inaccurate" answers are re-checked anyway
+            prob.solve(solver=solver)
+    except cp.error.SolverError:
+        return None
+    if prob.status not in ("optimal", "optimal_inaccurate") or p.value is None:
+        return None
+    out = 0.5 * (p.value + p.value.T)
+    return out if np.all(np.isfinite(out)) else None
+
+
+def cutting_plane_lyapunov(
+    mats: np.ndarray,
+    rho: float,
+    solver: str = "CLARABEL",
+    *,
+    add: int = 8,
+    rounds: int = 25,
+    on_round: Callable[[int, float], None] | None = None,
+) -> tuple[np.ndarray | None, float | None, int]:
+    """:func:`common_lyapunov` on a growing subset of ``mats``: the ``add`` vertices of largest
+    ``||A_v||_P`` join the subset until ``P`` holds at every vertex (:func:`lyapunov_bound`).
+
+    ``mats`` should be conditioned (scaled as :func:`contact_certificate` does): a small subset's
+    SDP is otherwise easily beyond the solver. Returns ``(P, bound, vertices used)``; ``P`` is
+    None where the subset's SDP fails or
+    ``rounds`` pass without a ``P`` that holds everywhere (``bound`` is then the last one's).
+    ``on_round(vertices used, bound)`` is called after each round's SDP (progress of a long
+    search: one round of a 36-state loop takes minutes).
+
+    >>> a = np.array([[[0.5, 0.4], [0.0, 0.5]], [[0.5, 0.0], [0.4, 0.5]], [[0.6, 0.0], [0.0, 0.6]]])
+    >>> p, bound, used = cutting_plane_lyapunov(a, 0.95, add=1)
+    >>> bool(bound < 1), used <= 3
+    (True, True)
+    """
+    radius = np.abs(np.linalg.eigvals(mats)).max(axis=-1)
+    active = list(np.argsort(-radius)[:add])
+    bound = None
+    for _ in range(int(rounds)):
+        p = common_lyapunov(mats[active], rho, solver)
+        if p is None:
+            return None, bound, len(active)
+        low = np.linalg.cholesky(p)
+        norms = np.linalg.norm(low.T @ mats @ np.linalg.inv(low.T), 2, axis=(1, 2))
+        bound = float(norms.max())
+        if on_round is not None:
+            on_round(len(active), bound)
+        if bound < 1.0 - LYAPUNOV_BOUND_TOL:
+            return p, bound, len(active)
+        worst = [int(i) for i in np.argsort(-norms) if i not in active]
+        active += [i for i in worst[:add] if norms[i] >= 1.0 - LYAPUNOV_BOUND_TOL] or worst[:1]
+    return None, bound, len(active)
+
+
+def lyapunov_bound(p: np.ndarray, mats: np.ndarray) -> float:
+    """``max_v ||A_v||_P`` (numpy; ``||A||_P = ||L' A L^-T||_2``, ``P = L L'``); inf if ``P``
+    is not positive definite.
+
+    >>> lyapunov_bound(np.eye(2), np.array([np.diag([0.5, 0.2])]))
+    0.5
+    """
+    try:
+        low = np.linalg.cholesky(0.5 * (p + p.T))
+    except np.linalg.LinAlgError:
+        return float("inf")
+    b = low.T @ mats @ np.linalg.inv(low.T)
+    return float(np.linalg.norm(b, 2, axis=(-2, -1)).max())
 
 
 @functools.lru_cache(maxsize=8)

@@ -93,7 +93,8 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--all-groups-sdp",
         action="store_true",
         help="--contact-certificate: also solve the LMI of all groups switching at once "
-        "(cutting planes over every vertex; about 10 min per payload)",
+        "(cutting planes over every vertex; 10-25 min per payload for Solo12, each round "
+        "reported on stderr)",
     )
     p.add_argument(
         "--solver",

@@ -41,8 +41,18 @@ def cmd_contact(args: argparse.Namespace, robot: Any) -> int:
     solver = args.solver or "CLARABEL"
     groups = tuple(dict.fromkeys(args.group)) if args.group else None
     sdp = bool(getattr(args, "all_groups_sdp", False))
+
+    def progress(message: str) -> None:  # stderr: stdout stays the result (--json)
+        print(f"sacpid validate: {message}", file=sys.stderr, flush=True)
+
     result = contact_certificate(
-        gain_set, robot, payloads=payloads, lmi_groups=groups, all_groups_sdp=sdp, solver=solver
+        gain_set,
+        robot,
+        payloads=payloads,
+        lmi_groups=groups,
+        all_groups_sdp=sdp,
+        solver=solver,
+        progress=progress,
     )
     plot = Path(args.plot) if args.plot else Path(args.out).with_suffix(".png")
     argv = sys.argv[1:] if sys.argv[1:] and sys.argv[1] == "validate" else None
