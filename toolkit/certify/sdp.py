@@ -232,8 +232,7 @@ def cutting_plane_lyapunov(
         p = common_lyapunov(mats[active], rho, solver)
         if p is None:
             return None, bound, len(active)
-        low = np.linalg.cholesky(p)
-        norms = np.linalg.norm(low.T @ mats @ np.linalg.inv(low.T), 2, axis=(1, 2))
+        norms = _vertex_p_norms(p, mats)
         bound = float(norms.max())
         if on_round is not None:
             on_round(len(active), bound)
@@ -245,18 +244,42 @@ def cutting_plane_lyapunov(
 
 
 def lyapunov_bound(p: np.ndarray, mats: np.ndarray) -> float:
-    """``max_v ||A_v||_P`` (numpy; ``||A||_P = ||L' A L^-T||_2``, ``P = L L'``); inf if ``P``
-    is not positive definite.
+    """``max_v ||A_v||_P`` for one ``P`` over a stack ``mats`` (numpy, :func:`_p_transform`);
+    inf if ``P`` is not positive definite.
 
     >>> lyapunov_bound(np.eye(2), np.array([np.diag([0.5, 0.2])]))
     0.5
     """
+    return float(_vertex_p_norms(p, mats).max())
+
+
+def _vertex_p_norms(p: np.ndarray, mats: np.ndarray) -> np.ndarray:
+    """Every ``||A_v||_P`` of one ``P`` (symmetrised), shape ``mats.shape[:-2]``; all inf if
+    ``P`` is not positive definite."""
+    sym = 0.5 * (p + p.T)
     try:
-        low = np.linalg.cholesky(0.5 * (p + p.T))
+        if np.any(np.diagonal(sym) <= 0):
+            raise np.linalg.LinAlgError  # a positive definite P has a positive diagonal
+        b = _p_transform(sym[None], np.asarray(mats, dtype=float)[None])[0]
     except np.linalg.LinAlgError:
-        return float("inf")
-    b = low.T @ mats @ np.linalg.inv(low.T)
-    return float(np.linalg.norm(b, 2, axis=(-2, -1)).max())
+        return np.full(np.shape(mats)[:-2], np.inf)
+    return np.linalg.norm(b, 2, axis=(-2, -1))
+
+
+def _p_transform(p: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """``B = L' A~ L^-T`` with ``||A||_P = ||B||_2``: ``p`` is ``(k, n, n)``, ``a``
+    ``(k, m, n, n)`` (``m`` matrices per ``P``).
+
+    The one computation of ``||A||_P``. A Jacobi equilibration first (``D = diag(P)^-1/2``,
+    ``P~ = D P D = L L'``, ``A~ = D^-1 A D``; the norm is invariant) keeps the Cholesky factor
+    of a badly scaled ``P`` accurate. Raises ``numpy.linalg.LinAlgError`` where a ``P`` is not
+    positive definite.
+    """
+    d = 1.0 / np.sqrt(np.abs(np.diagonal(p, axis1=1, axis2=2)))
+    low = np.linalg.cholesky(p * d[:, :, None] * d[:, None, :])
+    ad = a * d[:, None, None, :] / d[:, None, :, None]
+    lt = np.swapaxes(low, 1, 2)[:, None]
+    return np.swapaxes(np.linalg.solve(low[:, None], np.swapaxes(lt @ ad, 2, 3)), 2, 3)
 
 
 @functools.lru_cache(maxsize=8)
@@ -344,9 +367,9 @@ def p_norms(
 ) -> tuple[dict, dict, dict]:
     """Per phase: ``max_v ||A_v||_P`` per plant, every ``||A_v||_P``, and ``(P, B)``.
 
-    Numpy only (no solver): ``||A||_P = ||L' A L^-T||_2`` with ``P = L L'`` (Cholesky) after a
-    Jacobi equilibration of ``P``. A malformed or indefinite ``P`` is a ToolkitInputError
-    naming ``name``.
+    Numpy only (no solver, :func:`_p_transform`): ``||A||_P = ||L' A L^-T||_2`` with
+    ``P = L L'`` (Cholesky) after a Jacobi equilibration of ``P``. A malformed or indefinite
+    ``P`` is a ToolkitInputError naming ``name``.
 
     >>> rho, _, _ = p_norms({"s": np.eye(2)[None]}, {"s": np.diag([0.5, 0.2])[None, None]}, "x")
     >>> rho["s"].tolist()
@@ -360,17 +383,11 @@ def p_norms(
             raise ToolkitInputError(f"{name}: {ph} Lyapunov matrices have shape {p.shape}")
         if not (np.all(np.isfinite(p)) and np.allclose(p, p.transpose(0, 2, 1), rtol=1e-12)):
             raise ToolkitInputError(f"{name}: {ph} Lyapunov matrices are not finite symmetric")
-        d = 1.0 / np.sqrt(np.abs(np.diagonal(p, axis1=1, axis2=2)))  # Jacobi scaling, ||.||
-        ps = p * d[:, :, None] * d[:, None, :]  # invariant: ||A||_P = ||D^-1 A D||_{D P D}
         try:
-            low = np.linalg.cholesky(ps)
+            b = _p_transform(p, a)
         except np.linalg.LinAlgError:
             msg = f"{name}: a {ph} Lyapunov matrix is not positive definite"
             raise ToolkitInputError(msg) from None
-        ad = a * d[:, None, None, :] / d[:, None, :, None]
-        # B = L' A L^-T, so that ||A||_P = ||B||_2 (P = L L').
-        lt = np.swapaxes(low, 1, 2)[:, None]
-        b = np.swapaxes(np.linalg.solve(low[:, None], np.swapaxes(lt @ ad, 2, 3)), 2, 3)
         norms[ph] = np.linalg.norm(b, 2, axis=(2, 3))
         rho[ph] = norms[ph].max(axis=1)
         chol[ph] = (p, b)
