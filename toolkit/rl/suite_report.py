@@ -1,9 +1,10 @@
 """The evaluation suite's table and plot (:mod:`toolkit.rl.suite`'s JSON document drawn).
 
 :func:`print_suite` prints the per-scenario table, what the oracle optimises, the scenarios
-where it is still worse than the tuned schedule, and the headline; :func:`write_suite_plot`
-draws each controller's paired power change against the tuned schedule per scenario, its
-provenance in the footer and the PNG metadata.
+where it is still worse than the tuned schedule, and the headline; :func:`suite_plot` draws
+each controller's paired power and tracking changes against the tuned schedule per scenario,
+its provenance in the footer, and :func:`write_suite_plot` writes it as a PNG with the
+provenance in its metadata.
 
 Examples
 --------
@@ -13,7 +14,7 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["print_suite", "write_suite_plot"]
+__all__ = ["print_suite", "suite_plot", "write_suite_plot"]
 
 import json
 import math
@@ -71,9 +72,53 @@ def print_suite(doc: dict[str, Any]) -> None:
           "schedule's mean [95% t-interval]")  # fmt: skip
 
 
+def suite_plot(doc: dict[str, Any]) -> Any:
+    """Each controller's paired change against the tuned schedule per scenario, with its 95%
+    interval: mechanical power (top) and joint tracking RMSE (bottom, with the suite's +5%
+    tracking condition dashed). Returns the matplotlib figure; the caller shows or saves it
+    (:func:`write_suite_plot`)."""
+    import matplotlib.pyplot as plt
+
+    from toolkit.rl.suite import TRACKING_TOLERANCE
+
+    scen = doc["scenarios"]
+    names = [n for n in scen[0]["controllers"] if n != "tuned"]
+    width = 0.8 / max(1, len(names))
+    fig, axes = plt.subplots(
+        2, 1, sharex=True, figsize=(max(6.0, 0.9 * len(scen) * max(1, len(names)) / 2), 6.4)
+    )
+    panels = (("avg_mech_power_w", "mechanical power"), ("tracking_rmse_rad", "tracking RMSE"))
+    for ax, (key, what) in zip(axes, panels, strict=True):
+        for j, name in enumerate(names):
+            xs, ys, lo, hi = [], [], [], []
+            for i, s in enumerate(scen):
+                ch = s["controllers"].get(name, {}).get("vs_tuned", {}).get(key)
+                if ch and ch["mean"] is not None and math.isfinite(ch["mean"]):
+                    xs.append(i + (j - (len(names) - 1) / 2) * width)
+                    ys.append(ch["mean"])
+                    lo.append(ch["mean"] - ch["ci_low"])
+                    hi.append(ch["ci_high"] - ch["mean"])
+            ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=name, color=f"C{j}")
+        ax.axhline(0.0, color="black", lw=0.8)
+        ax.set_ylabel(f"{what} vs tuned, %\n(paired 95% CI)", fontsize=8)
+    axes[1].axhline(100 * TRACKING_TOLERANCE, color="grey", ls="--", lw=0.8)
+    axes[1].set_xticks(range(len(scen)), [s["name"] for s in scen], rotation=45, ha="right")
+    axes[0].legend(fontsize=7, ncol=min(len(names), 4))
+    axes[0].set_title("Evaluation suite: change against the tuned fixed schedule (below 0: less)",
+                      fontsize=9)  # fmt: skip
+    prov = doc.get("provenance", {})
+    foot = (
+        f"toolkit {prov.get('version', '?')}, seeds {prov.get('eval_seeds')}, "
+        f"{prov.get('date', '')}: {prov.get('command', '')}"
+    )
+    fig.text(0.01, 0.005, foot[:200], fontsize=4)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    return fig
+
+
 def write_suite_plot(doc: dict[str, Any], path: str | Path) -> Path:
-    """Bar chart of each controller's mechanical power change against the tuned schedule per
-    scenario (paired 95% intervals), its provenance in the footer and the PNG metadata."""
+    """Write :func:`suite_plot` as a PNG (atomically), the document's provenance in its
+    Description metadata; returns the path."""
     import io
 
     import matplotlib
@@ -83,32 +128,9 @@ def write_suite_plot(doc: dict[str, Any], path: str | Path) -> Path:
 
     from toolkit._io import atomic_write_bytes
 
-    scen = doc["scenarios"]
-    names = [n for n in scen[0]["controllers"] if n != "tuned"]
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(scen) * max(1, len(names)) / 2), 4.0))
-    width = 0.8 / max(1, len(names))
-    for j, name in enumerate(names):
-        xs, ys, lo, hi = [], [], [], []
-        for i, s in enumerate(scen):
-            ch = s["controllers"].get(name, {}).get("vs_tuned", {}).get("avg_mech_power_w")
-            if ch and ch["mean"] is not None and math.isfinite(ch["mean"]):
-                xs.append(i + (j - (len(names) - 1) / 2) * width)
-                ys.append(ch["mean"])
-                lo.append(ch["mean"] - ch["ci_low"])
-                hi.append(ch["ci_high"] - ch["mean"])
-        ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=name)
-    ax.axhline(0.0, color="black", lw=0.8)
-    ax.set_xticks(range(len(scen)), [s["name"] for s in scen], rotation=45, ha="right")
-    ax.set_ylabel("mechanical power vs tuned, % (paired 95% CI)")
-    ax.legend(fontsize=7)
-    prov = doc.get("provenance", {})
-    foot = (
-        f"toolkit {prov.get('version', '?')}, seeds {prov.get('eval_seeds')}, "
-        f"{prov.get('date', '')}: {prov.get('command', '')}"
-    )
-    fig.text(0.01, 0.005, foot[:200], fontsize=4)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig = suite_plot(doc)
     buf = io.BytesIO()
+    prov = doc.get("provenance", {})
     fig.savefig(buf, format="png", dpi=120, metadata={"Description": json.dumps(prov)[:4000]})
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
