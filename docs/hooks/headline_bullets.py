@@ -15,7 +15,6 @@ __all__ = [
     "GO1_FILE",
     "SUITE_FIXED",
     "SUITE_PATTERN",
-    "SUITE_TRACKING",
     "battery_lines",
     "go1_lines",
     "suite_figures",
@@ -27,8 +26,6 @@ GO1_FILE = "rl_eval_go1.json"  # Go1 end to end (issue 18): its SAC against its 
 BATTERY_FILE = "rl_eval_paper_battery.json"
 #: Suite results of ``sacpid evaluate --suite`` reported in the section (none: no bullet).
 SUITE_PATTERN = "suite_*.json"
-#: The suite's tracking condition (toolkit.rl.suite.TRACKING_TOLERANCE): at most 5% over tuned.
-SUITE_TRACKING = 0.05
 #: Controllers of a suite that are not policies.
 SUITE_FIXED = ("hand", "nominal", "tuned", "oracle")
 
@@ -45,6 +42,8 @@ def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
     certificate); ``label``: the suite's own label of the row (``mean over training seeds
     (N)``, ``shipped policy's own numbers``, ...).
     """
+    from toolkit.rl.suite import TRACKING_TOLERANCE  # the suite's tracking condition, +5%
+
     head = (doc.get("headline") or {}).get(name)
     beats = beats_ci = scenarios = falls = episodes = 0
     violations: list[int] = []
@@ -63,7 +62,7 @@ def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
         if head is not None and s["name"] in head["per_scenario"]:
             tracking = bool(head["per_scenario"][s["name"]]["tracking_within_5pct"])
         else:
-            limit = (1 + SUITE_TRACKING) * tuned["tracking_rmse_rad"]["mean"]
+            limit = (1 + TRACKING_TOLERANCE) * tuned["tracking_rmse_rad"]["mean"]
             tracking = row["tracking_rmse_rad"]["mean"] <= limit
         power = row["vs_tuned"]["avg_mech_power_w"]
         if tracking and power["mean"] is not None and power["mean"] < 0:
