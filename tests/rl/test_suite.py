@@ -95,6 +95,11 @@ def test_a_tiny_suite_runs_end_to_end_and_reuses_its_oracles(tmp_path, capsys) -
     rows = heavy["controllers"]
     assert set(rows) == {"hand", "nominal", "tuned", "oracle"}
     assert "vs_tuned" not in rows["tuned"] and rows["hand"]["vs_tuned"]["avg_mech_power_w"]["n"]
+    for row in rows.values():  # every episode's values kept, in seed order
+        per = row["per_episode"]
+        assert per["seeds"] == [20000]
+        for key in ("avg_mech_power_w", "tracking_rmse_rad"):
+            assert per[key] == pytest.approx([row[key]["mean"]], rel=1e-12)
     # The heavy, faster scenario costs the same fixed gains more power than the nominal one.
     nominal = doc["scenarios"][0]["controllers"]
     assert rows["hand"]["avg_mech_power_w"]["mean"] > nominal["hand"]["avg_mech_power_w"]["mean"]

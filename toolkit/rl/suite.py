@@ -22,7 +22,9 @@ so changes against the tuned schedule are **paired**: :func:`paired_change` take
 per-episode differences and their 95% Student-t interval (:func:`toolkit.rl.evaluate.summarize`)
 over the tuned schedule's mean. A policy name given several training seeds is averaged over
 them episode by episode and labelled ``mean over training seeds``; one policy file is labelled
-``shipped policy's own numbers`` when it lies in ``data/policies``.
+``shipped policy's own numbers`` when it lies in ``data/policies``. Each row keeps its
+episodes' values (``per_episode``: the seeds and each metric, in seed order), so a rerun of
+a few of them can be checked against the file.
 
 **Headline** (:func:`gap_closed`): per scenario, the share of the tuned-to-oracle mechanical
 power gap a policy closes, ``(P_tuned - P_policy) / (P_tuned - P_oracle)`` (1: as good as the
@@ -281,6 +283,13 @@ def _scenario_rows(
         for key in _KEYS:
             row[key] = m.get(key)
         row["falls"] = tot["falls"]
+        # Every held-out episode's value (a name's training seeds averaged), in seed order: for
+        # one's own statistics, and to check a rerun of a few episodes against the file.
+        per = {key: _per_episode(episodes, controllers, name, key) for key in _KEYS}
+        row["per_episode"] = {
+            "seeds": [seed for _, seed in per[_KEYS[0]]],
+            **{key: list(per[key].values()) for key in _KEYS},
+        }
         mine_eps = [e for e in episodes if e.label.split("/")[0] == name]
         viol = [e.certificate_violations for e in mine_eps if e.certificate_violations is not None]
         row["certificate_violations"] = int(sum(viol)) if viol else None
