@@ -204,7 +204,7 @@ def trial_result(trial: dict[str, Any], folder: Path, evaluation: dict[str, Any]
             done = {}
         if done.get("stamp") == stamp:
             return done
-    summary = _evaluate(cfg, policy, evaluation)
+    summary = _evaluate(cfg, policy, evaluation, workers=int(trial.get("cpus", 1)))
     meta = json.loads(policy.with_suffix(".json").read_text())
     doc = {
         "trial_id": trial["trial_id"],
@@ -329,8 +329,11 @@ def _trained(folder: Path, trial: dict[str, Any]) -> bool:
     return config_hash(cfg) == config_hash(want) and int(doc.get("steps", 0)) >= want.steps
 
 
-def _evaluate(cfg: AgentConfig, policy: Path, evaluation: dict[str, Any]) -> dict[str, Any]:
-    """The policy (named ``policy``) beside the baselines, on the evaluation's seeds."""
+def _evaluate(
+    cfg: AgentConfig, policy: Path, evaluation: dict[str, Any], *, workers: int = 1
+) -> dict[str, Any]:
+    """The policy (named ``policy``) beside the baselines, on the evaluation's seeds, in
+    ``workers`` episode processes (the trial's CPUs: one process left the other idle)."""
     from toolkit.rl.env_factory import env_config
     from toolkit.rl.evaluate import (
         evaluate,
@@ -357,6 +360,7 @@ def _evaluate(cfg: AgentConfig, policy: Path, evaluation: dict[str, Any]) -> dic
         levels=parse_terrains(evaluation["terrain"]),
         feedforward=ff,
         seconds=float(evaluation["seconds"]),
+        workers=workers,
     )
     return summary
 
