@@ -232,6 +232,27 @@ def test_shipped_sweep_manifests_agree_with_their_bundles(path: Path) -> None:
         check_ship_manifest(path)
 
 
+@pytest.mark.parametrize(
+    "path", sorted((REPO / "data" / "policies").glob("picked_*.json")), ids=lambda p: p.name
+)
+def test_shipped_sweep_bundles_were_trained_by_their_sweep_config(path: Path) -> None:
+    """The sweep file named in each committed ship manifest reproduces every bundle's training
+    configuration: ``sacpid sweep --config FILE`` would train the same trials again."""
+    from toolkit.rl.sweep_config import load_sweep
+
+    manifest = json.loads(path.read_text())
+    spec = load_sweep(REPO / manifest["provenance"]["sweep_config"])
+    want = {t.trial_id: config_hash(t.config) for t in spec.trials()}
+    assert manifest["provenance"]["train_config_hashes"] == want
+    assert manifest["provenance"]["sweep_sha256"] == spec.sha256()
+    for conf in manifest["configurations"].values():
+        for row in [*conf["seeds"], conf["picked"]]:
+            bundle = REPO / (row.get("bundle") or conf["bundle"])
+            meta = json.loads((bundle / f"{bundle.name}.json").read_text())
+            assert config_hash(config_from_dict(meta["train_config"])) == want[row["trial"]]
+            assert meta["seed"] == row["seed"]
+
+
 def _last_returns(csv_path: Path, n: int = 5) -> float:
     rows = csv_path.read_text().splitlines()
     col = rows[0].split(",").index("return")
