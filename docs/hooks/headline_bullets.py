@@ -40,13 +40,15 @@ def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
     None without oracles); ``falls`` and ``episodes`` summed over the scenarios;
     ``certificate_violations`` summed (None where nothing was counted: no switching
     certificate); ``label``: the suite's own label of the row (``mean over training seeds
-    (N)``, ``shipped policy's own numbers``, ...).
+    (N)``, ``shipped policy's own numbers``, ...); ``power_range``: the smallest and largest
+    paired mean power change against tuned over the scenarios, percent (None: none).
     """
     from toolkit.rl.suite import TRACKING_TOLERANCE  # the suite's tracking condition, +5%
 
     head = (doc.get("headline") or {}).get(name)
     beats = beats_ci = scenarios = falls = episodes = 0
     violations: list[int] = []
+    changes: list[float] = []
     label = ""
     for s in doc["scenarios"]:
         rows = s["controllers"]
@@ -65,6 +67,8 @@ def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
             limit = (1 + TRACKING_TOLERANCE) * tuned["tracking_rmse_rad"]["mean"]
             tracking = row["tracking_rmse_rad"]["mean"] <= limit
         power = row["vs_tuned"]["avg_mech_power_w"]
+        if power["mean"] is not None:
+            changes.append(float(power["mean"]))
         if tracking and power["mean"] is not None and power["mean"] < 0:
             beats += 1
             beats_ci += bool(power["ci_high"] is not None and power["ci_high"] < 0)
@@ -79,6 +83,7 @@ def suite_figures(doc: dict[str, Any], name: str) -> dict[str, Any]:
         "falls": falls,
         "episodes": episodes,
         "certificate_violations": sum(violations) if violations else None,
+        "power_range": (min(changes), max(changes)) if changes else None,
     }
 
 
@@ -96,9 +101,13 @@ def suite_lines(root: Path) -> list[str]:
         prov = doc["provenance"]
         cfg = prov["config"]
         setting = "feedforward" if cfg["feedforward"] else "paper"
-        oracle = (
-            " and each scenario's oracle (fixed gains tuned in it)" if doc.get("headline") else ""
-        )
+        oracle = ""
+        if doc.get("headline"):
+            room = suite_figures(doc, "oracle")["power_range"]
+            oracle = " and each scenario's oracle (fixed gains tuned in it" + (
+                f": {room[0]:+.1f}% to {room[1]:+.1f}% power against tuned, the room a "
+                "per-scenario fixed schedule finds)" if room else ")"
+            )  # fmt: skip
         out += [
             "",
             f"- **Evaluation suite, {setting} setting** (`data/results/{path.name}`, "
@@ -113,6 +122,7 @@ def suite_lines(root: Path) -> list[str]:
         names = dict.fromkeys(
             n for s in doc["scenarios"] for n in s["controllers"] if n not in SUITE_FIXED
         )
+        trained = _suite_training(root, prov.get("policies") or [])
         for name in names:
             f = suite_figures(doc, name)
             n = f["scenarios"]
@@ -124,15 +134,45 @@ def suite_lines(root: Path) -> list[str]:
                 else "no tuned-to-oracle gap to close (n/a)"
             )
             cv = f["certificate_violations"]
+            lo_hi = f["power_range"]
+            spread = (
+                f"power against tuned {lo_hi[0]:+.1f}% to {lo_hi[1]:+.1f}% over the scenarios; "
+                if lo_hi
+                else ""
+            )
             out.append(
-                f"  - `{name}`, {f['label']}: less power than tuned with tracking within +5% in "
+                f"  - `{name}`, {f['label']}: {trained.get(name, '')}"
+                "less power than tuned with tracking within +5% in "
                 f"{f['beats']} of {_count(n, 'scenario')} ({100 * f['beats'] / n:.0f}%; "
                 f"{f['beats_ci']} "
-                f"with the paired 95% interval below 0); {gap}; {_count(f['falls'], 'fall')} in "
+                f"with the paired 95% interval below 0); {gap}; {spread}"
+                f"{_count(f['falls'], 'fall')} in "
                 f"{_count(f['episodes'], 'episode')}; "
                 + ("certificate violations not counted (no switching certificate)."
                    if cv is None else f"{cv} certificate violations.")
             )  # fmt: skip
+    return out
+
+
+def _suite_training(root: Path, specs: list[str]) -> dict[str, str]:
+    """``{name: "SAC, 200k agent steps; "}`` from the metadata of each ``NAME=PATH`` policy
+    of a suite (a bundle folder's ``NAME.json`` or a zip's sidecar), with the training seed
+    and path for a name of one policy; nothing for a name whose metadata is not readable."""
+    out: dict[str, str] = {}
+    count: dict[str, int] = {}
+    for spec in specs:
+        count[spec.rpartition("=")[0]] = count.get(spec.rpartition("=")[0], 0) + 1
+    for spec in specs:
+        name, _, path = spec.rpartition("=")
+        where = root / path
+        meta = where / f"{where.name}.json" if where.is_dir() else where.with_suffix(".json")
+        try:
+            doc = json.loads(meta.read_text())
+            algo, steps = str(doc["algo"]).upper(), int(doc["steps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        seed = f", training seed {doc['seed']}, `{path}`" if count[name] == 1 else ""
+        out.setdefault(name or "policy", f"{algo}, {_steps(steps)} agent steps{seed}; ")
     return out
 
 
@@ -269,6 +309,10 @@ def _pct(change: float, stat: dict[str, Any] | None) -> str:
     if stat is not None and stat.get("ci_low") is not None:
         text += f" [{stat['ci_low']:+.1f}, {stat['ci_high']:+.1f}]"
     return text
+
+
+def _steps(n: int) -> str:
+    return f"{n // 1000}k" if n >= 1000 and n % 1000 == 0 else f"{n:,}"
 
 
 def _count(n: int, word: str) -> str:

@@ -444,12 +444,15 @@ def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, 
     for sub in ("gainsets", "policies", "baselines"):
         (root / "data" / sub).symlink_to(REPO / "data" / sub)
     for f in (REPO / "data" / "results").iterdir():
-        (root / "data" / "results" / f.name).symlink_to(f)
+        if not f.match(docs_headline.SUITE_PATTERN):  # the committed suites are replaced
+            (root / "data" / "results" / f.name).symlink_to(f)
     (root / "data" / "results" / "suite_paper.json").write_text(result.read_text())
     section = docs_headline.readme_section(root)
     lines = docs_headline.suite_lines(root)
     current = docs_headline.readme_section(REPO)
-    assert section == current.replace(docs_headline.END, "\n".join([*lines, docs_headline.END]))
+    committed = docs_headline.suite_lines(REPO)  # the suite bullets come last
+    end = docs_headline.END
+    assert section == current.replace("\n".join([*committed, end]), "\n".join([*lines, end]))
     head, sac, own = lines[1:]
     assert head.startswith("- **Evaluation suite, paper setting** (`data/results/suite_paper")
     assert "1 scenario, 1 episode x 1 s each on held-out seeds 20000-20000" in head
@@ -473,6 +476,11 @@ def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, 
         assert f"{falls} {fall_word} in {episodes} {episode_word}" in line
         cv = row["certificate_violations"]
         assert (f"{cv} certificate violations" if cv is not None else "not counted") in line
+        power = row["vs_tuned"]["avg_mech_power_w"]["mean"]
+        assert f"power against tuned {power:+.1f}% to {power:+.1f}% over the scenarios" in line
+        meta = json.loads((ship / "tiny" / "tiny.json").read_text())
+        assert line.split(": ", 1)[1].startswith(f"SAC, {meta['steps']:,} agent steps")
+    assert f"training seed {meta['seed']}, `{ship}/tiny`" in own
     # The generator follows the file: the shipped policy made to beat tuned (paired interval
     # below 0, tracking equal) and close half of a gap, one fall.
     row = doc["scenarios"][0]["controllers"]["shipped"]
