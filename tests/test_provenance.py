@@ -167,13 +167,47 @@ def _check_policies_used(prov: dict, opts: dict[str, list[str]]) -> None:
             assert p["trained"] == meta["date"]
 
 
+def _check_suite_provenance(path: Path, doc: dict, opts: dict[str, list[str]]) -> None:
+    """A suite result: its file, seeds, scenarios and controllers are those of its command."""
+    from toolkit.rl.suite import load_suite
+
+    prov = doc["provenance"]
+    assert opts["--json"] == [_rel(path)] and prov["suite"] == opts["--suite"][0]
+    suite = load_suite(REPO / prov["suite"])
+    assert prov["config"]["episodes"] == suite.episodes and prov["config"]["tuned"] == suite.tuned
+    assert prov["eval_seeds"] == [suite.seed, suite.seed + suite.episodes - 1]
+    assert suite.seed >= 10_000  # held out from training and from the oracles' tuning
+    assert [s["name"] for s in doc["scenarios"]] == [n for n, _ in suite.scenarios]
+    assert prov["policies"] == opts.get("--policy", [])
+    names = {"hand", "nominal", "tuned"} | {p.partition("=")[0] for p in prov["policies"]}
+    names |= set() if "--no-oracle" in opts else {"oracle"}
+    for spec in prov["policies"]:
+        assert (REPO / spec.partition("=")[2]).exists(), spec
+    for s in doc["scenarios"]:
+        assert set(s["controllers"]) == names, s["name"]
+        for row in s["controllers"].values():
+            assert len(row["per_episode"]["seeds"]) == suite.episodes
+    if "--plots" in opts:
+        assert (REPO / opts["--plots"][0] / "suite.png").is_file()
+
+
 @pytest.mark.parametrize("path", RESULTS, ids=_rel)
 def test_result_provenance(path: Path):
     doc = json.loads(path.read_text())
     prov = doc["provenance"]
     cmd, opts = _argv(prov["command"])
     assert prov.get("version", prov.get("toolkit_version")) and prov["date"]
-    if cmd == "evaluate":
+    if cmd == "evaluate" and "--suite" in opts:
+        _check_suite_provenance(path, doc, opts)
+    elif cmd == "sweep":
+        from toolkit.rl.sweep_config import load_sweep
+
+        spec = load_sweep(REPO / opts["--config"][0])
+        assert opts.get("--results", [f"data/results/sweep_{spec.name}.json"]) == [_rel(path)]
+        assert prov["sweep_config"] == opts["--config"][0]
+        assert prov["sweep_sha256"] == spec.sha256(), "sweep file changed since the run"
+        assert prov["eval_seeds"][0] >= 10_000 and not doc["missing"]
+    elif cmd == "evaluate":
         assert opts["--json"] == [_rel(path)]
         assert prov["episodes_per_terrain"] == int(opts["--episodes"][0])
         seed = int(opts["--seed"][0])
