@@ -158,16 +158,16 @@ def _suite_training(root: Path, specs: list[str]) -> dict[str, str]:
     """``{name: "SAC, 200k agent steps; "}`` from the metadata of each ``NAME=PATH`` policy
     of a suite (a bundle folder's ``NAME.json`` or a zip's sidecar), with the training seed
     and path for a name of one policy; nothing for a name whose metadata is not readable."""
+    from collections import Counter
+
+    from toolkit.rl.result_plots import metadata_path
+
     out: dict[str, str] = {}
-    count: dict[str, int] = {}
-    for spec in specs:
-        count[spec.rpartition("=")[0]] = count.get(spec.rpartition("=")[0], 0) + 1
+    count = Counter(spec.rpartition("=")[0] for spec in specs)
     for spec in specs:
         name, _, path = spec.rpartition("=")
-        where = root / path
-        meta = where / f"{where.name}.json" if where.is_dir() else where.with_suffix(".json")
         try:
-            doc = json.loads(meta.read_text())
+            doc = json.loads(metadata_path(root / path).read_text())
             algo, steps = str(doc["algo"]).upper(), int(doc["steps"])
         except (OSError, ValueError, KeyError, TypeError):
             continue

@@ -296,7 +296,7 @@ def _scenario_rows(
         if name != "tuned":
             row["vs_tuned"] = {}
             for key in _KEYS:
-                mine = _per_episode(episodes, controllers, name, key)
+                mine = per[key]
                 common = [k for k in mine if k in tuned[key]]
                 row["vs_tuned"][key] = paired_change(
                     [mine[k] for k in common], [tuned[key][k] for k in common]
