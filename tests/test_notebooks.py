@@ -141,6 +141,10 @@ def test_energy_results_notebook_shows_the_latest_results(kernel_spec_manager):
         assert f"{r['values']['avg_mech_power_w']['mean']:10.3f}" in line
         for m in ("avg_mech_power_w", "tracking_rmse_rad", "cot"):
             assert f"{r['relative']['hand'][m][0]:+7.1f}%" in line
-    # the figures drew (two bar-chart cells and the gain schedules), no error output
+    # every committed suite is listed with its table and plot
+    suites = sorted(p.name for p in (ROOT / "data" / "results").glob("suite_*.json"))
+    for name in suites:
+        assert f"== {name}:" in text
+    # the figures drew (two bar-chart cells, the gain schedules, one plot per suite), no error output
     images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
-    assert len(images) == 3
+    assert len(images) == 3 + len(suites)
