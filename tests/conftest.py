@@ -3,11 +3,16 @@ run in-process (``run_cli``).
 
 ``tests/test_docs.py`` checks the site and ``tests/test_browser.py`` opens it in Chromium; both
 use this one strict build (3-10 minutes on the loaded 2-core machine), never two.
+
+The session also guards the committed artefacts: a test that writes into ``data/``,
+``configs/``, ``notebooks/`` or the README (once one wrote through a symlink of its temporary
+root into ``data/results/suite_paper.json``) fails the run, naming the files it changed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import os
 import subprocess
@@ -22,8 +27,47 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 HOOKS = ROOT / "docs" / "hooks"
 
+#: What no test may change: the committed artefacts, configs and notebooks.
+GUARDED = ("data", "configs", "notebooks", "README.md")
+
 #: Budget for the strict build in the test (the target is under 90 s on an idle machine).
 BUILD_TIMEOUT_S = 600
+
+
+def guarded_digests(root: Path = ROOT) -> dict[str, str]:
+    """SHA-256 of every file of :data:`GUARDED` under ``root``, by repository-relative path."""
+    digests = {}
+    for name in GUARDED:
+        top = root / name
+        files = [top] if top.is_file() else sorted(p for p in top.rglob("*") if p.is_file())
+        for path in files:
+            if "__pycache__" in path.parts or ".ipynb_checkpoints" in path.parts:
+                continue
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()
+            digests[path.relative_to(root).as_posix()] = digest
+    return digests
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    session.config.stash[_DIGESTS] = guarded_digests()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    before = session.config.stash.get(_DIGESTS, None)
+    if before is None:
+        return
+    after = guarded_digests()
+    changed = sorted(k for k in before.keys() | after.keys() if before.get(k) != after.get(k))
+    if changed:
+        more = f" and {len(changed) - 10} more" if len(changed) > 10 else ""
+        print(
+            f"\ntests changed committed files (a test writes to its tmp_path only): "
+            f"{', '.join(changed[:10])}{more}"
+        )
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+_DIGESTS = pytest.StashKey[dict[str, str]]()
 
 
 class DocsSite(NamedTuple):
