@@ -584,3 +584,30 @@ def test_reproduction_markdown_ranks_claims_per_setting_with_the_shipped_policy(
     assert "## Latest round: multi-seed means and the shipped policies" in md
     page_src = (ROOT / "docs" / "reproduction.md").read_text()
     assert "shared/notes" not in page_src and "shared/notes" not in md
+
+
+def test_reproduction_page_has_a_table_per_evaluation_suite():
+    """Each committed suite file is drawn as its own table (a row per scenario, the paired
+    change of every controller against tuned from the file), not as truncated JSON cells."""
+    import headline_bullets
+
+    md = docs_results.reproduction_markdown(ROOT / "data" / "results", ROOT)
+    suites = sorted((ROOT / "data" / "results").glob("suite_*.json"))
+    assert suites
+    for path in suites:
+        doc = json.loads(path.read_text())
+        part = md.split(f"### `data/results/{path.name}`")[1].split("\n### ")[0]
+        assert "`scenarios` (" not in part  # the generic records table is not used
+        rows = {
+            line.split(" | ")[0][2:]: line for line in part.splitlines() if line.startswith("| ")
+        }
+        for s in doc["scenarios"]:
+            ch = s["controllers"]["shipped"]["vs_tuned"]["avg_mech_power_w"]
+            assert (
+                f"{ch['mean']:+.1f}% [{ch['ci_low']:+.1f}, {ch['ci_high']:+.1f}]" in rows[s["name"]]
+            )
+        beats = headline_bullets.suite_figures(doc, "shipped")["beats"]
+        assert (
+            f"- `shipped` (shipped policy's own numbers): less power than tuned at tracking "
+            f"within +5% in {beats} of {len(doc['scenarios'])} scenarios" in part
+        )

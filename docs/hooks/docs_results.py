@@ -12,6 +12,10 @@ validation (issue 4). This module renders whatever exists and says plainly what 
 * a top-level list of records (``summary``, ``runs``, ...) becomes a table, a statistic
   ``{mean, ci_low, ci_high}`` shown as ``mean [ci_low, ci_high]`` and ``{mean, min, max}`` as
   ``mean (min..max)``; lists other than ``summary`` are folded;
+* an evaluation-suite file (``sacpid evaluate --suite``, format ``sacpid-eval-suite/1``) gets
+  its own table (:func:`suite_markdown`): per scenario the tuned schedule's power and tracking
+  and every other controller's paired change against it, then one line per policy with the
+  headline figures of the README's suite bullet;
 * every file is listed with its protocol keys and provenance.
 
 Nothing here invents a number: every value shown is read from a file, with that file named.
@@ -98,6 +102,7 @@ class ResultFile:
     error: str | None = None
     records: Mapping[str, list[Mapping[str, Any]]] = field(default_factory=dict)
     passed: bool | None = None
+    suite: Mapping[str, Any] | None = None
 
 
 def _is_stat(v: Any) -> bool:
@@ -151,6 +156,8 @@ def load_results(results_dir: Path, root: Path | None = None) -> list[ResultFile
             if isinstance(v, list) and v and all(isinstance(r, Mapping) for r in v)
         }
         passed = data.get("passed") if isinstance(data.get("passed"), bool) else None
+        if data.get("format") == SUITE_FORMAT:  # drawn by suite_markdown, not generically
+            tables, records = (), {}
         out.append(
             ResultFile(
                 rel,
@@ -160,9 +167,71 @@ def load_results(results_dir: Path, root: Path | None = None) -> list[ResultFile
                 tuple(data),
                 records=records,
                 passed=passed,
+                suite=data if data.get("format") == SUITE_FORMAT else None,
             )
         )
     return out
+
+
+#: The ``format`` of ``sacpid evaluate --suite`` documents.
+SUITE_FORMAT = "sacpid-eval-suite/1"
+
+
+def suite_markdown(doc: Mapping[str, Any]) -> str:
+    """An evaluation-suite document as Markdown: one row per scenario with the tuned fixed
+    schedule's mechanical power and tracking RMSE, then for every other controller its paired
+    mean change against tuned with the 95% interval (power above, tracking below); then one
+    line per policy with ``headline_bullets.suite_figures``' headline (the README's numbers).
+    """
+    import headline_bullets
+
+    scenarios = doc["scenarios"]
+    names = [n for n in scenarios[0]["controllers"] if n != "tuned"]
+
+    def change(row: Mapping[str, Any] | None, key: str) -> str:
+        ch = ((row or {}).get("vs_tuned") or {}).get(key) or {}
+        if ch.get("mean") is None or not math.isfinite(ch["mean"]):
+            return "-"
+        return f"{ch['mean']:+.1f}% [{ch['ci_low']:+.1f}, {ch['ci_high']:+.1f}]"
+
+    lines = [
+        "| scenario | `tuned`: power (W), tracking (rad) | "
+        + " | ".join(f"`{n}` vs tuned: power, tracking" for n in names)
+        + " |",
+        "| --- | --- | " + " | ".join("---" for _ in names) + " |",
+    ]
+    for s in scenarios:
+        rows = s["controllers"]
+        tuned = rows["tuned"]
+        cells = [
+            f"{_fmt(_mean(tuned.get('avg_mech_power_w')))}<br>"
+            f"{_fmt(_mean(tuned.get('tracking_rmse_rad')))}"
+        ]
+        for n in names:
+            row = rows.get(n)
+            cells.append(f"{change(row, 'avg_mech_power_w')}<br>{change(row, 'tracking_rmse_rad')}")
+        lines.append(f"| {s['name']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Changes are paired over the same held-out seeds (mean difference over the tuned "
+        "schedule's mean, 95% t-interval); below 0 is less.",
+        "",
+    ]
+    fixed = set(headline_bullets.SUITE_FIXED)
+    for n in names:
+        if n in fixed:
+            continue
+        f = headline_bullets.suite_figures(dict(doc), n)
+        share = f["gap_share"]
+        gap = "no tuned-to-oracle gap" if share is None else f"closes {100 * share:.0f}% of the gap"
+        cv = f["certificate_violations"]
+        lines.append(
+            f"- `{n}` ({f['label']}): less power than tuned at tracking within +5% in "
+            f"{f['beats']} of {f['scenarios']} scenarios ({f['beats_ci']} with the interval "
+            f"below 0); {gap}; {f['falls']} falls in {f['episodes']} episodes; "
+            + ("certificate not counted." if cv is None else f"{cv} certificate violations.")
+        )
+    return "\n".join(lines)
 
 
 def _num(x: Any) -> float:
@@ -406,6 +475,8 @@ def reproduction_markdown(results_dir: Path, root: Path) -> str:
             out.append("")
         if f.passed is not None:
             out += [f"Overall: **{'passed' if f.passed else 'FAILED'}**.", ""]
+        if f.suite is not None:
+            out += [suite_markdown(f.suite), ""]
         for t in f.tables:
             out += [f"**{t.where}** (mean [95% CI]):", "", table_markdown(t), ""]
         for key, rows in f.records.items():
@@ -421,7 +492,7 @@ def reproduction_markdown(results_dir: Path, root: Path) -> str:
                 out += [f'??? note "`{key}` ({len(rows)} rows)"', ""]
                 out += [f"    {line}" if line else "" for line in table.splitlines()]
                 out.append("")
-        if not f.tables and not f.records:
+        if not f.tables and not f.records and f.suite is None:
             keys = ", ".join(f"`{k}`" for k in f.keys)
             out += [f"No table found; top-level keys: {keys}.", ""]
         if f.provenance is not None:
