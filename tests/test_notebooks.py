@@ -145,6 +145,6 @@ def test_energy_results_notebook_shows_the_latest_results(kernel_spec_manager):
     suites = sorted(p.name for p in (ROOT / "data" / "results").glob("suite_*.json"))
     for name in suites:
         assert f"== {name}:" in text
-    # the figures drew (two bar-chart cells, the gain schedules, one plot per suite), no error output
+    # the figures drew (two bar charts, the gain schedules, one plot per suite), no error output
     images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
     assert len(images) == 3 + len(suites)
