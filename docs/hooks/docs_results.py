@@ -130,6 +130,8 @@ def _find_tables(d: Any, where: str, depth: int = 0) -> Iterator[tuple[str, Mapp
 
 def load_results(results_dir: Path, root: Path | None = None) -> list[ResultFile]:
     """Every ``*.json`` under ``results_dir`` (recursively, sorted), parsed and classified."""
+    from toolkit.rl.suite import SUITE_FORMAT  # the format of `sacpid evaluate --suite` files
+
     out: list[ResultFile] = []
     if not results_dir.is_dir():
         return out
@@ -171,10 +173,6 @@ def load_results(results_dir: Path, root: Path | None = None) -> list[ResultFile
             )
         )
     return out
-
-
-#: The ``format`` of ``sacpid evaluate --suite`` documents.
-SUITE_FORMAT = "sacpid-eval-suite/1"
 
 
 def suite_markdown(doc: Mapping[str, Any]) -> str:

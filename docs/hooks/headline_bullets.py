@@ -93,11 +93,13 @@ def suite_lines(root: Path) -> list[str]:
 
     Raises ``ValueError`` for a matching file that is not a suite document.
     """
+    from toolkit.rl.suite import SUITE_FORMAT
+
     out: list[str] = []
     for path in sorted((root / "data" / "results").glob(SUITE_PATTERN)):
         doc = json.loads(path.read_text())
-        if doc.get("format") != "sacpid-eval-suite/1":
-            raise ValueError(f"{path.name} is not a suite result (format sacpid-eval-suite/1)")
+        if doc.get("format") != SUITE_FORMAT:
+            raise ValueError(f"{path.name} is not a suite result (format {SUITE_FORMAT})")
         prov = doc["provenance"]
         cfg = prov["config"]
         setting = "feedforward" if cfg["feedforward"] else "paper"
