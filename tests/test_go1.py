@@ -16,7 +16,7 @@ from toolkit.certify.spec import MarginSpec
 from toolkit.gait import TrotConfig, TrotGait
 from toolkit.loops import family_margins
 from toolkit.pid import PIDGains
-from toolkit.plants import LinearizationConfig, linearize
+from toolkit.plants import LinearizationConfig, linearize, same_plant_parameters
 from toolkit.robots import load_robot
 from toolkit.sim.runner import simulate
 
@@ -95,7 +95,21 @@ def test_shipped_go1_sets_load_and_match_the_robot(name: str) -> None:
     gs = load_gain_set(path)  # full validation: plant hash, boxes, the switching proof
     assert gs.robot == "go1" and gs.groups == ("hip", "thigh", "calf")
     assert gs.certified and gs.switching_certified
-    assert gs.plant_hash == linearize(load_robot("go1")).hash()
+    # The plants the proof was solved on are the robot's (to PLANT_RTOL: pin 4.1 moved two
+    # parameters across a rounding digit of the hash, so the hash itself may differ).
+    families = linearize(load_robot("go1"))
+    for g, cert in gs.switching.items():
+        for phase, rows in cert["plants"].items():
+            sub = families[g].phase(phase)
+            for row in rows:
+                i = sub.labels.index(row["label"])
+                assert same_plant_parameters(
+                    [row["inertia"], row["damping"], row["stiffness"]],
+                    [sub.inertia[i], sub.damping[i], sub.stiffness[i]],
+                ), row["label"]
+        assert sorted(r["label"] for rows in cert["plants"].values() for r in rows) == sorted(
+            families[g].labels
+        )
     assert gs.provenance["command"].startswith("sacpid certify --robot go1")
     assert (gs.schedule is not None) == ("scheduled" in name)
     assert gs.contains(dict(gs.nominal))

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 from scipy.signal import cont2discrete
 
 from toolkit.errors import ToolkitInputError
@@ -40,6 +41,7 @@ from toolkit.robots import Robot
 
 __all__ = [
     "PHASES",
+    "PLANT_RTOL",
     "JointPlant",
     "LinearizationConfig",
     "PlantFamilies",
@@ -47,12 +49,18 @@ __all__ = [
     "constrained_inverse_inertia",
     "joint_plant_arrays",
     "linearize",
+    "same_plant_parameters",
     "static_joint_torque",
     "zoh_joint_plant",
 ]
 
 #: Gait phases of a joint: its foot on the ground (``in_contact``) or in the air.
 PHASES = ("stance", "swing")
+
+#: Relative tolerance to which plant parameters are compared with those a file records:
+#: builds of Pinocchio and BLAS differ in the last bits (pin 4.1 moved a Go1 stiffness by
+#: 4e-12 relative, across a digit of :meth:`PlantFamilies.hash`); a model change is far larger.
+PLANT_RTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -258,7 +266,11 @@ class PlantFamilies(Mapping[str, PlantFamily]):
         return [p.to_record() for fam in self._families.values() for p in fam]
 
     def hash(self) -> str:
-        """SHA-256 of the plant parameters (rounded to 9 significant digits)."""
+        """SHA-256 of the plant parameters (rounded to 9 significant digits).
+
+        A fingerprint: a value next to a rounding boundary may change it across builds of
+        Pinocchio, so a file that records its plants is compared with
+        :func:`same_plant_parameters` instead where the hash differs."""
         rows = [
             [p.group, p.joint, p.operating_point]
             + [f"{x:.9g}" for x in (p.inertia, p.stiffness, p.damping, p.dt)]
@@ -266,6 +278,21 @@ class PlantFamilies(Mapping[str, PlantFamily]):
             for p in fam
         ]
         return hashlib.sha256(json.dumps([self.robot, rows]).encode()).hexdigest()
+
+
+def same_plant_parameters(recorded: ArrayLike, current: ArrayLike) -> bool:
+    """Whether plant parameters a file recorded are the robot's now, to :data:`PLANT_RTOL`
+    (each value relative to itself; an absolute 1e-12 floor for those that are zero).
+
+    Examples
+    --------
+    >>> same_plant_parameters([0.04834267857, -19.800761950073], [0.04834267857, -19.80076194999])
+    True
+    >>> same_plant_parameters([0.0483426785730], [0.0483427])
+    False
+    """
+    a, b = np.asarray(recorded, dtype=float), np.asarray(current, dtype=float)
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=PLANT_RTOL, atol=1e-12))
 
 
 def linearize(robot: Robot, config: LinearizationConfig | None = None) -> PlantFamilies:

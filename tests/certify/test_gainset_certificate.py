@@ -302,3 +302,43 @@ def test_switching_step_proves_the_phases_of_the_families_trot() -> None:
     assert proof["switching"]["phase_samples"] == {"stance": 260, "swing": 260}
     # The gait search ran two cycles of those phases (2 x 520 samples).
     assert proof["falsification"]["searches"]["gait"]["samples"] == 1040
+
+
+def _shipped_edited(tmp_path: Path, edit) -> Path:
+    doc = json.loads(Path("data/gainsets/solo12_switching.json").read_text())
+    edit(doc)
+    return _write(tmp_path, doc, "solo12_edited.json")
+
+
+def _nudge(doc: dict, relative: float) -> str:
+    """Scale one recorded plant's stiffness by ``1 + relative``; the plant's label."""
+    row = doc["switching_certificate"]["HFE"]["plants"]["stance"][0]
+    row["stiffness"] *= 1 + relative
+    return row["label"]
+
+
+def test_recorded_plants_are_compared_to_a_tolerance_not_bit_for_bit(tmp_path):
+    # Another build of Pinocchio moves the last bits of a parameter, and can move one across
+    # a rounding digit of the plant hash (pin 4.1 did, for two Go1 plants): the set stays
+    # valid, its recorded plants being the robot's to PLANT_RTOL.
+    def other_build(doc):
+        _nudge(doc, 4e-12)
+        doc["plant_hash"] = "0" * 64
+
+    gs = load_gain_set(_shipped_edited(tmp_path, other_build), verify=False)
+    assert gs.switching_certified and gs.plant_hash == "0" * 64
+
+
+@pytest.mark.parametrize("relative", [1e-6, -1e-3])
+def test_a_recorded_plant_that_moved_is_refused_in_one_line(tmp_path, relative):
+    labels = []
+    path = _shipped_edited(tmp_path, lambda doc: labels.append(_nudge(doc, relative)))
+    with pytest.raises(ToolkitInputError, match=f"stance plant {labels[0]} is not the robot's"):
+        load_gain_set(path, verify=False)
+
+
+def test_a_set_that_records_no_plants_still_needs_its_hash(tmp_path):
+    doc = json.loads(Path("data/gainsets/solo12.json").read_text())
+    doc["plant_hash"] = "0" * 64
+    with pytest.raises(ToolkitInputError, match="plant-family hash 000000000000"):
+        load_gain_set(_write(tmp_path, doc), verify=False)

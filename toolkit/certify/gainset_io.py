@@ -137,7 +137,11 @@ def _load_gain_set(
     verify = verify and gs.certified
     families = _families(gs.robot) if check_plants or verify else None
     if families is not None:
-        if check_plants and families.hash() != gs.plant_hash:
+        # The hash rounds: a build of Pinocchio may move a parameter across a rounding
+        # boundary. A switching-certified set records each plant, so check_switching below
+        # compares them to PLANT_RTOL instead (and refuses any plant that moved further).
+        recorded = gs.switching_certified and set(gs.groups) == set(families)
+        if check_plants and families.hash() != gs.plant_hash and not recorded:
             raise ToolkitInputError(
                 f"{p}: plant-family hash {gs.plant_hash[:12]}... does not match robot "
                 f"{gs.robot!r} ({families.hash()[:12]}...); re-run sacpid certify"

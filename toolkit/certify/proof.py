@@ -43,7 +43,7 @@ from toolkit._io import plain_json
 from toolkit.certify.checker import FamilyChecker, box_points
 from toolkit.errors import ToolkitInputError
 from toolkit.pid import PIDConfig
-from toolkit.plants import PHASES, PlantFamilies, PlantFamily
+from toolkit.plants import PHASES, PlantFamilies, PlantFamily, same_plant_parameters
 
 if TYPE_CHECKING:  # lmi imports cvxpy: loaded only when a file carries a proof
     from toolkit.certify.gainset import GainSet
@@ -420,7 +420,8 @@ def _check_plants(cert: SwitchingCertificate, families: PlantFamilies, where: st
         if not cert.plants[ph]:
             raise ToolkitInputError(f"{where}: no {ph} plant is listed")
         for label, *params in cert.plants[ph]:
-            if known.get(label) != tuple(params):
+            # To PLANT_RTOL: another build of Pinocchio moves the last bits of a parameter.
+            if label not in known or not same_plant_parameters(params, known[label]):
                 raise ToolkitInputError(f"{where}: {ph} plant {label} is not the robot's")
         # The env may meet any plant of the family, so a proof for some of them is not one.
         missing = sorted(set(known) - {row[0] for row in cert.plants[ph]})
