@@ -526,3 +526,21 @@ def test_the_full_sweeps_suites_are_the_shipped_suite_in_their_own_set(sweep, su
     assert [b.partition("=")[2] for b in spec.evaluation.baselines if "=" in b] == [s.tuned]
     assert s.feedforward == (env.feedforward == "static")
     assert tuned_env["gain_set"] == env.gain_set and tuned_env["feedforward"] == env.feedforward
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg"])
+def test_the_full_td3_and_ddpg_sweeps_are_the_sac_sweep_with_another_algorithm(algo) -> None:
+    """The paper's sample-efficiency comparison (`sacpid curves`) holds only at the same budget,
+    seeds, setting, scenarios and evaluation as the full-budget SAC sweep."""
+    import dataclasses
+
+    from toolkit.rl.sweep import load_sweep
+
+    with contextlib.chdir(REPO):
+        sac = load_sweep("configs/sweep_full_sac_paper.toml")
+        other = load_sweep(f"configs/sweep_full_{algo}_paper.toml")
+    assert other.name == f"full_{algo}_paper" and other.evaluation == sac.evaluation
+    assert [t.seed for t in other.trials()] == [t.seed for t in sac.trials()] == [0, 1, 2]
+    for mine, theirs in zip(other.trials(), sac.trials(), strict=True):
+        assert mine.config.algo == algo and mine.config.steps == 200_000
+        assert dataclasses.replace(mine.config, algo="sac") == theirs.config
