@@ -95,7 +95,9 @@ def _robot_margin_rows(args: argparse.Namespace, gains: np.ndarray) -> list[dict
             }
             for i, p in enumerate(fam)
         ]
-        group_rows.sort(key=lambda r: (r["stable"], -r["ms"]))
+        # Worst first. Ms rounded to 6 digits, ties kept in the family's order: mirrored legs
+        # have the same Ms but for the last bits, which differ between builds of Pinocchio.
+        group_rows.sort(key=lambda r: (r["stable"], -float(f"{r['ms']:.6g}")))
         rows.append(
             {
                 "group": group,
