@@ -34,9 +34,9 @@ def test_a_suite_result_is_committed_for_each_full_budget_sweep_that_shipped() -
     names = {p.stem.removeprefix("picked_full_") for p in shipped}
     have = {p.stem.removeprefix("suite_") for p in SUITES}
     settings = {"sac_paper": "paper", "sac_ff": "ff"}
-    # Shipped, its suite not run yet, and said so (data/results/README.md, follow-up 11). An
+    # Shipped with its suite not run yet, and said so in data/results/README.md (none now). An
     # entry must go when its suite file is committed (checked below), so it cannot linger.
-    pending = {"sac_ff"}
+    pending: set[str] = set()
     assert not {settings[n] for n in pending} & have, "suite committed: drop it from pending"
     assert {settings[n] for n in names - pending if n in settings} <= have
 
