@@ -82,6 +82,33 @@ def test_every_shipped_file_is_covered():
     assert len(POLICIES) >= 40 and len(BASELINES) >= 5 and len(RESULTS) >= 20
 
 
+def _pinned() -> dict[str, str]:
+    """``{normalised name: version}`` of each ``name==version`` line of constraints.txt."""
+    out = {}
+    for line in (REPO / "constraints.txt").read_text().splitlines():
+        name, eq, version = line.split("#")[0].strip().partition("==")
+        if eq:
+            out[name.strip().lower().replace("_", "-")] = version.strip()
+    return out
+
+
+def test_each_dependency_a_provenance_records_is_pinned_and_reported_as_installed():
+    """What a new result records as its libraries' versions is what ran, and every one of them
+    is pinned by the install (constraints.txt), so a fresh install reproduces them."""
+    from importlib import metadata
+
+    from toolkit._provenance import DEPENDENCIES, dependency_versions
+
+    pinned = _pinned()
+    assert set(DEPENDENCIES) <= set(pinned), set(DEPENDENCIES) - set(pinned)
+    versions = dependency_versions()
+    assert list(versions) == list(DEPENDENCIES)
+    for name, have in versions.items():
+        assert have == metadata.version(name), name
+        # torch's wheel is 2.13.0+cpu: its local label is the CPU build that ==2.13.0 took
+        assert have is not None and have.split("+")[0] == pinned[name], name
+
+
 @pytest.mark.parametrize("meta_path", POLICIES, ids=_rel)
 def test_policy_provenance(meta_path: Path):
     meta = json.loads(meta_path.read_text())

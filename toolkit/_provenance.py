@@ -1,25 +1,53 @@
-"""Which code produced a result: the git commit, read once, when a command starts.
+"""Which code produced a result: the git commit, read once, when a command starts, and the
+versions of the libraries that compute its numbers.
 
-Reading it when the result is written (minutes or hours later) would record whatever commit
-the checkout had moved on to meanwhile, not the code that ran. :func:`code_commit` caches the
-first answer per process, so commands call it first thing and again when they write.
+Reading the commit when the result is written (minutes or hours later) would record whatever
+commit the checkout had moved on to meanwhile, not the code that ran. :func:`code_commit`
+caches the first answer per process, so commands call it first thing and again when they
+write. The commit alone does not say what ran: a new build of Pinocchio (4.1) moved every
+plant parameter by 1e-14 and a reference output by 4e-6 without a change here, so each
+provenance block also records :func:`dependency_versions`.
 
 Examples
 --------
 >>> code_commit() == code_commit()
 True
+>>> sorted(dependency_versions())[:3]
+['casadi', 'control', 'cvxpy']
 """
 
 from __future__ import annotations
 
 import functools
 import subprocess
+from importlib import metadata
 from pathlib import Path
 
-__all__ = ["__version__", "code_commit"]
+__all__ = ["DEPENDENCIES", "__version__", "code_commit", "dependency_versions"]
 
 #: The toolkit's version (the one place it is written besides pyproject.toml).
 __version__ = "0.1.0"
+
+#: The distributions whose version a provenance block records: those that compute or round a
+#: result's numbers (robot model, simulator, linear algebra, control, optimisers, learners,
+#: the exported runtime); each is pinned in constraints.txt (tests/test_provenance.py checks).
+DEPENDENCIES = (
+    "pin",
+    "example-robot-data",
+    "pybullet",
+    "numpy",
+    "scipy",
+    "control",
+    "casadi",
+    "cvxpy",
+    "gymnasium",
+    "stable-baselines3",
+    "sbx-rl",
+    "jax",
+    "torch",
+    "ray",
+    "onnxruntime",
+)
 
 
 @functools.cache
@@ -36,3 +64,23 @@ def code_commit() -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return res.stdout.strip() or None
+
+
+@functools.cache
+def dependency_versions() -> dict[str, str | None]:
+    """``{distribution: version}`` of each of :data:`DEPENDENCIES` installed here (None for
+    one that is not), read once per process.
+
+    Examples
+    --------
+    >>> from importlib import metadata
+    >>> dependency_versions()["numpy"] == metadata.version("numpy")
+    True
+    """
+    out: dict[str, str | None] = {}
+    for name in DEPENDENCIES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out

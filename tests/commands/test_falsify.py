@@ -7,6 +7,7 @@ import contextlib
 import hashlib
 import io
 import json
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,7 @@ def test_command_walks_the_vertices_asked_for_and_records_provenance(tmp_path: P
     }
     assert prov["command"].startswith("sacpid falsify") and "--pairs 6:1" in prov["command"]
     assert prov["seed"] == 0 and prov["terrain"] == "flat" and prov["version"]
+    assert prov["versions"]["casadi"] == metadata.version("casadi")
     assert "commit" in prov and prov["max_delta_fraction"] == 0.2
     assert [r["name"] for r in doc["runs"]] == ["nominal", "vertex s6/w1"]
     schedule = json.loads((ROOT / GAIN_SET).read_text())["schedule"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from importlib import metadata
 from pathlib import Path
 
 import gymnasium as gym
@@ -34,6 +35,7 @@ def test_bundle_holds_the_actor_the_certified_set_and_a_manifest(paper_bundle: P
     assert m["env_config"] == meta["env_config"] and m["setting"]["feedforward"] is None
     assert m["provenance"]["command"].startswith("sacpid export --policy")
     assert m["toolkit_version"] and m["provenance"]["seed"] == meta["seed"]
+    assert m["versions"]["onnxruntime"] == metadata.version("onnxruntime")
     # The observation layout covers the vector once, in the env's order.
     obs = m["observation"]
     names = [p["name"] for p in obs["parts"]]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -90,6 +91,7 @@ def test_a_tiny_suite_runs_end_to_end_and_reuses_its_oracles(tmp_path, capsys) -
     assert prov["eval_seeds"] == [20000, 20000] and prov["command"].startswith("sacpid evaluate")
     assert [s["name"] for s in prov["scenarios"]] == ["nominal", "heavy"]
     assert prov["version"] and prov["config"]["oracle"]["candidates"] == 1
+    assert prov["versions"]["pybullet"] == metadata.version("pybullet")
     heavy = doc["scenarios"][1]
     assert heavy["scenario"]["payload_fraction"] == 0.5 and heavy["scenario"]["speed_mps"] == 0.35
     rows = heavy["controllers"]

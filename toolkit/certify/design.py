@@ -27,7 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from toolkit._provenance import __version__
+from toolkit._provenance import __version__, dependency_versions
 from toolkit.certify.box import _gain_scale, certify_gain_box
 from toolkit.certify.casadi_loop import _loop_terms
 from toolkit.certify.checker import FamilyChecker
@@ -131,6 +131,7 @@ def certify(
         evidence=evidence,
         provenance={
             "toolkit_version": __version__,
+            "versions": dependency_versions(),
             "command": command or "toolkit.certify.certify",
             "seed": seed,
             "samples": samples,

@@ -187,7 +187,7 @@ def _switching(gain_set, args: argparse.Namespace, quiet: bool):
     import dataclasses
     import time
 
-    from toolkit._provenance import __version__
+    from toolkit._provenance import __version__, dependency_versions
     from toolkit.certify.proof import families_of, switching_gain_set
 
     start = time.perf_counter()
@@ -200,6 +200,7 @@ def _switching(gain_set, args: argparse.Namespace, quiet: bool):
         "ki_floor_fraction": args.ki_floor,
         "seed": args.seed,
         "toolkit_version": __version__,
+        "versions": dependency_versions(),
         "commit": getattr(args, "commit", None),
         "seconds": round(time.perf_counter() - start, 1),
     }

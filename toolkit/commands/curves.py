@@ -67,7 +67,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_curves(args: argparse.Namespace) -> int:
     """Handler of ``sacpid curves``; returns the exit status."""
     from toolkit._io import atomic_write_text, plain_json
-    from toolkit._provenance import __version__, code_commit
+    from toolkit._provenance import __version__, code_commit, dependency_versions
     from toolkit.rl.algorithms import policy_backend
     from toolkit.rl.curves import (
         learning_curve_plot,
@@ -99,6 +99,7 @@ def cmd_curves(args: argparse.Namespace) -> int:
                 for c, spec in zip(curves, args.policy, strict=True)
             },
             "version": __version__,
+            "versions": dependency_versions(),
             "commit": code_commit(),
             "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         }

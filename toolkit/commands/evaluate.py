@@ -26,7 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from toolkit._provenance import code_commit
+from toolkit._provenance import code_commit, dependency_versions
 from toolkit.commands._common import outputs
 from toolkit.commands.simulate import scenario_args, scenario_of_args
 from toolkit.errors import ToolkitInputError
@@ -160,6 +160,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         **_tuned_provenance(controllers),
         **({"legacy_gain_set": True, "legacy_gain_sets": legacy} if legacy else {}),
         "version": __version__,
+        "versions": dependency_versions(),
         "commit": code_commit(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),
@@ -306,6 +307,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
         "scenarios": [{"name": n, **s.to_dict()} for n, s in suite.scenarios],
         "policies": list(args.policy),
         "version": __version__,
+        "versions": dependency_versions(),
         "commit": code_commit(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),

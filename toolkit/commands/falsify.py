@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from toolkit._provenance import code_commit
+from toolkit._provenance import code_commit, dependency_versions
 from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
@@ -123,6 +123,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
         "measures": "env episode metrics over the whole gait from its start (no start-up "
         "skip); fallback off; speed = distance / gait time",
         "version": __version__,
+        "versions": dependency_versions(),
         "commit": code_commit(),
         "date": started.isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),

@@ -307,7 +307,7 @@ def execute_notebook(
 def cmd_notebooks(args: argparse.Namespace) -> int:
     """Handler of ``sacpid notebooks``; returns the exit status (1 when a notebook failed)."""
     from toolkit._io import atomic_write_text
-    from toolkit._provenance import __version__
+    from toolkit._provenance import __version__, dependency_versions
 
     if not (math.isfinite(args.cell_timeout) and args.cell_timeout > 0):
         raise ToolkitInputError(f"--cell-timeout must be > 0 s, got {args.cell_timeout:g}")
@@ -359,6 +359,7 @@ def cmd_notebooks(args: argparse.Namespace) -> int:
                 "command": command,
                 "source": path.as_posix(),
                 "toolkit_version": __version__,
+                "versions": dependency_versions(),
                 "git_commit": commit,
                 "date": started.isoformat(timespec="seconds"),
                 "python": ".".join(map(str, sys.version_info[:3])),

@@ -394,7 +394,7 @@ def _cmd_baseline(args: argparse.Namespace, robot) -> int:
     import shlex
 
     from toolkit._io import atomic_write_text
-    from toolkit._provenance import __version__
+    from toolkit._provenance import __version__, dependency_versions
     from toolkit.pid import HAND_TUNED_GAINS, PIDGains
 
     gains: dict[str, Any] = {"hand": PIDGains(*HAND_TUNED_GAINS)}
@@ -422,6 +422,7 @@ def _cmd_baseline(args: argparse.Namespace, robot) -> int:
             **({"uncertified": True} if getattr(args, "used_uncertified", False) else {}),
             **({"legacy_gain_set": True} if getattr(args, "used_legacy", False) else {}),
             "toolkit_version": __version__,
+            "versions": dependency_versions(),
             "date": started.isoformat(timespec="seconds"),
         },
         **result,

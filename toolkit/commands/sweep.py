@@ -7,8 +7,9 @@ after a kill resumes the sweep (finished trials are kept, a trial that was runni
 from its last checkpoint); a changed sweep against an existing run folder is refused. The
 results file holds every finished trial's evaluation and, per configuration, the mean over
 seeds of each metric with a 95% t-interval, with the provenance (command, sweep config and its
-hash, each trial's training config hash, seeds, version, commit), and per configuration the
-trial picked by training return (:data:`toolkit.rl.sweep_ship.PICK_RULE`).
+hash, each trial's training config hash, seeds, version, library versions, commit), and per
+configuration the trial picked by training return (:data:`toolkit.rl.sweep_ship.PICK_RULE`).
+It is written when at least one trial finished (exit status 1 while any is unfinished).
 
 ``sacpid sweep --config configs/sweep_NAME.toml [--out RUN] --ship DIR [--ship-name BASE]``
 runs nothing: it ships the finished sweep in ``RUN`` (:func:`toolkit.rl.sweep_ship.ship_sweep`):
@@ -31,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from toolkit._provenance import code_commit
+from toolkit._provenance import code_commit, dependency_versions
 from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
@@ -116,13 +117,22 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     merged = merge_results(spec, out)
     merged["statuses"] = statuses
     merged["provenance"] = _provenance(args, spec, out, cpus, resumed, t0)
+    for tid, status in statuses.items():
+        if status.startswith("error"):
+            print(f"sacpid sweep: trial {tid} failed: {status[7:]}", file=sys.stderr)
+    if not merged["trials"]:
+        # A results file of no finished trial holds nothing to report and, in data/results,
+        # would be taken for a result; the run folder keeps what the trials left to resume.
+        print(
+            f"sacpid sweep: no trial of {n} finished; {results} not written; run the same "
+            "command again to resume them",
+            file=sys.stderr,
+        )
+        return 1
     atomic_write_text(results, json.dumps(plain_json(merged), indent=2) + "\n")
     if not args.quiet:
         print_table(merged)
         print(f"results: {results}")
-    for tid, status in statuses.items():
-        if status.startswith("error"):
-            print(f"sacpid sweep: trial {tid} failed: {status[7:]}", file=sys.stderr)
     if merged["missing"]:
         print(
             f"sacpid sweep: {len(merged['missing'])} of {n} trials unfinished "
@@ -197,6 +207,7 @@ def _provenance(
         "ray": {"version": ray.__version__, "address": args.address, "cpus": cpus},
         "resumed": resumed,
         "version": __version__,
+        "versions": dependency_versions(),
         "commit": code_commit(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),

@@ -273,7 +273,7 @@ def _check_contact(args: argparse.Namespace) -> None:
 def _provenance(args: argparse.Namespace, robot: Any, config: dict[str, Any], started) -> dict:
     import pybullet
 
-    from toolkit._provenance import __version__
+    from toolkit._provenance import __version__, dependency_versions
 
     argv = sys.argv[1:] if sys.argv[1:] and sys.argv[1] == "validate" else None
     command = "sacpid " + shlex.join(argv) if argv else _command_of(args)
@@ -284,6 +284,7 @@ def _provenance(args: argparse.Namespace, robot: Any, config: dict[str, Any], st
         "seed": 0,
         "deterministic": True,
         "toolkit_version": __version__,
+        "versions": dependency_versions(),
         "pybullet_api_version": pybullet.getAPIVersion(),
         "date": started.isoformat(timespec="seconds"),
     }

@@ -24,7 +24,7 @@ __all__ = ["cmd_contact"]
 def cmd_contact(args: argparse.Namespace, robot: Any) -> int:
     """Handler of ``sacpid validate --contact-certificate``; returns the exit status."""
     from toolkit._io import atomic_write_text, plain_json
-    from toolkit._provenance import __version__, code_commit
+    from toolkit._provenance import __version__, code_commit, dependency_versions
     from toolkit.certify.contact_certificate import DECAY_FRACTION, contact_certificate
     from toolkit.certify.contact_plot import contact_plot
     from toolkit.certify.gainset_io import load_gain_set
@@ -78,6 +78,7 @@ def cmd_contact(args: argparse.Namespace, robot: Any) -> int:
         "seed": 0,
         "deterministic": True,
         "toolkit_version": __version__,
+        "versions": dependency_versions(),
         "code_commit": commit,
         "date": started.isoformat(timespec="seconds"),
         "seconds": round((_dt.datetime.now(_dt.UTC) - started).total_seconds(), 1),

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit._io import atomic_replace_dir, plain_json
-from toolkit._provenance import __version__, code_commit
+from toolkit._provenance import __version__, code_commit, dependency_versions
 from toolkit.deploy.actor import actor_onnx, check_backend, read_actor
 from toolkit.deploy.runtime import BUNDLE_FORMAT, BUNDLE_VERSION, file_sha256
 from toolkit.errors import ToolkitInputError
@@ -105,6 +105,7 @@ def export_bundle(
         "format": BUNDLE_FORMAT,
         "format_version": BUNDLE_VERSION,
         "toolkit_version": __version__,
+        "versions": dependency_versions(),
         "provenance": {
             "command": command or f"sacpid export --policy {pol} --gainset {gs_path} --out {out}",
             "code_commit": commit,

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from toolkit._io import atomic_replace_dir, plain_json
-from toolkit._provenance import __version__, code_commit
+from toolkit._provenance import __version__, code_commit, dependency_versions
 from toolkit.deploy.actor import actor_onnx, check_backend, read_actor
 from toolkit.deploy.policy import POLICY_BUNDLE_FORMAT, POLICY_BUNDLE_VERSION, OnnxPolicy
 from toolkit.deploy.runtime import file_sha256
@@ -111,6 +111,7 @@ def ship_policy(
             "format": POLICY_BUNDLE_FORMAT,
             "format_version": POLICY_BUNDLE_VERSION,
             "toolkit_version": __version__,
+            "versions": dependency_versions(),
             "provenance": {
                 "command": command or f"sacpid export --ship --policy {pol} --out {out}",
                 "code_commit": commit,

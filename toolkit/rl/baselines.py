@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from toolkit._io import plain_json
-from toolkit._provenance import code_commit
+from toolkit._provenance import code_commit, dependency_versions
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT, SACConfig
 
@@ -210,6 +210,7 @@ def tune_fixed_gains(
         "refine": refine,
         "best_index": best,
         "version": _version(),
+        "versions": dependency_versions(),
         "commit": commit,
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }

@@ -225,7 +225,7 @@ def ship_sweep(
     toolkit.errors.ToolkitInputError: no sweep run folder no/such/run (run sacpid sweep ...
     """
     from toolkit._io import plain_json
-    from toolkit._provenance import __version__, code_commit
+    from toolkit._provenance import __version__, code_commit, dependency_versions
     from toolkit.deploy.ship import ship_policy
     from toolkit.rl.config import config_hash
 
@@ -284,6 +284,7 @@ def ship_sweep(
                 "train_config_hashes": {t.trial_id: config_hash(t.config) for t in spec.trials()},
                 "seeds": list(spec.seeds),
                 "version": __version__,
+                "versions": dependency_versions(),
                 "commit": commit,
                 "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             },

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from toolkit._provenance import __version__
+from toolkit._provenance import __version__, dependency_versions
 from toolkit.rl.algorithms import backend_version
 from toolkit.rl.callbacks import Curriculum, GainGuard
 from toolkit.rl.checkpoint import Checkpoint
@@ -127,6 +127,7 @@ def policy_metadata(
         "obs_shape": expect["obs_shape"],
         "action_shape": expect["action_shape"],
         "version": __version__,
+        "versions": dependency_versions(),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),
         "resumed_from_step": start if ckpt is not None else None,
