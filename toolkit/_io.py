@@ -1,4 +1,4 @@
-"""Atomic file writes shared by every command that writes an artefact.
+"""Atomic file writes shared by every command that writes an artefact, and file hashes.
 
 A file is first written to a temporary sibling in the same directory, flushed and fsynced,
 then moved over the target with :func:`os.replace`, so a reader (or a crash) never sees a
@@ -17,6 +17,7 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import os
 import sys
@@ -33,10 +34,28 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "check_output_path",
+    "file_sha256",
     "plain_json",
     "silence_c_stderr",
     "silence_c_stdout",
 ]
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The SHA-256 of a file's bytes (hex), read in 1 MiB chunks.
+
+    >>> import tempfile, os
+    >>> with tempfile.NamedTemporaryFile(delete=False) as f:
+    ...     _ = f.write(b"abc")
+    >>> file_sha256(f.name)[:16]
+    'ba7816bf8f01cfea'
+    >>> os.unlink(f.name)
+    """
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, mode: int = 0o644) -> Path:

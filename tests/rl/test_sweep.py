@@ -11,6 +11,7 @@ import contextlib
 import io
 import json
 import math
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -138,7 +139,14 @@ def test_two_trial_sweep_merges_and_resumes_without_rerunning(sweep_runs) -> Non
     assert set(hashes) == {"c0_seed0", "c0_seed1"} and len(set(hashes.values())) == 2
     assert {doc["trials"][t]["train_config_hash"] for t in hashes} == set(hashes.values())
     assert prov["version"] and "commit" in prov and prov["resumed"] is False
+    assert prov["versions"]["pin"] == metadata.version("pin")  # what computed the numbers
     assert label in out and "vs_hand" in out  # the table, on stdout
+    # The baseline's one episode has one key in both trials: run by the first, read by the
+    # second (tests/rl/test_episode_cache.py); nothing is stored from uncommitted code.
+    from toolkit.rl.episode_cache import _code_changed
+
+    stored = list((paths["run"] / "episodes").glob("*.pkl"))
+    assert len(stored) == (0 if _code_changed() else 1)
     assert "Configuration for experiment" not in out  # Tune's own output went to stderr
 
     # The same command again: Tune's state restored, the finished trials not re-run.
@@ -157,6 +165,31 @@ def test_a_changed_sweep_is_refused_against_the_run_folder(sweep_runs) -> None:
     status, _, err = _sacpid(["sweep", "--config", str(changed), "--out", str(paths["run"])])
     assert status == 2
     assert len(err.strip().splitlines()) == 1 and "holds another sweep" in err
+
+
+def test_a_sweep_where_no_trial_finishes_writes_no_results(tmp_path) -> None:
+    """Every trial fails (each resumes from a checkpoint that does not verify): the command
+    says so, exits 1 and leaves no results file that could pass for a result."""
+    from toolkit.rl.sweep import check_run_dir, load_sweep
+
+    base = tmp_path / "base.toml"
+    base.write_text(BASE)
+    cfg = tmp_path / "sweep_broken.toml"
+    cfg.write_text(SWEEP.format(base=base))
+    run, results = tmp_path / "run", tmp_path / "results.json"
+    with contextlib.chdir(REPO):
+        assert check_run_dir(load_sweep(cfg), run) is False  # the run folder of this sweep
+    for tid in ("c0_seed0", "c0_seed1"):
+        broken = run / "trials" / tid / "checkpoints" / "step_00000100"
+        broken.mkdir(parents=True)
+        (broken / "manifest.json").write_text("not json")
+    argv = ["sweep", "--config", str(cfg), "--out", str(run), "--results", str(results)]
+    with contextlib.chdir(REPO):
+        status, out, err = _sacpid([*argv, "--cpus", "2"])
+    assert status == 1
+    assert "trial c0_seed0 failed" in err and "trial c0_seed1 failed" in err
+    assert f"no trial of 2 finished; {results} not written" in err
+    assert not results.exists() and out == ""
 
 
 @pytest.mark.parametrize(

@@ -15,7 +15,8 @@ the PID applies, in the env's order (:mod:`toolkit.gain_law`, the very objects t
    projected nominal gains in at once and holds them for ``hold_decisions`` decisions.
 
 It imports only numpy, onnxruntime and the standard library (and :mod:`toolkit.gain_law`,
-:mod:`toolkit.errors`, which import nothing more).
+:mod:`toolkit.gait_phase`, :mod:`toolkit.errors` and :mod:`toolkit._io`, which import nothing
+more). :func:`file_sha256` (of :mod:`toolkit._io`) is re-exported here.
 
 Examples
 --------
@@ -31,7 +32,6 @@ from __future__ import annotations
 
 __all__ = ["BUNDLE_FORMAT", "BUNDLE_VERSION", "SafeGainScheduler", "file_sha256", "load_manifest"]
 
-import hashlib
 import json
 import math
 from pathlib import Path
@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
+from toolkit._io import file_sha256
 from toolkit.errors import ToolkitInputError
 from toolkit.gain_law import Fallback, GainLaw, StabilityMonitor
 from toolkit.gain_law import select_joint_gains as _select
@@ -48,23 +49,6 @@ from toolkit.gait_phase import GaitClock, PhaseSchedule
 #: The ``format`` and ``format_version`` of ``manifest.json``.
 BUNDLE_FORMAT = "sacpid-deploy-bundle"
 BUNDLE_VERSION = 1
-
-
-def file_sha256(path: str | Path) -> str:
-    """The SHA-256 of a file's bytes (hex).
-
-    >>> import tempfile, os
-    >>> with tempfile.NamedTemporaryFile(delete=False) as f:
-    ...     _ = f.write(b"abc")
-    >>> file_sha256(f.name)[:16]
-    'ba7816bf8f01cfea'
-    >>> os.unlink(f.name)
-    """
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def load_manifest(bundle: str | Path) -> dict[str, Any]:

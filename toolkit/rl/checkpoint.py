@@ -36,7 +36,6 @@ Examples
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -47,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from toolkit._io import file_sha256
 from toolkit.errors import ToolkitInputError
 
 __all__ = [
@@ -96,14 +96,6 @@ class Checkpoint:
     def replay_buffer_path(self) -> Path:
         """The pickled replay buffer."""
         return self.path / "replay_buffer.pkl"
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _fsync_write(path: Path, data: bytes) -> None:
@@ -174,7 +166,8 @@ def write_checkpoint(
         full_state = {**dict(state), "step": int(step)}
         _fsync_write(tmp / STATE, json.dumps(full_state, indent=2, sort_keys=True).encode())
         entries = {
-            p.name: {"sha256": _sha256(p), "size": p.stat().st_size} for p in sorted(tmp.iterdir())
+            p.name: {"sha256": file_sha256(p), "size": p.stat().st_size}
+            for p in sorted(tmp.iterdir())
         }
         _fsync_write(tmp / MANIFEST, json.dumps({"step": int(step), "files": entries}).encode())
         _fsync_dir(tmp)
@@ -236,7 +229,7 @@ def verify_checkpoint(path: str | os.PathLike[str], expect: Mapping[str, Any] | 
         f = p / name
         if not f.is_file():
             raise CheckpointError(f"checkpoint {p.name}: file {name} is missing")
-        if f.stat().st_size != meta["size"] or _sha256(f) != meta["sha256"]:
+        if f.stat().st_size != meta["size"] or file_sha256(f) != meta["sha256"]:
             raise CheckpointError(f"checkpoint {p.name}: file {name} is corrupt (hash mismatch)")
     state = {**_LEGACY_STATE, **json.loads((p / STATE).read_text())}
     for key, want in (expect or {}).items():

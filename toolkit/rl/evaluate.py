@@ -51,8 +51,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -341,6 +343,7 @@ def evaluate(
     seconds: float,
     workers: int = 1,
     scenario: Any = None,
+    episode_cache: str | os.PathLike[str] | None = None,
 ) -> tuple[dict[str, Any], list[EpisodeResult]]:
     """Run every controller on every level and held-out seed; summarise.
 
@@ -351,6 +354,10 @@ def evaluate(
     first episode's; ``terrain_level`` lists the levels).
 
     The first seed of each level is traced (power, gains, gait phase) for the plots.
+
+    ``episode_cache`` (a folder; :mod:`toolkit.rl.episode_cache`) keeps the episodes of the
+    fixed-gain controllers: one already stored for the same task, code and libraries is read
+    instead of run (a sweep's trials share their baselines' episodes).
 
     Returns
     -------
@@ -375,15 +382,7 @@ def evaluate(
         for lv in levels
         for i in range(episodes)
     ]
-    if workers > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        ctx = mp.get_context("forkserver")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            results = list(pool.map(_run_task, tasks, chunksize=max(1, episodes // 2)))
-    else:
-        results = [_run_task(t) for t in tasks]
+    results = _run_tasks(tasks, workers, episodes, episode_cache)
     summary = aggregate(controllers, results)
     present = [b for b in BASELINES if b in summary["controllers"]]
     present += list(dict.fromkeys(c.name for c in controllers if c.is_tuned))
@@ -392,3 +391,38 @@ def evaluate(
     if results and results[0].scenario is not None:
         summary["scenario"] = {**results[0].scenario, "terrain_level": list(levels)}
     return summary, results
+
+
+def _run_tasks(
+    tasks: list[tuple[Any, ...]],
+    workers: int,
+    episodes: int,
+    cache: str | os.PathLike[str] | None,
+) -> list[EpisodeResult]:
+    """Each task's episode, in task order: read from ``cache`` where stored, else run (in
+    ``workers`` processes) and stored there when it may be (:func:`episode_key`)."""
+    from toolkit.rl.episode_cache import episode_key, load_episode, store_episode
+
+    folder = Path(cache) if cache is not None else None
+    keys = [episode_key(t) if folder is not None else None for t in tasks]
+    done: dict[int, EpisodeResult] = {}
+    for i, key in enumerate(keys):
+        if folder is not None and key is not None and (hit := load_episode(folder, key)):
+            done[i] = hit
+    todo = [i for i in range(len(tasks)) if i not in done]
+    if workers > 1 and len(todo) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            chunk = max(1, episodes // 2)
+            ran = list(pool.map(_run_task, [tasks[i] for i in todo], chunksize=chunk))
+    else:
+        ran = [_run_task(tasks[i]) for i in todo]
+    for i, result in zip(todo, ran, strict=True):
+        done[i] = result
+        key = keys[i]
+        if folder is not None and key is not None:
+            store_episode(folder, key, result)
+    return [done[i] for i in range(len(tasks))]

@@ -8,12 +8,14 @@ Each (configuration, seed) is one Ray Tune trial (:func:`run_trial`): it trains 
 newest checkpoint when a killed sweep is run again), evaluates the policy beside the baselines
 with :func:`toolkit.rl.evaluate.evaluate`, writes ``evaluation.json`` there and reports the
 policy's metrics to Tune. Ray's own state lives in ``<run>/tune`` (``Tuner.restore`` skips
-finished trials); ``<run>/sweep.json`` records the sweep's hash, so that a changed sweep is
-refused against an existing run folder. :func:`merge_results` gathers the finished trials:
-per configuration, the mean over seeds of each metric with a 95% t-interval, and the trial
-picked by training return (:data:`PICK_RULE`, :func:`training_return` and :func:`pick_trial`,
-re-exported from :mod:`toolkit.rl.sweep_ship`): the policy to ship
-(:func:`toolkit.rl.sweep_ship.ship_sweep`), chosen on training data, never on the evaluation.
+finished trials); the baselines' episodes are run once and kept in ``<run>/episodes``
+(:data:`EPISODE_CACHE`, :mod:`toolkit.rl.episode_cache`); ``<run>/sweep.json`` records the
+sweep's hash, so that a changed sweep is refused against an existing run folder.
+:func:`merge_results` gathers the finished trials: per configuration, the mean over seeds of
+each metric with a 95% t-interval, and the trial picked by training return (:data:`PICK_RULE`,
+:func:`training_return` and :func:`pick_trial`, re-exported from :mod:`toolkit.rl.sweep_ship`):
+the policy to ship (:func:`toolkit.rl.sweep_ship.ship_sweep`), chosen on training data, never
+on the evaluation.
 
 Examples
 --------
@@ -26,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import hashlib
 import json
 import os
 import sys
@@ -65,6 +66,9 @@ __all__ = [
 
 #: What a trial writes beside its training run.
 EVALUATION_FILE = "evaluation.json"
+#: The run folder's store of the baselines' episodes (:mod:`toolkit.rl.episode_cache`),
+#: shared by its trials.
+EPISODE_CACHE = "episodes"
 
 
 def check_run_dir(spec: SweepSpec, run_dir: str | os.PathLike[str]) -> bool:
@@ -187,7 +191,7 @@ def run_trial(params: dict[str, Any]) -> None:
 
 def trial_result(trial: dict[str, Any], folder: Path, evaluation: dict[str, Any]) -> dict[str, Any]:
     """Train (or resume, or reuse) and evaluate one trial in ``folder``; its result dict."""
-    from toolkit._io import atomic_write_text, plain_json
+    from toolkit._io import atomic_write_text, file_sha256, plain_json
     from toolkit.rl.checkpoint import list_checkpoints
     from toolkit.rl.train import train
 
@@ -195,7 +199,7 @@ def trial_result(trial: dict[str, Any], folder: Path, evaluation: dict[str, Any]
     if not _trained(folder, trial):
         train(cfg, folder, resume=bool(list_checkpoints(folder)))
     policy = folder / "policy.zip"
-    stamp = {"policy_sha256": _sha256(policy), "evaluation": evaluation}
+    stamp = {"policy_sha256": file_sha256(policy), "evaluation": evaluation}
     path = folder / EVALUATION_FILE
     if path.is_file():
         try:
@@ -204,7 +208,9 @@ def trial_result(trial: dict[str, Any], folder: Path, evaluation: dict[str, Any]
             done = {}
         if done.get("stamp") == stamp:
             return done
-    summary = _evaluate(cfg, policy, evaluation, workers=int(trial.get("cpus", 1)))
+    # The baselines' episodes are the same in every trial: kept beside the trials, run once.
+    cache = folder.parent.parent / EPISODE_CACHE
+    summary = _evaluate(cfg, policy, evaluation, workers=int(trial.get("cpus", 1)), cache=cache)
     meta = json.loads(policy.with_suffix(".json").read_text())
     doc = {
         "trial_id": trial["trial_id"],
@@ -330,10 +336,16 @@ def _trained(folder: Path, trial: dict[str, Any]) -> bool:
 
 
 def _evaluate(
-    cfg: AgentConfig, policy: Path, evaluation: dict[str, Any], *, workers: int = 1
+    cfg: AgentConfig,
+    policy: Path,
+    evaluation: dict[str, Any],
+    *,
+    workers: int = 1,
+    cache: Path | None = None,
 ) -> dict[str, Any]:
     """The policy (named ``policy``) beside the baselines, on the evaluation's seeds, in
-    ``workers`` episode processes (the trial's CPUs: one process left the other idle)."""
+    ``workers`` episode processes (the trial's CPUs: one process left the other idle); the
+    baselines' episodes read from (or stored in) ``cache``."""
     from toolkit.rl.env_factory import env_config
     from toolkit.rl.evaluate import (
         evaluate,
@@ -361,6 +373,7 @@ def _evaluate(
         feedforward=ff,
         seconds=float(evaluation["seconds"]),
         workers=workers,
+        episode_cache=cache,
     )
     return summary
 
@@ -377,11 +390,3 @@ def _flat_metrics(result: dict[str, Any]) -> dict[str, float]:
         out.update({f"{base}_{k}": v for k, v in row.items() if v is not None})
     out["train_steps"] = result.get("train_steps") or 0
     return {k: float(v) for k, v in out.items()}
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
