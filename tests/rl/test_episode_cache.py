@@ -110,3 +110,30 @@ def test_the_stored_episode_is_the_one_that_runs_without_a_store(name, tmp_path)
     read, _ = evaluate(ctrls, episode_cache=tmp_path, **KW)
     assert json.dumps(plain, sort_keys=True) == json.dumps(cached, sort_keys=True)
     assert json.dumps(cached, sort_keys=True) == json.dumps(read, sort_keys=True)
+
+
+def test_sacpid_evaluate_keeps_and_reads_the_baselines_episodes(tmp_path) -> None:
+    """``sacpid evaluate --episode-cache DIR``: the second run gives the first one's numbers
+    and records the option in its command; a file as the folder is refused in one line."""
+    import contextlib
+    import io
+
+    from toolkit.cli import main
+
+    cache = tmp_path / "episodes"
+    argv = ["evaluate", "--baselines", "hand", "--episodes", "1", "--seconds", "0.2"]
+    argv += ["--terrain", "flat", "--episode-cache", str(cache), "--quiet"]
+    docs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}.json"
+        assert main([*argv, "--json", str(out)]) == 0
+        docs.append(json.loads(out.read_text()))
+    assert docs[0]["controllers"] == docs[1]["controllers"]
+    assert f"--episode-cache {cache}" in docs[1]["provenance"]["command"]
+    assert len(list(cache.glob("*.pkl"))) == (0 if _code_changed() else 1)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        status = main([*argv[:-3], "--episode-cache", str(tmp_path / "run0.json")])
+    assert status == 2
+    assert err.getvalue().strip().endswith("exists and is not a folder")
+    assert len(err.getvalue().strip().splitlines()) == 1

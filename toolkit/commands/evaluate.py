@@ -9,8 +9,9 @@ export``; :func:`toolkit.rl.controllers.load_policy`). Policies given under the 
 ``--baselines`` is a tuned fixed-gain baseline written by ``sacpid tune`` (e.g.
 ``tuned=runs/tuned.json``). Prints a comparison table; the JSON holds every metric as ``{mean,
 ci_low, ci_high}`` per controller, relative changes against each baseline (tuned ones
-included), and the provenance (command, seeds, policies, tuned baselines, version, date,
-commit).
+included), and the provenance (command, seeds, policies, tuned baselines, version, library
+versions, date, commit). ``--episode-cache DIR`` keeps the fixed-gain controllers' episodes
+there and reads back those of the same task (:mod:`toolkit.rl.episode_cache`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from toolkit._io import check_output_path
 from toolkit._provenance import code_commit, dependency_versions
 from toolkit.commands._common import outputs
 from toolkit.commands.simulate import scenario_args, scenario_of_args
@@ -85,6 +87,13 @@ def register(subparsers) -> argparse.ArgumentParser:
         "oracles (tuned there once, reused while their key matches)",
     )
     p.add_argument("--no-oracle", action="store_true", help="--suite: skip the oracles")
+    p.add_argument(
+        "--episode-cache",
+        metavar="DIR",
+        help="keep the fixed-gain controllers' episodes here and read back those of the same "
+        "task, files, commit and library versions (a second run with another policy skips "
+        "the baselines); off with uncommitted code",
+    )
     outputs(p, json_out="file", plots="dir")
     p.set_defaults(handler=cmd_evaluate)
     return p
@@ -93,6 +102,8 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Handler of ``sacpid evaluate``; returns the exit status."""
     code_commit()  # read now: the code that runs, not the checkout when it ends
+    if args.episode_cache is not None:
+        check_output_path(args.episode_cache, "--episode-cache", directory=True)
     if args.suite:
         return _cmd_suite(args)
     if args.oracle_dir or args.no_oracle:
@@ -133,6 +144,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         seconds=args.seconds,
         workers=args.workers,
         scenario=scenario,
+        episode_cache=args.episode_cache,
     )
     summary["provenance"] = {
         "command": shlex.join(["sacpid", *_argv(args)]),
@@ -249,6 +261,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         out.append("--feedforward")
     if args.workers != 1:
         out += ["--workers", str(args.workers)]
+    if args.episode_cache is not None:
+        out += ["--episode-cache", args.episode_cache]
     for dest in ("payload", "speed", "pushes", "friction", "kt_scale"):
         if getattr(args, dest, None) is not None:
             out += ["--" + dest.replace("_", "-"), f"{getattr(args, dest):g}"]
@@ -281,6 +295,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     argv += ["--oracle-dir", args.oracle_dir] if args.oracle_dir else []
     argv += ["--no-oracle"] if args.no_oracle else []
     argv += ["--workers", str(args.workers)] if args.workers != 1 else []
+    argv += ["--episode-cache", args.episode_cache] if args.episode_cache is not None else []
     argv += ["--json", args.json_out] if args.json_out else []
     argv += ["--plots", args.plots] if args.plots else []
 
@@ -290,7 +305,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
 
     doc = run_suite(
         suite, policies=args.policy, oracle_dir=args.oracle_dir, oracle=not args.no_oracle,
-        workers=args.workers, log=log,
+        workers=args.workers, log=log, episode_cache=args.episode_cache,
     )  # fmt: skip
     doc["provenance"] = {
         "command": shlex.join(["sacpid", *argv]),

@@ -345,8 +345,12 @@ def run_suite(
     oracle: bool = True,
     workers: int = 1,
     log: Any = None,
+    episode_cache: str | Path | None = None,
 ) -> dict[str, Any]:
     """Run the suite (module docstring); returns its JSON document (without provenance).
+
+    ``episode_cache`` (a folder) keeps the fixed-gain controllers' episodes (hand, nominal,
+    tuned, the oracles) across runs: :func:`~toolkit.rl.evaluate.evaluate`'s.
 
     Raises
     ------
@@ -382,7 +386,7 @@ def run_suite(
         summary, episodes = evaluate(
             controllers, episodes=suite.episodes, seed=suite.seed,
             levels=[scenario.terrain_level], feedforward=ff, seconds=suite.seconds,
-            workers=workers, scenario=scenario,
+            workers=workers, scenario=scenario, episode_cache=episode_cache,
         )  # fmt: skip
         row: dict[str, Any] = {
             "name": name,
