@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,7 @@ from toolkit.envs import EnvConfig
 from toolkit.rl.controllers import fixed_controller, load_policy
 from toolkit.rl.episode_cache import (
     _code_changed,
+    _code_tree,
     episode_key,
     load_episode,
     store_episode,
@@ -58,9 +60,13 @@ def test_a_policy_is_never_cached(trained_run) -> None:
 def test_a_key_exists_only_for_committed_code() -> None:
     key = episode_key(_task())
     if _code_changed():
-        assert key is None
+        assert key is None and _code_tree() is None
     else:
         assert key is not None and len(key) == 64 and key != task_digest(_task())
+        # The code is the package's git tree, not the commit: a docs-only commit keeps it.
+        tree = subprocess.run(["git", "rev-parse", "HEAD:toolkit"], cwd=REPO, text=True,
+                              capture_output=True, check=True).stdout.strip()  # fmt: skip
+        assert _code_tree() == tree
 
 
 def test_an_unreadable_stored_episode_is_run_again(tmp_path) -> None:

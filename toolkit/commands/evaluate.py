@@ -91,7 +91,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--episode-cache",
         metavar="DIR",
         help="keep the fixed-gain controllers' episodes here and read back those of the same "
-        "task, files, commit and library versions (a second run with another policy skips "
+        "task, files, toolkit code and library versions (a second run with another policy skips "
         "the baselines); off with uncommitted code",
     )
     outputs(p, json_out="file", plots="dir")

@@ -9,7 +9,9 @@ scenario), of the code and of the libraries, so it is stored under a key made of
 - the task itself, pickled (two equal tasks pickle alike; an unequal one cannot collide);
 - the content (SHA-256) of every file the task names: a gain set re-certified under the same
   path, or a tuned schedule re-tuned, is another key;
-- the toolkit's version, its commit, and the versions of the libraries that compute the numbers
+- the toolkit's version, its code (the git tree of ``toolkit/`` at HEAD: a commit that changes
+  only docs, data or tests keeps the key, one that changes the package does not) and the
+  versions of the libraries that compute the numbers
   (:func:`toolkit._provenance.dependency_versions`).
 
 No key (the episode runs, nothing is stored) when the code cannot be pinned down: outside git,
@@ -48,13 +50,13 @@ def episode_key(task: tuple[Any, ...]) -> str | None:
     """The cache key of an evaluation task ``(controller, base config, level, seed, seconds,
     trace, scenario)``: its :func:`task_digest` with the code and the libraries, or ``None``
     when it must not be cached (a policy's, a task that does not pickle, code not committed)."""
-    from toolkit._provenance import __version__, code_commit, dependency_versions
+    from toolkit._provenance import __version__, dependency_versions
 
     digest = task_digest(task)
-    commit = code_commit()
-    if digest is None or commit is None or _code_changed():
+    tree = _code_tree()
+    if digest is None or tree is None:
         return None
-    stamp = (digest, __version__, commit, sorted(dependency_versions().items()))
+    stamp = (digest, __version__, tree, sorted(dependency_versions().items()))
     return hashlib.sha256(repr(stamp).encode()).hexdigest()
 
 
@@ -117,18 +119,27 @@ def _named_files(obj: Any) -> Iterator[str]:
 
 
 @functools.cache
+def _code_tree() -> str | None:
+    """The git tree hash of the package's folder at HEAD, or ``None`` outside git or when its
+    files differ from it (read once per process, like the commit: the code that runs)."""
+    if _code_changed():
+        return None
+    tree = _git("rev-parse", "HEAD:./")  # relative to the package's folder: toolkit/
+    return (tree or "").strip() or None
+
+
+@functools.cache
 def _code_changed() -> bool:
-    """Whether the package's own files differ from its commit (read once per process, like
-    the commit: the code that runs)."""
+    """Whether the package's own files differ from its commit (or cannot be compared)."""
+    out = _git("status", "--porcelain", "--", ".")
+    return out is None or bool(out.strip())
+
+
+def _git(*args: str) -> str | None:
+    """``git ARGS`` run in the package's folder: its stdout, or ``None`` when it fails."""
     here = Path(__file__).resolve().parents[1]
     try:
-        res = subprocess.run(
-            ["git", "status", "--porcelain", "--", "."],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            cwd=here,
-        )
+        res = subprocess.run(["git", *args], capture_output=True, text=True, timeout=10, cwd=here)
     except (OSError, subprocess.SubprocessError):
-        return True
-    return res.returncode != 0 or bool(res.stdout.strip())
+        return None
+    return res.stdout if res.returncode == 0 else None
