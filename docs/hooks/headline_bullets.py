@@ -110,9 +110,10 @@ def suite_lines(root: Path) -> list[str]:
                 f": {room[0]:+.1f}% to {room[1]:+.1f}% power against tuned, the room a "
                 "per-scenario fixed schedule finds)" if room else ")"
             )  # fmt: skip
+        algos = _suite_algorithms(root, prov.get("policies") or [])
         out += [
             "",
-            f"- **Evaluation suite, {setting} setting** (`data/results/{path.name}`, "
+            f"- **Evaluation suite, {setting} setting{algos}** (`data/results/{path.name}`, "
             f"{_count(len(doc['scenarios']), 'scenario')}, {_count(cfg['episodes'], 'episode')} x "
             f"{cfg['seconds']:g} s "
             f"each on held-out seeds {_seeds(prov.get('eval_seeds'))}, the same for every "
@@ -154,6 +155,25 @@ def suite_lines(root: Path) -> list[str]:
                    if cv is None else f"{cv} certificate violations.")
             )  # fmt: skip
     return out
+
+
+def _suite_algorithms(root: Path, specs: list[str]) -> str:
+    """``", SAC"`` (``", TD3"``, ``", DDPG and SAC"``...): the algorithms of a suite's
+    ``NAME=PATH`` policies read from their metadata, so that two suites of one setting with
+    different learners are told apart; ``""`` when none is readable."""
+    from toolkit.rl.result_plots import metadata_path
+
+    algos: set[str] = set()
+    for spec in specs:
+        try:
+            doc = json.loads(metadata_path(root / spec.rpartition("=")[2]).read_text())
+            algos.add(str(doc["algo"]).upper())
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    names = sorted(algos)
+    if not names:
+        return ""
+    return ", " + (names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}")
 
 
 def _suite_training(root: Path, specs: list[str]) -> dict[str, str]:

@@ -33,7 +33,10 @@ def test_a_suite_result_is_committed_for_each_full_budget_sweep_that_shipped() -
     shipped = sorted((ROOT / "data" / "policies").glob("picked_full_*.json"))
     names = {p.stem.removeprefix("picked_full_") for p in shipped}
     have = {p.stem.removeprefix("suite_") for p in SUITES}
-    settings = {"sac_paper": "paper", "sac_ff": "ff"}
+    # picked_full_NAME.json -> suite_SETTING.json: SAC's suites are named by setting; another
+    # learner's carry its name (`suite_td3_paper.json` beside SAC's `suite_paper.json`).
+    settings = {"sac_paper": "paper", "sac_ff": "ff", "td3_paper": "td3_paper",
+                "ddpg_paper": "ddpg_paper"}  # fmt: skip
     # Shipped with its suite not run yet, and said so in data/results/README.md (none now). An
     # entry must go when its suite file is committed (checked below), so it cannot linger.
     pending: set[str] = set()

@@ -487,7 +487,7 @@ def test_the_suite_of_the_shipped_policies_reaches_the_readme_headline(shipped, 
     end = docs_headline.END
     assert section == current.replace("\n".join([*committed, end]), "\n".join([*lines, end]))
     head, sac, own = lines[1:]
-    assert head.startswith("- **Evaluation suite, paper setting** (`data/results/suite_paper")
+    assert head.startswith("- **Evaluation suite, paper setting, SAC** (`data/results/suite_paper")
     assert "1 scenario, 1 episode x 1 s each on held-out seeds 20000-20000" in head
     for name, line in (("sac", sac), ("shipped", own)):
         row, tuned = rows[name], rows["tuned"]
