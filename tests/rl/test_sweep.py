@@ -11,6 +11,7 @@ import contextlib
 import io
 import json
 import math
+import re
 from importlib import metadata
 from pathlib import Path
 
@@ -148,11 +149,16 @@ def test_two_trial_sweep_merges_and_resumes_without_rerunning(sweep_runs) -> Non
     stored = list((paths["run"] / "episodes").glob("*.pkl"))
     assert len(stored) == (0 if _code_changed() else 1)
     assert "Configuration for experiment" not in out  # Tune's own output went to stderr
+    # Progress on stderr, read from the trial folders (toolkit.rl.sweep_progress).
+    for tid in ("c0_seed0", "c0_seed1"):
+        assert re.search(rf"^sacpid sweep \d\d:\d\d: {tid} finished", err, re.M), err
+    assert "(2 of 2 trials finished)" in err
 
     # The same command again: Tune's state restored, the finished trials not re-run.
     status, out, err = second
     assert status == 0, err
     assert "resuming" in err
+    assert " started" not in err and " finished" not in err  # nothing ran, nothing to report
     assert doc2["statuses"] == doc["statuses"] and doc2["provenance"]["resumed"] is True
     assert before and after == before  # checkpoints, policies, evaluations untouched
     assert doc2["configurations"] == doc["configurations"]

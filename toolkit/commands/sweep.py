@@ -10,6 +10,7 @@ seeds of each metric with a 95% t-interval, with the provenance (command, sweep 
 hash, each trial's training config hash, seeds, version, library versions, commit), and per
 configuration the trial picked by training return (:data:`toolkit.rl.sweep_ship.PICK_RULE`).
 It is written when at least one trial finished (exit status 1 while any is unfinished).
+While the trials run, their progress goes to stderr (:mod:`toolkit.rl.sweep_progress`).
 
 ``sacpid sweep --config configs/sweep_NAME.toml [--out RUN] --ship DIR [--ship-name BASE]``
 runs nothing: it ships the finished sweep in ``RUN`` (:func:`toolkit.rl.sweep_ship.ship_sweep`):

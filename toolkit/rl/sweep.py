@@ -44,6 +44,7 @@ from toolkit.rl.sweep_config import (
     load_sweep,
     sweep_from_dict,
 )
+from toolkit.rl.sweep_progress import PROGRESS_INTERVAL, SweepProgress
 from toolkit.rl.sweep_ship import PICK_EPISODES, PICK_RULE, pick_trial, training_return
 
 __all__ = [
@@ -107,6 +108,7 @@ def run_sweep(
     *,
     cpus: int | None = None,
     address: str | None = None,
+    progress_interval: float = PROGRESS_INTERVAL,
 ) -> dict[str, str]:
     """Run (or resume) the sweep's trials on Ray Tune; returns ``{trial_id: status}``.
 
@@ -116,6 +118,10 @@ def run_sweep(
     :meth:`ray.tune.Tuner.restore` continues it: finished trials are kept, unfinished and
     errored ones run again (resuming from their own checkpoints). A status is ``finished``,
     ``unfinished`` (stopped by Ctrl-C) or ``error: <the exception's last line>``.
+
+    While it runs, a line on ``stderr`` when a trial starts, resumes, ends its training or is
+    evaluated, and every ``progress_interval`` seconds the agent steps of each training trial
+    with its rate and time left (:class:`toolkit.rl.sweep_progress.SweepProgress`).
     """
     import ray
     from ray import tune
@@ -152,8 +158,13 @@ def run_sweep(
                 ),
             )
         # Tune prints its experiment box and paths on stdout: moved to stderr, so that stdout
-        # holds the sweep's table only.
-        with contextlib.redirect_stdout(sys.stderr):
+        # holds the sweep's table only. Its status table is off (verbose=0); the trial folders
+        # say how far each trial is, on stderr (toolkit.rl.sweep_progress).
+        budgets = {t.trial_id: t.config.steps for t in trials}
+        with (
+            contextlib.redirect_stdout(sys.stderr),
+            SweepProgress(run, budgets, interval=progress_interval),
+        ):
             grid = tuner.fit()
         out: dict[str, str] = {}
         for i in range(len(grid)):
