@@ -150,3 +150,20 @@ def test_demo_prints_the_worst_case_table(capsys):
     assert out.count("NOT covered off the clock") == 3  # the phase boxes of the scheduled set
     # The trot applies the switching-certified set's nominal gains, not the legacy set's.
     assert "(nominal gains of data/gainsets/solo12_switching.json)" in out
+
+
+def test_every_subcommands_help_reads_as_written(capsys):
+    """Each ``sacpid CMD --help`` prints: argparse %-formats option help but not descriptions,
+    so a ``%%`` there would show doubled, and a lone ``%`` in an option's help would crash."""
+    from toolkit.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    assert len(sub.choices) > 10
+    for name in sub.choices:
+        with pytest.raises(SystemExit) as done:
+            main([name, "--help"])
+        assert done.value.code == 0
+        text = capsys.readouterr().out
+        assert f"usage: sacpid {name}" in text
+        assert "%%" not in text, f"sacpid {name} --help shows a doubled percent sign"

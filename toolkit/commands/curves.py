@@ -44,7 +44,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         "curves",
         help="sample efficiency of training runs from their learning curves (SAC vs DDPG)",
         description="Final and mean training return, steps to a return threshold and final "
-        "training power per algorithm, over its training seeds (95%% intervals); the learning "
+        "training power per algorithm, over its training seeds (95% intervals); the learning "
         "curves as a plot. Runs must share budget, reward and episode length.",
     )
     p.add_argument(
