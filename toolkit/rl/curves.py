@@ -222,6 +222,7 @@ def learning_curve_plot(
     import matplotlib.pyplot as plt
 
     from toolkit._io import atomic_write_bytes
+    from toolkit.rl.result_plots import agent_steps_axis
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for name, r in response.items():
@@ -235,7 +236,7 @@ def learning_curve_plot(
     axes[0].set_ylabel("training return (moving average)")
     axes[1].set_ylabel("training mean mechanical power W")
     for ax in axes:
-        ax.set_xlabel("agent steps")
+        agent_steps_axis(ax)
         ax.legend(fontsize=7)
     axes[0].set_title("Learning curves: mean over seeds, seed range shaded", fontsize=9)
     fig.tight_layout()

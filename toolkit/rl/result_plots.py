@@ -29,7 +29,36 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["curve_path", "metadata_path", "read_curve", "write_plots"]
+__all__ = [
+    "agent_steps_axis",
+    "curve_path",
+    "metadata_path",
+    "read_curve",
+    "steps_label",
+    "write_plots",
+]
+
+
+def steps_label(steps: float) -> str:
+    """A tick label for a count of agent steps: thousands as ``k``, so that the ticks of a
+    200k-step run stay apart.
+
+    >>> [steps_label(x) for x in (0, 500, 25_000, 200_000, 1_500_000)]
+    ['0', '500', '25k', '200k', '1.5M']
+    """
+    if abs(steps) >= 1e6:
+        return f"{steps / 1e6:g}M"
+    if abs(steps) >= 1e3:
+        return f"{steps / 1e3:g}k"
+    return f"{steps:g}"
+
+
+def agent_steps_axis(ax: Any) -> None:
+    """Label ``ax``'s x axis "agent steps" with :func:`steps_label` ticks."""
+    from matplotlib.ticker import FuncFormatter
+
+    ax.set_xlabel("agent steps")
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _pos: steps_label(x)))
 
 
 def curve_path(policy: str | Path) -> Path:
@@ -203,7 +232,7 @@ def _learning_curves(controllers, out: Path, prov: dict[str, Any]) -> Path:
     axes[0, 0].set_ylabel("episode return")
     axes[0, 1].set_ylabel("episode mean mechanical power W")
     for ax in axes[0]:
-        ax.set_xlabel("agent steps")
+        agent_steps_axis(ax)
         if any_curve:
             ax.legend(fontsize=7)
     if not any_curve:
