@@ -110,7 +110,9 @@ def suite_lines(root: Path) -> list[str]:
                 f": {room[0]:+.1f}% to {room[1]:+.1f}% power against tuned, the room a "
                 "per-scenario fixed schedule finds)" if room else ")"
             )  # fmt: skip
-        algos = _suite_algorithms(root, prov.get("policies") or [])
+        specs = prov.get("policies") or []
+        metadata = _policy_metadata(root, specs)  # read once, for the heading and the rows
+        algos = _suite_algorithms(metadata)
         out += [
             "",
             f"- **Evaluation suite, {setting} setting{algos}** (`data/results/{path.name}`, "
@@ -125,7 +127,7 @@ def suite_lines(root: Path) -> list[str]:
         names = dict.fromkeys(
             n for s in doc["scenarios"] for n in s["controllers"] if n not in SUITE_FIXED
         )
-        trained = _suite_training(root, prov.get("policies") or [])
+        trained = _suite_training(specs, metadata)
         for name in names:
             f = suite_figures(doc, name)
             n = f["scenarios"]
@@ -157,41 +159,47 @@ def suite_lines(root: Path) -> list[str]:
     return out
 
 
-def _suite_algorithms(root: Path, specs: list[str]) -> str:
-    """``", SAC"`` (``", TD3"``, ``", DDPG and SAC"``...): the algorithms of a suite's
-    ``NAME=PATH`` policies read from their metadata, so that two suites of one setting with
-    different learners are told apart; ``""`` when none is readable."""
+def _policy_metadata(root: Path, specs: list[str]) -> list[tuple[str, str, dict[str, Any]]]:
+    """``(name, path, metadata)`` of each ``NAME=PATH`` policy of a suite whose metadata (a
+    bundle folder's ``NAME.json`` or a zip's sidecar) is readable, in the order given."""
     from toolkit.rl.result_plots import metadata_path
 
-    algos: set[str] = set()
+    out = []
     for spec in specs:
+        name, _, path = spec.rpartition("=")
         try:
-            doc = json.loads(metadata_path(root / spec.rpartition("=")[2]).read_text())
-            algos.add(str(doc["algo"]).upper())
-        except (OSError, ValueError, KeyError, TypeError):
+            doc = json.loads(metadata_path(root / path).read_text())
+        except (OSError, ValueError):
             continue
-    names = sorted(algos)
+        if isinstance(doc, dict):
+            out.append((name, path, doc))
+    return out
+
+
+def _suite_algorithms(metadata: list[tuple[str, str, dict[str, Any]]]) -> str:
+    """``", SAC"`` (``", TD3"``, ``", DDPG and SAC"``...): the algorithms of a suite's
+    policies (:func:`_policy_metadata`), so that two suites of one setting with different
+    learners are told apart; ``""`` when none names one."""
+    names = sorted({str(doc["algo"]).upper() for _, _, doc in metadata if "algo" in doc})
     if not names:
         return ""
     return ", " + (names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}")
 
 
-def _suite_training(root: Path, specs: list[str]) -> dict[str, str]:
-    """``{name: "SAC, 200k agent steps; "}`` from the metadata of each ``NAME=PATH`` policy
-    of a suite (a bundle folder's ``NAME.json`` or a zip's sidecar), with the training seed
-    and path for a name of one policy; nothing for a name whose metadata is not readable."""
+def _suite_training(
+    specs: list[str], metadata: list[tuple[str, str, dict[str, Any]]]
+) -> dict[str, str]:
+    """``{name: "SAC, 200k agent steps; "}`` from each policy's metadata
+    (:func:`_policy_metadata` of ``specs``), with the training seed and path for a name of one
+    policy in ``specs``; nothing for a name whose metadata is not readable."""
     from collections import Counter
-
-    from toolkit.rl.result_plots import metadata_path
 
     out: dict[str, str] = {}
     count = Counter(spec.rpartition("=")[0] for spec in specs)
-    for spec in specs:
-        name, _, path = spec.rpartition("=")
+    for name, path, doc in metadata:
         try:
-            doc = json.loads(metadata_path(root / path).read_text())
             algo, steps = str(doc["algo"]).upper(), int(doc["steps"])
-        except (OSError, ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError):
             continue
         seed = f", training seed {doc['seed']}, `{path}`" if count[name] == 1 else ""
         out.setdefault(name or "policy", f"{algo}, {_steps(steps)} agent steps{seed}; ")

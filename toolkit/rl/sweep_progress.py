@@ -96,8 +96,8 @@ class SweepProgress:
         self.interval, self.poll, self.stream = interval, poll, stream
         self._states = {tid: trial_state(self._folder(tid)) for tid in self.budgets}
         self._initial = {tid: steps for tid, (_, steps) in self._states.items()}
-        self._active: set[str] = set()  # trials whose checkpoints moved while watched
-        self._seen: dict[str, tuple[float, int]] = {}  # trial -> (time, steps) of last line
+        # Trials whose checkpoints moved while watched -> (time, steps) of their last line.
+        self._seen: dict[str, tuple[float, int]] = {}
         self._began: dict[str, float] = {}
         self._last_line = time.monotonic()
         self._stop = threading.Event()
@@ -126,8 +126,7 @@ class SweepProgress:
             state, steps = trial_state(self._folder(tid))
             self._states[tid] = (state, steps)
             moved = steps is not None and (old_steps is None or steps > old_steps)
-            if state == "training" and steps is not None and moved and tid not in self._active:
-                self._active.add(tid)
+            if state == "training" and steps is not None and moved and tid not in self._seen:
                 self._seen[tid] = (now, steps)
                 self._began[tid] = now
                 initial = self._initial[tid]
@@ -138,7 +137,7 @@ class SweepProgress:
                 self._say(f"{tid} trained ({budget:,} agent steps{took}), evaluating")
             elif state != old and state == "evaluated":
                 self._say(f"{tid} finished{self._took(tid, now)} ({self._count()})")
-            elif due and state == "training" and tid in self._active and steps is not None:
+            elif due and state == "training" and tid in self._seen and steps is not None:
                 then = self._seen[tid]
                 rate = (steps - then[1]) / (now - then[0]) if steps > then[1] else None
                 if steps > then[1]:
