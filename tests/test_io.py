@@ -73,3 +73,27 @@ def test_a_file_target_is_refused_before_any_write(tmp_path: Path) -> None:
         with atomic_replace_dir(target):
             raise AssertionError("the block must not run")
     assert target.read_text() == "a file" and os.listdir(tmp_path) == ["bundle"]
+
+
+def test_a_figure_is_written_whole_with_its_provenance_and_closed(tmp_path: Path) -> None:
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from toolkit._io import atomic_write_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    prov = {"command": "sacpid curves --policy sac=x", "toolkit_version": "9.9", "seed": 3}
+    out = atomic_write_figure(tmp_path / "sub" / "f.png", fig, prov)
+    text = Image.open(out).text
+    assert json.loads(text["Description"]) == prov
+    assert text["Software"] == "sacpid 9.9"
+    assert not plt.fignum_exists(fig.number)  # closed: a long sweep of plots does not leak
+    assert [p.name for p in (tmp_path / "sub").iterdir()] == ["f.png"]  # no temporary left
+    bare = atomic_write_figure(tmp_path / "bare.png", plt.subplots()[0])
+    assert "Description" not in Image.open(bare).text

@@ -32,6 +32,7 @@ __all__ = [
     "atomic_output_dir",
     "atomic_replace_dir",
     "atomic_write_bytes",
+    "atomic_write_figure",
     "atomic_write_text",
     "check_output_path",
     "file_sha256",
@@ -93,6 +94,62 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, mode: int = 0o644
     See :func:`atomic_write_bytes`.
     """
     return atomic_write_bytes(path, text.encode("utf-8"), mode)
+
+
+def atomic_write_figure(
+    path: str | os.PathLike[str],
+    fig: Any,
+    provenance: Mapping[str, Any] | None = None,
+    *,
+    dpi: int = 110,
+) -> Path:
+    """Render a matplotlib figure to a PNG at ``path`` atomically, close it; return the path.
+
+    The provenance goes into the PNG's text chunks, so that a plot found on its own still
+    says which command drew it: ``Description`` holds it as JSON and ``Software`` names the
+    toolkit version (its ``version`` or ``toolkit_version`` key).
+
+    Parameters
+    ----------
+    path : path-like
+        Target PNG.
+    fig : matplotlib.figure.Figure
+        The figure; it is closed once rendered.
+    provenance : mapping, optional
+        Written into the text chunks (nothing is written without it).
+    dpi : int
+        Resolution (default 110).
+
+    Examples
+    --------
+    >>> import json, tempfile, pathlib
+    >>> import matplotlib; matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> from PIL import Image
+    >>> fig, ax = plt.subplots()
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "f.png"
+    >>> _ = atomic_write_figure(out, fig, {"command": "sacpid x", "version": "1.0"})
+    >>> Image.open(out).text["Software"], json.loads(Image.open(out).text["Description"])["command"]
+    ('sacpid 1.0', 'sacpid x')
+    """
+    import io
+    import json
+
+    import matplotlib.pyplot as plt
+
+    meta: dict[str, str] = {}
+    if provenance:
+        version = provenance.get("version") or provenance.get("toolkit_version") or ""
+        meta = {
+            "Software": f"sacpid {version}".strip(),
+            "Description": json.dumps(dict(provenance), default=str),
+        }
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format="png", dpi=dpi, metadata=meta)
+    finally:
+        plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def check_output_path(path: str | os.PathLike[str], what: str, *, directory: bool = False) -> Path:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from toolkit.cli import main
 from toolkit.errors import ToolkitInputError
@@ -88,6 +89,10 @@ def test_cli_on_the_committed_sac_and_ddpg_seeds(tmp_path, capsys):
     assert res["provenance"]["policies"]["ddpg/seed2"]["algo"] == "ddpg"
     assert res["provenance"]["policies"]["ddpg/seed2"]["backend"] == "sb3"  # no key: pre-SBX
     assert out_png.stat().st_size > 10_000
+    # The plot found on its own says which command drew it, as the JSON beside it does.
+    embedded = json.loads(Image.open(out_png).text["Description"])
+    assert embedded["command"] == res["provenance"]["command"]
+    assert embedded["policies"] == res["provenance"]["policies"]
     assert "reached the threshold" in capsys.readouterr().out
 
 

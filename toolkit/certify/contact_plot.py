@@ -6,8 +6,6 @@ to a PNG carrying the run's provenance (its ``Description`` text chunk and a foo
 
 from __future__ import annotations
 
-import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +34,7 @@ def contact_plot(result: Any, path: str | Path, provenance: dict[str, Any]) -> P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from toolkit._io import atomic_write_bytes
+    from toolkit._io import atomic_write_figure
 
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10.5, 3.9))
     for k, (payload, rad) in enumerate(zip(result.payloads, result.radii, strict=True)):
@@ -82,11 +80,4 @@ def contact_plot(result: Any, path: str | Path, provenance: dict[str, Any]) -> P
     footer = " | ".join(str(provenance.get(k)) for k in ("command", "toolkit_version", "date"))
     fig.text(0.01, 0.005, footer, fontsize=6, color="0.35")
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    buf = io.BytesIO()
-    meta = {
-        "Software": f"sacpid {provenance.get('toolkit_version', '')}".strip(),
-        "Description": json.dumps(provenance, default=str),
-    }
-    fig.savefig(buf, format="png", dpi=110, metadata=meta)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_figure(path, fig, provenance)

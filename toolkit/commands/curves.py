@@ -79,30 +79,33 @@ def cmd_curves(args: argparse.Namespace) -> int:
     curves = load_curves(args.policy)
     result = sample_efficiency(curves, window=args.window, threshold=args.threshold)
     print_efficiency(result)
+    argv = sys.argv[1:] if sys.argv[1:2] == ["curves"] else ["curves", "..."]
+    provenance = {
+        "command": shlex.join(["sacpid", *argv]),
+        "policies": {
+            c.label: {
+                "path": spec.partition("=")[2],
+                "algo": c.meta.get("algo"),
+                # a policy's metadata without one predates backends: SB3
+                "backend": policy_backend(c.meta) if c.meta else None,
+                "train_steps": c.meta.get("steps"),
+                "train_seed": c.meta.get("seed"),
+            }
+            for c, spec in zip(curves, args.policy, strict=True)
+        },
+        "version": __version__,
+        "versions": dependency_versions(),
+        "commit": code_commit(),
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
     if args.plot:
         response = learning_curve_response(curves, window=args.window)
-        learning_curve_plot(response, args.plot, threshold=result["threshold"])
+        learning_curve_plot(
+            response, args.plot, threshold=result["threshold"], provenance=plain_json(provenance)
+        )
         print(f"plot: {args.plot}")
     if args.json_out:
-        argv = sys.argv[1:] if sys.argv[1:2] == ["curves"] else ["curves", "..."]
-        result["provenance"] = {
-            "command": shlex.join(["sacpid", *argv]),
-            "policies": {
-                c.label: {
-                    "path": spec.partition("=")[2],
-                    "algo": c.meta.get("algo"),
-                    # a policy's metadata without one predates backends: SB3
-                    "backend": policy_backend(c.meta) if c.meta else None,
-                    "train_steps": c.meta.get("steps"),
-                    "train_seed": c.meta.get("seed"),
-                }
-                for c, spec in zip(curves, args.policy, strict=True)
-            },
-            "version": __version__,
-            "versions": dependency_versions(),
-            "commit": code_commit(),
-            "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        }
+        result["provenance"] = provenance
         atomic_write_text(args.json_out, json.dumps(plain_json(result), indent=2))
         print(f"results: {args.json_out}")
     return 0

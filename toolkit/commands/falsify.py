@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import hashlib
-import io
 import json
 import math
 import shlex
@@ -238,7 +237,7 @@ def plot_runs(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from toolkit._io import atomic_write_bytes
+    from toolkit._io import atomic_write_figure
 
     colours = {"nominal": "tab:green", "vertex": "tab:blue", "sweep": "tab:orange",
                "flip": "tab:purple"}  # fmt: skip
@@ -276,9 +275,4 @@ def plot_runs(
         footer += f" | gain set sha256 {digest[:16]}"
     fig.text(0.01, 0.005, footer, fontsize=6, color="0.35")
     fig.tight_layout(rect=(0, 0.02, 1, 1))
-    buf = io.BytesIO()
-    meta = {"Software": f"sacpid {provenance.get('version', '')}".strip(),
-            "Description": json.dumps(provenance, default=str)}  # fmt: skip
-    fig.savefig(buf, format="png", dpi=110, metadata=meta)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_figure(path, fig, provenance)

@@ -35,7 +35,6 @@ Examples
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -213,15 +212,17 @@ def learning_curve_plot(
     path: str | Path,
     *,
     threshold: float | None = None,
+    provenance: Mapping[str, Any] | None = None,
 ) -> Path:
     """Draw :func:`learning_curve_response` (return and power; seed range shaded) to a PNG,
-    written atomically."""
+    written atomically, ``provenance`` in its text chunks (:func:`toolkit._io.
+    atomic_write_figure`); returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from toolkit._io import atomic_write_bytes
+    from toolkit._io import atomic_write_figure
     from toolkit.rl.result_plots import agent_steps_axis
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -240,10 +241,7 @@ def learning_curve_plot(
         ax.legend(fontsize=7)
     axes[0].set_title("Learning curves: mean over seeds, seed range shaded", fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_figure(path, fig, provenance)
 
 
 def _check_comparable(curves: Sequence[Curve], window: int) -> None:

@@ -21,7 +21,6 @@ Examples
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -117,23 +116,18 @@ def _fig(nrows: int = 1, ncols: int = 1, **kw: Any):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    return plt, *plt.subplots(nrows, ncols, **kw)
+    return plt.subplots(nrows, ncols, **kw)
 
 
-def _save(plt, fig, path: Path, provenance: dict[str, Any] | None = None) -> Path:
+def _save(fig, path: Path, provenance: dict[str, Any] | None = None) -> Path:
+    from toolkit._io import atomic_write_figure
+
     fig.tight_layout()
-    # PNG text chunks only: a plot found on its own still says which run drew it.
-    meta = {} if not provenance else {
-        "Software": f"sacpid {provenance.get('version', '')}".strip(),
-        "Description": json.dumps(provenance, default=str),
-    }  # fmt: skip
-    fig.savefig(path, dpi=110, metadata=meta)
-    plt.close(fig)
-    return path
+    return atomic_write_figure(path, fig, provenance)
 
 
 def _power_traces(results, out: Path, prov: dict[str, Any]) -> Path:
-    plt, fig, ax = _fig(figsize=(8, 4))
+    fig, ax = _fig(figsize=(8, 4))
     seen = set()
     for r in results:
         if r.trace is None or r.label in seen:
@@ -144,7 +138,7 @@ def _power_traces(results, out: Path, prov: dict[str, Any]) -> Path:
     ax.set_ylabel("mechanical power W (per decision)")
     ax.set_title("Power over the first held-out episode")
     ax.legend(fontsize=8)
-    return _save(plt, fig, out / "power_traces.png", prov)
+    return _save(fig, out / "power_traces.png", prov)
 
 
 def _gain_schedule(results, controllers, out: Path, prov: dict[str, Any]) -> Path:
@@ -154,7 +148,7 @@ def _gain_schedule(results, controllers, out: Path, prov: dict[str, Any]) -> Pat
         if r.trace is not None and r.label not in first:
             first[r.label] = r
     rows = max(1, len(pol))
-    plt, fig, axes = _fig(rows, 2, figsize=(10, 2.6 * rows), squeeze=False)
+    fig, axes = _fig(rows, 2, figsize=(10, 2.6 * rows), squeeze=False)
     for i, c in enumerate(pol):
         r = first.get(c.label)
         if r is None:
@@ -172,7 +166,7 @@ def _gain_schedule(results, controllers, out: Path, prov: dict[str, Any]) -> Pat
             ax.legend(fontsize=6, markerscale=2)
     if not pol:
         axes[0, 0].text(0.5, 0.5, "no policy evaluated", ha="center")
-    return _save(plt, fig, out / "gain_schedule.png", prov)
+    return _save(fig, out / "gain_schedule.png", prov)
 
 
 def _bars(ax, names: Sequence[str], stats: Sequence[dict[str, Any]]) -> None:
@@ -184,13 +178,13 @@ def _bars(ax, names: Sequence[str], stats: Sequence[dict[str, Any]]) -> None:
 
 
 def _torque_variance(summary, out: Path, prov: dict[str, Any]) -> Path:
-    plt, fig, ax = _fig(figsize=(6, 3.5))
+    fig, ax = _fig(figsize=(6, 3.5))
     ctrl = summary["controllers"]
     names = [n for n in ctrl if "torque_var" in ctrl[n]]
     _bars(ax, names, [ctrl[n]["torque_var"] for n in names])
     ax.set_ylabel("joint torque variance (N m)^2")
     ax.set_title("Torque variance (mean, 95% CI)")
-    return _save(plt, fig, out / "torque_variance.png", prov)
+    return _save(fig, out / "torque_variance.png", prov)
 
 
 def _paper_claims(summary, out: Path, prov: dict[str, Any]) -> Path:
@@ -199,7 +193,7 @@ def _paper_claims(summary, out: Path, prov: dict[str, Any]) -> Path:
     rel = summary.get("relative_change", {})
     metrics = list(PAPER_CLAIMS)
     ours = [n for n in rel if "vs_hand" in rel[n]]
-    plt, fig, ax = _fig(figsize=(8, 4))
+    fig, ax = _fig(figsize=(8, 4))
     width = 0.8 / (len(ours) + 1)
     x = np.arange(len(metrics))
     claim = [np.mean(PAPER_CLAIMS[m]) for m in metrics]
@@ -214,11 +208,11 @@ def _paper_claims(summary, out: Path, prov: dict[str, Any]) -> Path:
     ax.set_ylabel("relative change %  (negative = better)")
     ax.set_title("Our measured changes beside the paper's claims")
     ax.legend(fontsize=8)
-    return _save(plt, fig, out / "paper_claims.png", prov)
+    return _save(fig, out / "paper_claims.png", prov)
 
 
 def _learning_curves(controllers, out: Path, prov: dict[str, Any]) -> Path:
-    plt, fig, axes = _fig(1, 2, figsize=(10, 3.5), squeeze=False)
+    fig, axes = _fig(1, 2, figsize=(10, 3.5), squeeze=False)
     any_curve = False
     for c in controllers:
         if not c.is_policy:
@@ -237,7 +231,7 @@ def _learning_curves(controllers, out: Path, prov: dict[str, Any]) -> Path:
             ax.legend(fontsize=7)
     if not any_curve:
         axes[0, 0].text(0.5, 0.5, "no training curve found", ha="center")
-    return _save(plt, fig, out / "learning_curves.png", prov)
+    return _save(fig, out / "learning_curves.png", prov)
 
 
 def write_plots(summary, results, controllers, out_dir: str | Path) -> list[Path]:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 __all__ = ["print_suite", "suite_plot", "write_suite_plot"]
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -119,21 +118,13 @@ def suite_plot(doc: dict[str, Any]) -> Any:
 def write_suite_plot(doc: dict[str, Any], path: str | Path) -> Path:
     """Write :func:`suite_plot` as a PNG (atomically), the document's provenance in its
     Description metadata; returns the path."""
-    import io
-
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    matplotlib.use("Agg")  # a file, never a window
 
-    from toolkit._io import atomic_write_bytes
+    from toolkit._io import atomic_write_figure
 
-    fig = suite_plot(doc)
-    buf = io.BytesIO()
-    prov = doc.get("provenance", {})
-    fig.savefig(buf, format="png", dpi=120, metadata={"Description": json.dumps(prov)[:4000]})
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_figure(path, suite_plot(doc), doc.get("provenance", {}), dpi=120)
 
 
 def _num(x: Any, digits: int) -> str:

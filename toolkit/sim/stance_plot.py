@@ -7,8 +7,6 @@ stance_validate` result (or of :func:`toolkit.sim.stance_scoring.stance_rescore`
 
 from __future__ import annotations
 
-import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +42,7 @@ def stance_plot(result: dict[str, Any], path: str | Path, provenance: dict[str, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from toolkit._io import atomic_write_bytes
+    from toolkit._io import atomic_write_figure
 
     data = stance_response(result)
     model = str(result["rows"][0].get("stance_model", "dead-load")) if result["rows"] else ""
@@ -66,9 +64,4 @@ def stance_plot(result: dict[str, Any], path: str | Path, provenance: dict[str, 
     footer = " | ".join(str(provenance.get(k)) for k in ("command", "toolkit_version", "date"))
     fig.text(0.01, 0.005, footer, fontsize=6, color="0.35")
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    buf = io.BytesIO()
-    meta = {"Software": f"sacpid {provenance.get('toolkit_version', '')}".strip(),
-            "Description": json.dumps(provenance, default=str)}  # fmt: skip
-    fig.savefig(buf, format="png", dpi=110, metadata=meta)
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_figure(path, fig, provenance)
