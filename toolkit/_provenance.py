@@ -18,12 +18,14 @@ True
 
 from __future__ import annotations
 
+import datetime as _dt
 import functools
 import subprocess
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
-__all__ = ["DEPENDENCIES", "__version__", "code_commit", "dependency_versions"]
+__all__ = ["DEPENDENCIES", "__version__", "code_commit", "code_stamp", "dependency_versions"]
 
 #: The toolkit's version (the one place it is written besides pyproject.toml).
 __version__ = "0.1.0"
@@ -84,3 +86,27 @@ def dependency_versions() -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             out[name] = None
     return out
+
+
+def code_stamp(started: _dt.datetime | None = None) -> dict[str, Any]:
+    """The four keys that close a result's provenance block: ``version`` (the toolkit's),
+    ``versions`` (:func:`dependency_versions`), ``commit`` (:func:`code_commit`, cached from
+    the command's first call) and ``date`` (ISO, UTC, seconds).
+
+    Parameters
+    ----------
+    started : datetime, optional
+        The time to record (default: now).
+
+    Examples
+    --------
+    >>> stamp = code_stamp()
+    >>> list(stamp), stamp["commit"] == code_commit(), stamp["version"] == __version__
+    (['version', 'versions', 'commit', 'date'], True, True)
+    """
+    return {
+        "version": __version__,
+        "versions": dependency_versions(),
+        "commit": code_commit(),
+        "date": (started or _dt.datetime.now(_dt.UTC)).isoformat(timespec="seconds"),
+    }

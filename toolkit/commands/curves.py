@@ -12,7 +12,6 @@ as JSON (key ``sample_efficiency``, with provenance) and the learning curves as 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import math
 import shlex
@@ -67,7 +66,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 def cmd_curves(args: argparse.Namespace) -> int:
     """Handler of ``sacpid curves``; returns the exit status."""
     from toolkit._io import atomic_write_text, plain_json
-    from toolkit._provenance import __version__, code_commit, dependency_versions
+    from toolkit._provenance import code_stamp
     from toolkit.rl.algorithms import policy_backend
     from toolkit.rl.curves import (
         learning_curve_plot,
@@ -93,10 +92,7 @@ def cmd_curves(args: argparse.Namespace) -> int:
             }
             for c, spec in zip(curves, args.policy, strict=True)
         },
-        "version": __version__,
-        "versions": dependency_versions(),
-        "commit": code_commit(),
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **code_stamp(),
     }
     if args.plot:
         response = learning_curve_response(curves, window=args.window)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import datetime as _dt
 import json
 import math
 import shlex
@@ -28,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit._io import check_output_path
-from toolkit._provenance import code_commit, dependency_versions
+from toolkit._provenance import code_commit, code_stamp
 from toolkit.commands._common import outputs
 from toolkit.commands.simulate import scenario_args, scenario_of_args
 from toolkit.errors import ToolkitInputError
@@ -108,7 +107,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return _cmd_suite(args)
     if args.oracle_dir or args.no_oracle:
         raise ToolkitInputError("--oracle-dir and --no-oracle go with --suite")
-    from toolkit._provenance import __version__
     from toolkit.rl.evaluate import (
         evaluate,
         fixed_controller,
@@ -171,10 +169,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         },
         **_tuned_provenance(controllers),
         **({"legacy_gain_set": True, "legacy_gain_sets": legacy} if legacy else {}),
-        "version": __version__,
-        "versions": dependency_versions(),
-        "commit": code_commit(),
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **code_stamp(),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
 
@@ -278,7 +273,6 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     (with provenance) and plot (``--plots DIR``: ``suite.png``)."""
     import sys
 
-    from toolkit._provenance import __version__
     from toolkit.rl.suite import load_suite, run_suite
     from toolkit.rl.suite_report import print_suite, write_suite_plot
 
@@ -321,10 +315,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
         "seed_split": "training and oracle-tuning seeds < 10000, evaluation seeds >= 10000",
         "scenarios": [{"name": n, **s.to_dict()} for n, s in suite.scenarios],
         "policies": list(args.policy),
-        "version": __version__,
-        "versions": dependency_versions(),
-        "commit": code_commit(),
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **code_stamp(),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
 

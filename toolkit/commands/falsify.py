@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from toolkit._provenance import code_commit, dependency_versions
+from toolkit._provenance import code_commit, code_stamp
 from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
@@ -84,7 +84,6 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     """Handler of ``sacpid falsify``; returns the exit status (2 on bad input, before work)."""
     code_commit()  # read now: the code that runs, not the checkout when it ends
     from toolkit._io import atomic_write_text, plain_json
-    from toolkit._provenance import __version__
     from toolkit.envs.falsify_runs import falsify_schedules, parse_pairs, run_schedule, summarise
     from toolkit.sim.terrain import parse_terrain
 
@@ -121,10 +120,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
         "schedules": _schedule_notes(pairs, not args.no_bang_bang),
         "measures": "env episode metrics over the whole gait from its start (no start-up "
         "skip); fallback off; speed = distance / gait time",
-        "version": __version__,
-        "versions": dependency_versions(),
-        "commit": code_commit(),
-        "date": started.isoformat(timespec="seconds"),
+        **code_stamp(started=started),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     doc = {"provenance": provenance, "summary": summary, "runs": rows}

@@ -23,7 +23,6 @@ trial or an existing bundle is refused in one line before anything is written.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import math
 import os
@@ -33,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from toolkit._provenance import code_commit, dependency_versions
+from toolkit._provenance import code_commit, code_stamp
 from toolkit.commands._common import outputs
 from toolkit.errors import ToolkitInputError
 
@@ -189,7 +188,6 @@ def _provenance(
 ) -> dict[str, Any]:
     import ray
 
-    from toolkit._provenance import __version__
     from toolkit.rl.config import config_hash
 
     ev = spec.evaluation
@@ -207,10 +205,7 @@ def _provenance(
         "run_dir": str(out),
         "ray": {"version": ray.__version__, "address": args.address, "cpus": cpus},
         "resumed": resumed,
-        "version": __version__,
-        "versions": dependency_versions(),
-        "commit": code_commit(),
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **code_stamp(),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
 

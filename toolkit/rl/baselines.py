@@ -38,7 +38,6 @@ Examples
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import math
 import os
@@ -50,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from toolkit._io import plain_json
-from toolkit._provenance import code_commit, dependency_versions
+from toolkit._provenance import code_commit, code_stamp
 from toolkit.errors import ToolkitInputError
 from toolkit.rl.config import TRAIN_SEED_LIMIT, SACConfig
 
@@ -161,7 +160,7 @@ def tune_fixed_gains(
     _check_counts(candidates, refine, seeds, seconds, seed)
     if config.env.id != SOLO12_ENV_ID:
         raise ToolkitInputError(f"tuning needs the {SOLO12_ENV_ID} env, not {config.env.id}")
-    commit = code_commit()  # now: the code that runs, not the checkout when it ends
+    code_commit()  # now: the code that runs, not the checkout when it ends
     base = env_config(config.env)
     levels_all = list(levels) if levels else training_levels(config, base)
     steps = max(1, round(seconds * base.decision_hz))
@@ -209,10 +208,7 @@ def tune_fixed_gains(
         "candidates": candidates,
         "refine": refine,
         "best_index": best,
-        "version": _version(),
-        "versions": dependency_versions(),
-        "commit": commit,
-        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **code_stamp(),
     }
     if extras:  # only then: the files of plain `sacpid tune` keep their keys
         provenance["extra_candidates"] = [
@@ -425,9 +421,3 @@ def _score(
 
 def _as_tuple(gains: np.ndarray) -> tuple[tuple[float, float, float], ...]:
     return tuple((float(r[0]), float(r[1]), float(r[2])) for r in np.asarray(gains, float))
-
-
-def _version() -> str:
-    from toolkit._provenance import __version__
-
-    return __version__

@@ -46,7 +46,6 @@ __all__ = [
 
 import contextlib
 import csv
-import datetime as _dt
 import json
 import math
 import os
@@ -225,11 +224,11 @@ def ship_sweep(
     toolkit.errors.ToolkitInputError: no sweep run folder no/such/run (run sacpid sweep ...
     """
     from toolkit._io import plain_json
-    from toolkit._provenance import __version__, code_commit, dependency_versions
+    from toolkit._provenance import code_commit, code_stamp
     from toolkit.deploy.ship import ship_policy
     from toolkit.rl.config import config_hash
 
-    commit = code_commit()
+    code_commit()  # read now: the code that runs, not the checkout when it ends
     run, target = Path(run_dir), Path(out)
     base = spec.name if name is None else name
     names = ship_names(spec, base)
@@ -283,10 +282,7 @@ def ship_sweep(
                 "base_config": spec.base,
                 "train_config_hashes": {t.trial_id: config_hash(t.config) for t in spec.trials()},
                 "seeds": list(spec.seeds),
-                "version": __version__,
-                "versions": dependency_versions(),
-                "commit": commit,
-                "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                **code_stamp(),
             },
         }
         text = json.dumps(plain_json(manifest), indent=2, allow_nan=False) + "\n"
