@@ -37,9 +37,9 @@ def test_a_suite_result_is_committed_for_each_full_budget_sweep_that_shipped() -
     # learner's carry its name (`suite_td3_paper.json` beside SAC's `suite_paper.json`).
     settings = {"sac_paper": "paper", "sac_ff": "ff", "td3_paper": "td3_paper",
                 "ddpg_paper": "ddpg_paper"}  # fmt: skip
-    # Shipped with its suite not run yet, and said so in data/results/README.md (follow-up 12).
+    # Shipped with its suite not run yet, and said so in data/results/README.md (follow-up 13).
     # An entry must go when its suite file is committed (checked below), so it cannot linger.
-    pending = {"td3_paper"}
+    pending = {"td3_paper", "ddpg_paper"}
     assert not {settings[n] for n in pending} & have, "suite committed: drop it from pending"
     assert {settings[n] for n in names - pending if n in settings} <= have
 
@@ -73,3 +73,4 @@ def test_the_shipped_policys_first_episode_reruns_to_the_file(path: Path, tmp_pa
         for key in KEYS:  # the same simulation, seed and actor: the same floats, nearly
             assert_allclose(new[key], old[key][:1], rtol=1e-6, err_msg=f"{controller} {key}")
     assert rerun["shipped"]["falls"] <= stored["shipped"]["falls"]
+
