@@ -74,3 +74,34 @@ def test_the_shipped_policys_first_episode_reruns_to_the_file(path: Path, tmp_pa
             assert_allclose(new[key], old[key][:1], rtol=1e-6, err_msg=f"{controller} {key}")
     assert rerun["shipped"]["falls"] <= stored["shipped"]["falls"]
 
+
+#: Suites whose oracle files are not committed yet: suite_paper's cache (runs/) was lost and
+#: its oracles are being retuned (data/results/README.md, follow-up 13). An entry must go when
+#: its folder is committed (checked below), so it cannot linger.
+ORACLES_PENDING = {"suite_paper"}
+
+
+def _committed_oracle(row: dict) -> Path:
+    stored = Path(row["oracle_file"])  # where the run cached it: runs/<dir>/oracle_X.json
+    return ROOT / "data" / "baselines" / stored.parent.name / stored.name
+
+
+@pytest.mark.parametrize("path", SUITES, ids=[p.stem for p in SUITES])
+def test_each_suite_oracle_is_committed_as_the_file_it_scored(path: Path) -> None:
+    """The oracle of every scenario (its tuned gains) is in ``data/baselines/<oracle dir>/``:
+    the same search result (score) that the suite file reports, so that a reader can see the
+    gains and ``--oracle-dir data/baselines/...`` reruns the suite without retuning them."""
+    doc = json.loads(path.read_text())
+    rows = [s for s in doc["scenarios"] if s.get("oracle_file")]
+    assert rows, f"{path.name} has no oracle"
+    if path.stem in ORACLES_PENDING:
+        folder = _committed_oracle(rows[0]).parent
+        assert not folder.is_dir(), f"{folder} is committed: drop {path.stem} from pending"
+        return
+    for row in rows:
+        committed = _committed_oracle(row)
+        assert committed.is_file(), f"{path.name}: {row['name']}'s oracle is not committed"
+        oracle = json.loads(committed.read_text())
+        assert oracle["provenance"]["suite"] == row["name"]
+        # the same search, the same score (to rounding)
+        assert_allclose(oracle["score"], row["oracle_check"]["training_score"], rtol=1e-9)
