@@ -419,15 +419,16 @@ def _command_note(name: str | None, page_src: str) -> str:
 
 def _plot_provenance() -> dict[str, tuple[str, str]]:
     """``png path (relative to the repo) -> (results file, command)`` from the provenance of
-    the results files that list their plots (``provenance.plots``)."""
+    the results files that list their plots (``provenance.plots``, or ``provenance.plot`` for
+    one, as ``sacpid falsify`` writes it)."""
     out: dict[str, tuple[str, str]] = {}
     for f in sorted(RESULTS.rglob("*.json")):
         try:
             prov = json.loads(f.read_text()).get("provenance") or {}
         except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
             continue
-        plots = prov.get("plots") if isinstance(prov, dict) else None
-        for plot in plots if isinstance(plots, list) else []:
+        plots = (prov.get("plots") or prov.get("plot")) if isinstance(prov, dict) else None
+        for plot in plots if isinstance(plots, list) else [plots] if plots else []:
             path = Path(str(plot))
             path = path if path.is_absolute() else REPO / path
             key = path.resolve().as_posix()

@@ -93,6 +93,7 @@ def test_cli_on_the_committed_sac_and_ddpg_seeds(tmp_path, capsys):
     embedded = json.loads(Image.open(out_png).text["Description"])
     assert embedded["command"] == res["provenance"]["command"]
     assert embedded["policies"] == res["provenance"]["policies"]
+    assert res["provenance"]["plots"] == [str(out_png)]  # the docs page links plot and file
     assert "reached the threshold" in capsys.readouterr().out
 
 

@@ -93,6 +93,7 @@ def cmd_curves(args: argparse.Namespace) -> int:
             for c, spec in zip(curves, args.policy, strict=True)
         },
         **code_stamp(),
+        **({"plots": [str(args.plot)]} if args.plot else {}),
     }
     if args.plot:
         response = learning_curve_response(curves, window=args.window)
