@@ -386,6 +386,23 @@ def test_results_plots_with_provenance(tmp_path: Path, monkeypatch):
     assert "Produced by `sacpid evaluate --plots data/results/plots`" in md
     assert "(provenance in `data/results/eval.json`)" in md
     assert "`data/results/other.png`: No results file lists this plot" in md
+    # sacpid falsify names its one plot under "plot"
+    (res / "falsify.json").write_text(
+        json.dumps({"provenance": {"command": "sacpid falsify", "plot": str(orphan)}})
+    )
+    md = sacpid_docs._results_plots("reproduction.md")
+    assert "Produced by `sacpid falsify` (provenance in `data/results/falsify.json`)" in md
+
+
+def test_every_committed_results_plot_is_listed_by_its_results_file():
+    """The reproduction page shows each PNG of data/results/ with the command that drew it:
+    every one is named by the provenance of a results file beside it."""
+    pngs = sorted((sacpid_docs.RESULTS).rglob("*.png"))
+    assert pngs
+    listed = sacpid_docs._plot_provenance()
+    orphans = [p.relative_to(sacpid_docs.RESULTS).as_posix() for p in pngs
+               if p.resolve().as_posix() not in listed]  # fmt: skip
+    assert not orphans, f"no results file lists {orphans}"
 
 
 def test_escape_index_chains():
