@@ -39,7 +39,7 @@ def test_a_suite_result_is_committed_for_each_full_budget_sweep_that_shipped() -
                 "ddpg_paper": "ddpg_paper"}  # fmt: skip
     # Shipped with its suite not run yet, and said so in data/results/README.md (follow-up 13).
     # An entry must go when its suite file is committed (checked below), so it cannot linger.
-    pending = {"td3_paper", "ddpg_paper"}
+    pending = {"ddpg_paper"}
     assert not {settings[n] for n in pending} & have, "suite committed: drop it from pending"
     assert {settings[n] for n in names - pending if n in settings} <= have
 
@@ -75,10 +75,9 @@ def test_the_shipped_policys_first_episode_reruns_to_the_file(path: Path, tmp_pa
     assert rerun["shipped"]["falls"] <= stored["shipped"]["falls"]
 
 
-#: Suites whose oracle files are not committed yet: suite_paper's cache (runs/) was lost and
-#: its oracles are being retuned (data/results/README.md, follow-up 13). An entry must go when
-#: its folder is committed (checked below), so it cannot linger.
-ORACLES_PENDING = {"suite_paper"}
+#: Suites whose oracle files are not committed yet (none now). An entry must go when its
+#: folder is committed (checked below), so it cannot linger.
+ORACLES_PENDING: set[str] = set()
 
 
 def _committed_oracle(row: dict) -> Path:
